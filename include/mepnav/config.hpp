@@ -1,0 +1,160 @@
+// mepnav.yaml: one file, one section per stage, one plain struct per section. Every default is the
+// paper's (Polevoy et al., ICRA 2022, "Canonical Model and Parameter Selection") unless noted;
+// docs/configuration.md lists every key. Values are validated in one place (check_* below), whether
+// they come from YAML or from code.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace mepnav {
+
+/// `model:` the canonical model x_{t+1} = f(x_t, u_t) (paper Eq. 7, Dubins car) and its limits.
+/// The gains, delay and lags are the calibrated extension (docs/calibration.md); their defaults give
+/// the paper's model exactly.
+struct ModelOptions {
+  double dt = 0.1;             ///< s, the paper's time step
+  double v_max = 0.8;          ///< m/s, Husky (paper)
+  double omega_max = 1.0;      ///< rad/s (paper silent; issue default)
+  double speed_gain = 1.0;     ///< k_v: realized speed = k_v * commanded speed
+  double yaw_rate_gain = 1.0;  ///< k_omega: realized yaw rate = k_omega * commanded yaw rate
+  double delay = 0.0;          ///< s, command delay d (applied to the command stream)
+  double lag_v = 0.0;          ///< s, first-order lag time constant of the speed; 0 = no lag
+  double lag_omega = 0.0;      ///< s, first-order lag time constant of the yaw rate; 0 = no lag
+};
+
+enum class ErrorNorm { kPose, kPosition };
+enum class CommandInterpolation { kLinear, kHold };
+
+/// `label:` turning a run log into (image history, actions, tau) samples (paper Eq. 1).
+struct LabelOptions {
+  int horizon = 20;           ///< H: actions u_k..u_{k+H-1}, realized states xhat_k..xhat_{k+H}
+  int history_frames = 2;     ///< m+1 images: current and m older ones
+  int history_spacing = 10;   ///< n: grid steps between history images (10 x 0.1 s = 1 s, paper)
+  ErrorNorm error_norm = ErrorNorm::kPose;  ///< pose: sqrt(dx^2+dy^2+(w dyaw)^2); position: sqrt(dx^2+dy^2)
+  double heading_weight = 1.0;  ///< w in the pose norm, metres per radian
+  CommandInterpolation command_interpolation = CommandInterpolation::kLinear;
+  double image_tolerance = 0.05;  ///< s, an image is used for a grid time if at most this far away
+  double max_gap = 0.25;          ///< s, a larger gap between samples of any stream splits the run
+};
+
+/// `network:` the model-error network (paper Fig. 3; docs/network.md). Horizon and number of frames
+/// come from `label:` so that data and network always agree.
+struct NetworkOptions {
+  int image_rows = 96;
+  int image_cols = 128;
+  std::vector<int> conv_channels{32, 64, 64};  ///< output channels of conv1..convK
+  std::vector<int> conv_kernels{5, 3, 3};      ///< square kernel sizes
+  std::vector<int> conv_strides{2, 2, 2};      ///< strides; padding is always "valid"
+  int image_fc = 256;         ///< fc1 width
+  int image_embedding = 128;  ///< fc2 width
+  int init_hidden = 128;      ///< init1 width; init2 outputs 2 * lstm_hidden (h0, c0)
+  int action_hidden = 16;     ///< act1 width
+  int action_embedding = 16;  ///< act2 width = LSTM input size
+  int lstm_hidden = 64;
+  std::vector<int> head_hidden{64, 32};  ///< head1.., each followed by LeakyReLU; then ->1
+  double leaky_slope = 0.01;
+};
+
+/// `train:` the paper's recipe ("Training"): 0.9/0.1 split, at most 20 epochs, stop on a plateau.
+struct TrainOptions {
+  double lr = 1e-4;
+  int batch = 32;
+  int epochs = 20;
+  int patience = 3;         ///< epochs with |delta val loss| < min_delta before stopping
+  double min_delta = 1e-4;
+  double val_fraction = 0.1;
+  std::uint64_t seed = 0;
+  int threads = 0;          ///< 0 = all cores
+};
+
+/// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.
+struct PlannerOptions {
+  int samples = 128;                     ///< N
+  int horizon = 20;                      ///< H; in YAML defaults to label.horizon, must equal it
+  std::array<double, 2> noise_std{0.5, 0.5};  ///< std of (v, omega) noise; paper's covariance diag(0.25, 0.25)
+  double smoothing = 0.5;                ///< PDDM beta
+  double gamma = 50.0;                   ///< reward weighting factor
+  int iterations = 1;
+  std::uint64_t seed = 0;
+  bool allow_reverse = false;            ///< v in [-v_max, v_max] instead of [0, v_max]
+};
+
+enum class TraversabilityForm { kContinuous, kPaper };
+
+/// `reward:` paper Eqs. 3-6.
+struct RewardOptions {
+  double alpha = 1.0;   ///< goal reward scale (Eq. 3)
+  double beta = 0.1;    ///< traversability bias on eta * tau~ (Eq. 5)
+  double sigma = 10.0;  ///< exponential scale (Eq. 5)
+  TraversabilityForm form = TraversabilityForm::kContinuous;
+  double max_exponent = 30.0;  ///< clamp on sigma (eta tau~ - beta) so nothing overflows
+};
+
+/// `navigator:` the robot-stack control loop.
+struct NavigatorOptions {
+  double max_image_age = 0.5;  ///< s, stop if the newest image is older than this
+  double goal_radius = 0.5;    ///< m, goal reached inside this radius
+};
+
+/// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).
+struct CameraOptions {
+  int image_width = 128;
+  int image_height = 96;
+  double hfov_deg = 69.0;      ///< horizontal field of view (RealSense D435i colour)
+  double fx = 0.0, fy = 0.0;   ///< pixels; 0 = derive from hfov_deg (square pixels)
+  double cx = 0.0, cy = 0.0;   ///< pixels; 0 = image centre
+  double mount_height = 0.5;   ///< m above the ground
+  double pitch_deg = 10.0;     ///< downward pitch
+  double mount_forward = 0.0;  ///< m ahead of the robot's reference point
+};
+
+/// The whole of mepnav.yaml. Sections and keys not given keep their defaults.
+struct Config {
+  ModelOptions model;
+  LabelOptions label;
+  NetworkOptions network;
+  TrainOptions train;
+  PlannerOptions planner;
+  RewardOptions reward;
+  NavigatorOptions navigator;
+  CameraOptions camera;
+};
+
+/// A problem with one key: ("label.horizon", "must be >= 1, got 0").
+using ConfigProblem = std::pair<std::string, std::string>;
+
+// Range checks, the one place where values are validated. Each returns every problem found.
+std::vector<ConfigProblem> check(const ModelOptions& o);
+std::vector<ConfigProblem> check(const LabelOptions& o);
+std::vector<ConfigProblem> check(const NetworkOptions& o);
+std::vector<ConfigProblem> check(const TrainOptions& o);
+std::vector<ConfigProblem> check(const PlannerOptions& o);
+std::vector<ConfigProblem> check(const RewardOptions& o);
+std::vector<ConfigProblem> check(const NavigatorOptions& o);
+std::vector<ConfigProblem> check(const CameraOptions& o);
+/// All sections plus the cross-section rules (planner.horizon == label.horizon, ...).
+std::vector<ConfigProblem> check(const Config& c);
+
+/// Throws mepnav::Error for the first problem of check(c) (no file location: for configs built in code).
+void validate(const Config& c);
+
+/// Reads mepnav.yaml. Throws mepnav::Error naming file, line, column and key for YAML syntax errors,
+/// unknown sections or keys, wrong types and out-of-range values.
+Config load_config(const std::string& path);
+/// Same, from text; `name` is used in error messages.
+Config parse_config(const std::string& yaml_text, const std::string& name = "<config>");
+/// Loads path if non-empty, else returns the defaults.
+Config load_config_or_default(const std::string& path);
+
+/// The configuration as YAML text that parse_config reads back to the same values.
+std::string to_yaml(const Config& c);
+
+std::string to_string(ErrorNorm v);
+std::string to_string(CommandInterpolation v);
+std::string to_string(TraversabilityForm v);
+
+}  // namespace mepnav

@@ -1,0 +1,468 @@
+#include "mepnav/config.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+
+namespace mepnav {
+
+namespace {
+
+// ---- one field list per section: the YAML reader, the YAML writer and the docs all follow it ----
+
+template <class V> void visit(ModelOptions& o, V& v) {
+  v("dt", o.dt); v("v_max", o.v_max); v("omega_max", o.omega_max);
+  v("speed_gain", o.speed_gain); v("yaw_rate_gain", o.yaw_rate_gain); v("delay", o.delay);
+  v("lag_v", o.lag_v); v("lag_omega", o.lag_omega);
+}
+template <class V> void visit(LabelOptions& o, V& v) {
+  v("horizon", o.horizon); v("history_frames", o.history_frames); v("history_spacing", o.history_spacing);
+  v("error_norm", o.error_norm); v("heading_weight", o.heading_weight);
+  v("command_interpolation", o.command_interpolation); v("image_tolerance", o.image_tolerance);
+  v("max_gap", o.max_gap);
+}
+template <class V> void visit(NetworkOptions& o, V& v) {
+  v("image_rows", o.image_rows); v("image_cols", o.image_cols); v("conv_channels", o.conv_channels);
+  v("conv_kernels", o.conv_kernels); v("conv_strides", o.conv_strides); v("image_fc", o.image_fc);
+  v("image_embedding", o.image_embedding); v("init_hidden", o.init_hidden);
+  v("action_hidden", o.action_hidden); v("action_embedding", o.action_embedding);
+  v("lstm_hidden", o.lstm_hidden); v("head_hidden", o.head_hidden); v("leaky_slope", o.leaky_slope);
+}
+template <class V> void visit(TrainOptions& o, V& v) {
+  v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
+  v("min_delta", o.min_delta); v("val_fraction", o.val_fraction); v("seed", o.seed); v("threads", o.threads);
+}
+template <class V> void visit(PlannerOptions& o, V& v) {
+  v("samples", o.samples); v("horizon", o.horizon); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
+  v("gamma", o.gamma); v("iterations", o.iterations); v("seed", o.seed); v("allow_reverse", o.allow_reverse);
+}
+template <class V> void visit(RewardOptions& o, V& v) {
+  v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
+  v("max_exponent", o.max_exponent);
+}
+template <class V> void visit(NavigatorOptions& o, V& v) {
+  v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius);
+}
+template <class V> void visit(CameraOptions& o, V& v) {
+  v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
+  v("fx", o.fx); v("fy", o.fy); v("cx", o.cx); v("cy", o.cy); v("mount_height", o.mount_height);
+  v("pitch_deg", o.pitch_deg); v("mount_forward", o.mount_forward);
+}
+template <class V> void visit(Config& c, V& v) {
+  v.section("model", c.model); v.section("label", c.label); v.section("network", c.network);
+  v.section("train", c.train); v.section("planner", c.planner); v.section("reward", c.reward);
+  v.section("navigator", c.navigator); v.section("camera", c.camera);
+}
+
+// ---- enums as words ----
+const std::map<std::string, ErrorNorm> kErrorNorms{{"pose", ErrorNorm::kPose}, {"position", ErrorNorm::kPosition}};
+const std::map<std::string, CommandInterpolation> kInterpolations{
+    {"linear", CommandInterpolation::kLinear}, {"hold", CommandInterpolation::kHold}};
+const std::map<std::string, TraversabilityForm> kForms{
+    {"continuous", TraversabilityForm::kContinuous}, {"paper", TraversabilityForm::kPaper}};
+
+const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
+const std::map<std::string, CommandInterpolation>& words(CommandInterpolation*) { return kInterpolations; }
+const std::map<std::string, TraversabilityForm>& words(TraversabilityForm*) { return kForms; }
+
+template <class E> std::string word(E value) {
+  for (const auto& [name, v] : words(static_cast<E*>(nullptr))) if (v == value) return name;
+  return "?";
+}
+template <class E> std::string word_list() {
+  std::string out;
+  for (const auto& [name, v] : words(static_cast<E*>(nullptr))) out += (out.empty() ? "" : ", ") + name;
+  return out;
+}
+
+// ---- checks ----
+class Checker {
+ public:
+  explicit Checker(std::string section) : section_(std::move(section)) {}
+  void positive(const char* key, double v) { if (!(v > 0)) add(key, "must be > 0, got " + num(v)); }
+  void non_negative(const char* key, double v) { if (!(v >= 0)) add(key, "must be >= 0, got " + num(v)); }
+  void at_least(const char* key, double v, double lo) {
+    if (!(v >= lo)) add(key, "must be >= " + num(lo) + ", got " + num(v));
+  }
+  void in_range(const char* key, double v, double lo, double hi) {
+    if (!(v >= lo && v <= hi)) add(key, "must be in [" + num(lo) + ", " + num(hi) + "], got " + num(v));
+  }
+  void finite(const char* key, double v) { if (!std::isfinite(v)) add(key, "must be finite"); }
+  void add(const std::string& key, const std::string& message) { problems_.emplace_back(section_ + "." + key, message); }
+  std::vector<ConfigProblem> take() { return std::move(problems_); }
+  static std::string num(double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  }
+
+ private:
+  std::string section_;
+  std::vector<ConfigProblem> problems_;
+};
+
+}  // namespace
+
+std::vector<ConfigProblem> check(const ModelOptions& o) {
+  Checker c("model");
+  c.in_range("dt", o.dt, 1e-4, 10.0);
+  c.positive("v_max", o.v_max);
+  c.positive("omega_max", o.omega_max);
+  c.in_range("speed_gain", o.speed_gain, 0.01, 100.0);
+  c.in_range("yaw_rate_gain", o.yaw_rate_gain, 0.01, 100.0);
+  c.in_range("delay", o.delay, 0.0, 10.0);
+  c.in_range("lag_v", o.lag_v, 0.0, 100.0);
+  c.in_range("lag_omega", o.lag_omega, 0.0, 100.0);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const LabelOptions& o) {
+  Checker c("label");
+  c.in_range("horizon", o.horizon, 1, 10000);
+  c.in_range("history_frames", o.history_frames, 1, 64);
+  c.in_range("history_spacing", o.history_spacing, 1, 10000);
+  c.non_negative("heading_weight", o.heading_weight);
+  c.finite("heading_weight", o.heading_weight);
+  c.in_range("image_tolerance", o.image_tolerance, 0.0, 10.0);
+  c.in_range("max_gap", o.max_gap, 1e-6, 1e6);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const NetworkOptions& o) {
+  Checker c("network");
+  c.in_range("image_rows", o.image_rows, 1, 4096);
+  c.in_range("image_cols", o.image_cols, 1, 4096);
+  if (o.conv_channels.empty()) c.add("conv_channels", "must list at least one convolution");
+  if (o.conv_kernels.size() != o.conv_channels.size()) c.add("conv_kernels", "must have as many entries as conv_channels");
+  if (o.conv_strides.size() != o.conv_channels.size()) c.add("conv_strides", "must have as many entries as conv_channels");
+  for (int v : o.conv_channels) if (v < 1) c.add("conv_channels", "entries must be >= 1");
+  for (int v : o.conv_kernels) if (v < 1) c.add("conv_kernels", "entries must be >= 1");
+  for (int v : o.conv_strides) if (v < 1) c.add("conv_strides", "entries must be >= 1");
+  // The convolution stack must leave at least a 1 x 1 map (valid padding).
+  if (o.conv_kernels.size() == o.conv_channels.size() && o.conv_strides.size() == o.conv_channels.size()) {
+    int rows = o.image_rows, cols = o.image_cols;
+    for (std::size_t i = 0; i < o.conv_kernels.size(); ++i) {
+      if (o.conv_kernels[i] < 1 || o.conv_strides[i] < 1) break;
+      rows = (rows - o.conv_kernels[i]) / o.conv_strides[i] + 1;
+      cols = (cols - o.conv_kernels[i]) / o.conv_strides[i] + 1;
+      if (rows < 1 || cols < 1) {
+        c.add("conv_kernels", "the image (" + std::to_string(o.image_rows) + " x " + std::to_string(o.image_cols) +
+                                  ") is too small for convolution " + std::to_string(i + 1));
+        break;
+      }
+    }
+  }
+  c.in_range("image_fc", o.image_fc, 1, 1 << 16);
+  c.in_range("image_embedding", o.image_embedding, 1, 1 << 16);
+  c.in_range("init_hidden", o.init_hidden, 1, 1 << 16);
+  c.in_range("action_hidden", o.action_hidden, 1, 1 << 16);
+  c.in_range("action_embedding", o.action_embedding, 1, 1 << 16);
+  c.in_range("lstm_hidden", o.lstm_hidden, 1, 1 << 14);
+  for (int v : o.head_hidden) if (v < 1) c.add("head_hidden", "entries must be >= 1");
+  c.in_range("leaky_slope", o.leaky_slope, 0.0, 1.0);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const TrainOptions& o) {
+  Checker c("train");
+  c.in_range("lr", o.lr, 1e-12, 10.0);
+  c.in_range("batch", o.batch, 1, 1 << 20);
+  c.in_range("epochs", o.epochs, 1, 1 << 20);
+  c.in_range("patience", o.patience, 1, 1 << 20);
+  c.non_negative("min_delta", o.min_delta);
+  c.in_range("val_fraction", o.val_fraction, 0.0, 0.9);
+  c.in_range("threads", o.threads, 0, 1024);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const PlannerOptions& o) {
+  Checker c("planner");
+  c.in_range("samples", o.samples, 1, 1 << 20);
+  c.in_range("horizon", o.horizon, 1, 10000);
+  if (!(o.noise_std[0] >= 0 && o.noise_std[1] >= 0 && std::isfinite(o.noise_std[0]) && std::isfinite(o.noise_std[1])))
+    c.add("noise_std", "entries must be finite and >= 0");
+  c.in_range("smoothing", o.smoothing, 0.0, 1.0);
+  c.in_range("gamma", o.gamma, 0.0, 1e6);
+  c.in_range("iterations", o.iterations, 1, 1000);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const RewardOptions& o) {
+  Checker c("reward");
+  c.finite("alpha", o.alpha);
+  c.non_negative("alpha", o.alpha);
+  c.finite("beta", o.beta);
+  c.non_negative("sigma", o.sigma);
+  c.finite("sigma", o.sigma);
+  c.in_range("max_exponent", o.max_exponent, 0.0, 80.0);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const NavigatorOptions& o) {
+  Checker c("navigator");
+  c.positive("max_image_age", o.max_image_age);
+  c.finite("max_image_age", o.max_image_age);
+  c.positive("goal_radius", o.goal_radius);
+  c.finite("goal_radius", o.goal_radius);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const CameraOptions& o) {
+  Checker c("camera");
+  c.in_range("image_width", o.image_width, 1, 16384);
+  c.in_range("image_height", o.image_height, 1, 16384);
+  c.in_range("hfov_deg", o.hfov_deg, 1.0, 179.0);
+  c.non_negative("fx", o.fx); c.non_negative("fy", o.fy);
+  c.non_negative("cx", o.cx); c.non_negative("cy", o.cy);
+  c.in_range("mount_height", o.mount_height, 0.01, 100.0);
+  c.in_range("pitch_deg", o.pitch_deg, -89.0, 89.0);
+  c.finite("mount_forward", o.mount_forward);
+  return c.take();
+}
+std::vector<ConfigProblem> check(const Config& cfg) {
+  std::vector<ConfigProblem> all;
+  auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
+  append(check(cfg.model)); append(check(cfg.label)); append(check(cfg.network)); append(check(cfg.train));
+  append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
+  if (cfg.planner.horizon != cfg.label.horizon) {
+    all.emplace_back("planner.horizon", "must equal label.horizon (" + std::to_string(cfg.label.horizon) +
+                                            "), the horizon the network predicts over; got " +
+                                            std::to_string(cfg.planner.horizon));
+  }
+  return all;
+}
+
+void validate(const Config& c) {
+  const auto problems = check(c);
+  if (!problems.empty()) throw Error({"", 0, 0, problems.front().first}, problems.front().second);
+}
+
+std::string to_string(ErrorNorm v) { return word(v); }
+std::string to_string(CommandInterpolation v) { return word(v); }
+std::string to_string(TraversabilityForm v) { return word(v); }
+
+// ---- YAML reading ----
+namespace {
+
+SourceLocation at(const std::string& file, const YAML::Node& node, const std::string& field) {
+  const YAML::Mark m = node.Mark();
+  return {file, m.line >= 0 ? m.line + 1 : 0, m.column >= 0 ? m.column + 1 : 0, field};
+}
+
+std::string describe(const YAML::Node& node) {
+  if (node.IsScalar()) return "'" + node.Scalar() + "'";
+  if (node.IsSequence()) return "a list";
+  if (node.IsMap()) return "a mapping";
+  return "nothing";
+}
+
+class Reader {
+ public:
+  Reader(const std::string& file, const YAML::Node& node, std::string section)
+      : file_(file), node_(node), section_(std::move(section)) {}
+
+  void operator()(const char* key, double& out) {
+    if (auto n = get(key)) out = scalar_double(n, key);
+  }
+  void operator()(const char* key, int& out) {
+    if (auto n = get(key)) {
+      const double v = scalar_double(n, key);
+      if (v != std::floor(v) || std::fabs(v) > std::numeric_limits<int>::max())
+        throw Error(at(file_, n, name(key)), "expected an integer, got " + describe(n));
+      out = static_cast<int>(v);
+    }
+  }
+  void operator()(const char* key, std::uint64_t& out) {
+    if (auto n = get(key)) {
+      const double v = scalar_double(n, key);
+      if (v != std::floor(v) || v < 0 || v > 9.007199254740992e15)
+        throw Error(at(file_, n, name(key)), "expected a non-negative integer, got " + describe(n));
+      out = static_cast<std::uint64_t>(v);
+    }
+  }
+  void operator()(const char* key, bool& out) {
+    if (auto n = get(key)) {
+      const std::string s = n.IsScalar() ? n.Scalar() : "";
+      if (s == "true" || s == "yes" || s == "on") out = true;
+      else if (s == "false" || s == "no" || s == "off") out = false;
+      else throw Error(at(file_, n, name(key)), "expected true or false, got " + describe(n));
+    }
+  }
+  void operator()(const char* key, std::vector<int>& out) {
+    if (auto n = get(key)) {
+      if (!n.IsSequence()) throw Error(at(file_, n, name(key)), "expected a list of integers, got " + describe(n));
+      std::vector<int> values;
+      for (const auto& item : n) {
+        const double v = scalar_double(item, key);
+        if (v != std::floor(v)) throw Error(at(file_, item, name(key)), "expected an integer, got " + describe(item));
+        values.push_back(static_cast<int>(v));
+      }
+      out = values;
+    }
+  }
+  void operator()(const char* key, std::array<double, 2>& out) {
+    if (auto n = get(key)) {
+      if (!n.IsSequence() || n.size() != 2)
+        throw Error(at(file_, n, name(key)), "expected a list of two numbers, got " + describe(n));
+      out = {scalar_double(n[0], key), scalar_double(n[1], key)};
+    }
+  }
+  template <class E, class = std::enable_if_t<std::is_enum_v<E>>>
+  void operator()(const char* key, E& out) {
+    if (auto n = get(key)) {
+      const auto& table = words(static_cast<E*>(nullptr));
+      auto it = n.IsScalar() ? table.find(n.Scalar()) : table.end();
+      if (it == table.end())
+        throw Error(at(file_, n, name(key)), "expected one of " + word_list<E>() + ", got " + describe(n));
+      out = it->second;
+    }
+  }
+
+  /// Rejects keys that no field claimed.
+  void finish() const {
+    for (const auto& kv : node_) {
+      const std::string key = kv.first.Scalar();
+      if (!seen_.count(key)) throw Error(at(file_, kv.first, name(key.c_str())), "unknown key");
+    }
+  }
+  /// Where a key's value is, for range errors found after reading.
+  SourceLocation location_of(const std::string& key) const {
+    const YAML::Node n = node_[key];
+    if (n) return at(file_, n, section_ + "." + key);
+    return at(file_, node_, section_ + "." + key);
+  }
+
+ private:
+  std::string name(const char* key) const { return section_ + "." + key; }
+  YAML::Node get(const char* key) {
+    seen_.insert(key);
+    YAML::Node n = node_[key];
+    if (!n || n.IsNull()) return YAML::Node(YAML::NodeType::Undefined);
+    return n;
+  }
+  double scalar_double(const YAML::Node& n, const char* key) const {
+    if (!n.IsScalar()) throw Error(at(file_, n, name(key)), "expected a number, got " + describe(n));
+    const std::string& s = n.Scalar();
+    char* end = nullptr;
+    const double v = std::strtod(s.c_str(), &end);
+    if (s.empty() || end != s.c_str() + s.size() || !std::isfinite(v))
+      throw Error(at(file_, n, name(key)), "expected a finite number, got " + describe(n));
+    return v;
+  }
+
+  const std::string& file_;
+  YAML::Node node_;
+  std::string section_;
+  std::set<std::string> seen_;
+};
+
+class ConfigReader {
+ public:
+  ConfigReader(const std::string& file, const YAML::Node& root) : file_(file), root_(root) {}
+  template <class Options> void section(const char* name, Options& options) {
+    sections_.insert(name);
+    const YAML::Node node = root_[name];
+    if (!node || node.IsNull()) return;
+    if (!node.IsMap()) throw Error(at(file_, node, name), "expected a mapping of keys to values");
+    Reader reader(file_, node, name);
+    visit(options, reader);
+    reader.finish();
+    const auto problems = check(options);
+    if (!problems.empty()) {
+      const std::string key = problems.front().first.substr(std::string(name).size() + 1);
+      throw Error(reader.location_of(key), problems.front().second);
+    }
+  }
+  void finish() const {
+    for (const auto& kv : root_) {
+      const std::string key = kv.first.Scalar();
+      if (!sections_.count(key)) throw Error(at(file_, kv.first, key), "unknown section");
+    }
+  }
+
+ private:
+  const std::string& file_;
+  YAML::Node root_;
+  std::set<std::string> sections_;
+};
+
+class Writer {
+ public:
+  explicit Writer(YAML::Emitter& out) : out_(out) {}
+  template <class Options> void section(const char* name, Options& options) {
+    out_ << YAML::Key << name << YAML::Value << YAML::BeginMap;
+    visit(options, *this);
+    out_ << YAML::EndMap;
+  }
+  void operator()(const char* key, double v) { out_ << YAML::Key << key << YAML::Value << YAML::Precision(17) << v; }
+  void operator()(const char* key, int v) { out_ << YAML::Key << key << YAML::Value << v; }
+  void operator()(const char* key, std::uint64_t v) { out_ << YAML::Key << key << YAML::Value << v; }
+  void operator()(const char* key, bool v) { out_ << YAML::Key << key << YAML::Value << v; }
+  void operator()(const char* key, const std::vector<int>& v) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << v;
+  }
+  void operator()(const char* key, const std::array<double, 2>& v) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
+  }
+  template <class E, class = std::enable_if_t<std::is_enum_v<E>>>
+  void operator()(const char* key, E v) { out_ << YAML::Key << key << YAML::Value << word(v); }
+
+ private:
+  YAML::Emitter& out_;
+};
+
+}  // namespace
+
+Config parse_config(const std::string& yaml_text, const std::string& name) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::Exception& e) {
+    throw Error({name, e.mark.line >= 0 ? e.mark.line + 1 : 0, e.mark.column >= 0 ? e.mark.column + 1 : 0},
+                "YAML syntax error: " + e.msg);
+  }
+  Config config;
+  if (!root || root.IsNull()) return config;
+  if (!root.IsMap()) throw Error(at(name, root, ""), "expected a mapping of sections (model:, label:, ...)");
+  ConfigReader reader(name, root);
+  visit(config, reader);
+  reader.finish();
+  // The planner scores over the network's horizon unless told otherwise.
+  if (!(root["planner"] && root["planner"].IsMap() && root["planner"]["horizon"])) {
+    config.planner.horizon = config.label.horizon;
+  }
+  const auto problems = check(config);  // cross-section rules
+  if (!problems.empty()) {
+    const std::string& key = problems.front().first;
+    const std::string section = key.substr(0, key.find('.'));
+    YAML::Node node = root[section];
+    SourceLocation where = node ? at(name, node, key) : SourceLocation{name, 0, 0, key};
+    if (node && node.IsMap() && node[key.substr(section.size() + 1)]) where = at(name, node[key.substr(section.size() + 1)], key);
+    throw Error(where, problems.front().second);
+  }
+  return config;
+}
+
+Config load_config(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error({path}, "cannot open config file (missing or unreadable)");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return parse_config(text.str(), path);
+}
+
+Config load_config_or_default(const std::string& path) {
+  return path.empty() ? Config{} : load_config(path);
+}
+
+std::string to_yaml(const Config& c) {
+  YAML::Emitter out;
+  out << YAML::BeginMap;
+  Writer writer(out);
+  Config copy = c;
+  visit(copy, writer);
+  out << YAML::EndMap;
+  return std::string(out.c_str()) + "\n";
+}
+
+}  // namespace mepnav

@@ -1,0 +1,47 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Where tests look for ../shared/data (real recorded data and fixtures; tests skip when absent)
+# and for files the repo ships (examples/data, worlds/).
+set(MEPNAV_TEST_DEFINES
+  MEPNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  MEPNAV_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data"
+  MEPNAV_TOOLS_DIR="${PROJECT_BINARY_DIR}")
+
+# One test file per header: tests/test_NAME.cpp becomes the executable test_NAME.
+file(GLOB MEPNAV_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+foreach(src ${MEPNAV_TEST_SOURCES})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src} ${CMAKE_CURRENT_SOURCE_DIR}/test_support.hpp)
+  target_link_libraries(${name} PRIVATE mepnav::mepnav GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE ${MEPNAV_TEST_DEFINES})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  if(MEPNAV_BUILD_TOOLS AND MEPNAV_TOOLS)
+    # Tests that run the CLIs need them built first.
+    add_dependencies(${name} ${MEPNAV_TOOLS})
+  endif()
+  gtest_discover_tests(${name} WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR} DISCOVERY_TIMEOUT 60
+    PROPERTIES TIMEOUT 600)
+endforeach()
+
+# The package test: install into the build tree, then configure and build examples/ against it
+# with find_package(mepnav), the way a robot stack would.
+if(MEPNAV_INSTALL)
+  set(MEPNAV_TEST_PREFIX ${PROJECT_BINARY_DIR}/test-install)
+  set(MEPNAV_EXAMPLES_BUILD ${PROJECT_BINARY_DIR}/examples-build)
+  add_test(NAME package.install
+    COMMAND ${CMAKE_COMMAND} --install ${PROJECT_BINARY_DIR} --prefix ${MEPNAV_TEST_PREFIX})
+  set_tests_properties(package.install PROPERTIES FIXTURES_SETUP mepnav_installed)
+  add_test(NAME package.examples_configure
+    COMMAND ${CMAKE_COMMAND} -S ${PROJECT_SOURCE_DIR}/examples -B ${MEPNAV_EXAMPLES_BUILD}
+      -DCMAKE_PREFIX_PATH=${MEPNAV_TEST_PREFIX} -DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE})
+  set_tests_properties(package.examples_configure PROPERTIES
+    FIXTURES_REQUIRED mepnav_installed FIXTURES_SETUP mepnav_examples_configured)
+  add_test(NAME package.examples_build
+    COMMAND ${CMAKE_COMMAND} --build ${MEPNAV_EXAMPLES_BUILD} --parallel 2)
+  set_tests_properties(package.examples_build PROPERTIES
+    FIXTURES_REQUIRED mepnav_examples_configured FIXTURES_SETUP mepnav_examples_built TIMEOUT 900)
+  add_test(NAME package.examples_run
+    COMMAND ${CMAKE_COMMAND} --build ${MEPNAV_EXAMPLES_BUILD} --target run_examples)
+  set_tests_properties(package.examples_run PROPERTIES FIXTURES_REQUIRED mepnav_examples_built)
+endif()

@@ -1,0 +1,108 @@
+#include <gtest/gtest.h>
+
+#include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
+
+namespace mepnav {
+namespace {
+
+std::string error_of(const std::string& yaml) {
+  try {
+    parse_config(yaml, "mepnav.yaml");
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
+TEST(Config, DefaultsAreThePapers) {
+  const Config c;
+  EXPECT_DOUBLE_EQ(c.model.dt, 0.1);
+  EXPECT_DOUBLE_EQ(c.model.v_max, 0.8);
+  EXPECT_EQ(c.label.horizon, 20);
+  EXPECT_EQ(c.label.history_frames, 2);
+  EXPECT_EQ(c.planner.samples, 128);
+  EXPECT_DOUBLE_EQ(c.planner.noise_std[0], 0.5);
+  EXPECT_DOUBLE_EQ(c.planner.gamma, 50.0);
+  EXPECT_DOUBLE_EQ(c.reward.beta, 0.1);
+  EXPECT_DOUBLE_EQ(c.reward.sigma, 10.0);
+  EXPECT_TRUE(check(c).empty());
+}
+
+TEST(Config, ReadsKeysAndKeepsOtherDefaults) {
+  const Config c = parse_config("label: {horizon: 30, error_norm: position}\nplanner:\n  horizon: 30\n  noise_std: [0.2, 0.4]\n");
+  EXPECT_EQ(c.label.horizon, 30);
+  EXPECT_EQ(c.label.error_norm, ErrorNorm::kPosition);
+  EXPECT_DOUBLE_EQ(c.planner.noise_std[1], 0.4);
+  EXPECT_EQ(c.label.history_spacing, 10);
+}
+
+TEST(Config, EmptyFileGivesDefaults) { EXPECT_EQ(parse_config("").label.horizon, 20); }
+
+TEST(Config, UnknownKeyNamesKeyAndLine) {
+  EXPECT_EQ(error_of("label:\n  horizn: 3\n"), "mepnav.yaml:2:3: field 'label.horizn': unknown key");
+}
+
+TEST(Config, UnknownSection) {
+  EXPECT_EQ(error_of("labels: {horizon: 3}\n"), "mepnav.yaml:1:1: field 'labels': unknown section");
+}
+
+TEST(Config, WrongType) {
+  EXPECT_EQ(error_of("label:\n  horizon: abc\n"),
+            "mepnav.yaml:2:12: field 'label.horizon': expected a finite number, got 'abc'");
+  EXPECT_EQ(error_of("label:\n  horizon: 2.5\n"),
+            "mepnav.yaml:2:12: field 'label.horizon': expected an integer, got '2.5'");
+  EXPECT_EQ(error_of("label:\n  error_norm: l1\n"),
+            "mepnav.yaml:2:15: field 'label.error_norm': expected one of pose, position, got 'l1'");
+  EXPECT_EQ(error_of("model: 3\n"), "mepnav.yaml:1:8: field 'model': expected a mapping of keys to values");
+}
+
+TEST(Config, OutOfRange) {
+  EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be > 0, got -1");
+  EXPECT_EQ(parse_config("label: {horizon: 10}\n").planner.horizon, 10);  // follows label.horizon
+  EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
+            "mepnav.yaml:2:20: field 'planner.horizon': must equal label.horizon (10), the horizon the network "
+            "predicts over; got 20");
+}
+
+TEST(Config, SyntaxError) {
+  EXPECT_NE(error_of("label: [1, 2\n").find("mepnav.yaml:"), std::string::npos);
+  EXPECT_NE(error_of("label: [1, 2\n").find("YAML syntax error"), std::string::npos);
+}
+
+TEST(Config, MissingFile) {
+  try {
+    load_config("/nonexistent/mepnav.yaml");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "/nonexistent/mepnav.yaml: cannot open config file (missing or unreadable)");
+  }
+}
+
+TEST(Config, YamlRoundTrip) {
+  Config c;
+  c.model.speed_gain = 0.93;
+  c.label.command_interpolation = CommandInterpolation::kHold;
+  c.network.head_hidden = {8, 4, 2};
+  c.train.seed = 12345;
+  c.reward.form = TraversabilityForm::kPaper;
+  c.planner.allow_reverse = true;
+  const Config back = parse_config(to_yaml(c));
+  EXPECT_EQ(to_yaml(back), to_yaml(c));
+  EXPECT_DOUBLE_EQ(back.model.speed_gain, 0.93);
+  EXPECT_EQ(back.label.command_interpolation, CommandInterpolation::kHold);
+  EXPECT_EQ(back.network.head_hidden, (std::vector<int>{8, 4, 2}));
+  EXPECT_EQ(back.train.seed, 12345u);
+  EXPECT_TRUE(back.planner.allow_reverse);
+}
+
+TEST(Config, NetworkTooSmallForConvolutions) {
+  NetworkOptions o;
+  o.image_rows = 8;
+  const auto problems = check(o);
+  ASSERT_FALSE(problems.empty());
+  EXPECT_EQ(problems.front().first, "network.conv_kernels");
+}
+
+}  // namespace
+}  // namespace mepnav
