@@ -37,7 +37,8 @@ template <class V> void visit(NetworkOptions& o, V& v) {
 }
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
-  v("min_delta", o.min_delta); v("val_fraction", o.val_fraction); v("seed", o.seed); v("threads", o.threads);
+  v("min_delta", o.min_delta); v("val_fraction", o.val_fraction);
+  v("val_block", o.val_block); v("seed", o.seed); v("threads", o.threads);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("horizon", o.horizon); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
@@ -175,6 +176,7 @@ std::vector<ConfigProblem> check(const TrainOptions& o) {
   c.in_range("patience", o.patience, 1, 1 << 20);
   c.non_negative("min_delta", o.min_delta);
   c.in_range("val_fraction", o.val_fraction, 0.0, 0.9);
+  c.in_range("val_block", o.val_block, 1e-3, 1e9);
   c.in_range("threads", o.threads, 0, 1024);
   return c.take();
 }

@@ -67,6 +67,7 @@ struct TrainOptions {
   int patience = 3;         ///< epochs with |delta val loss| < min_delta before stopping
   double min_delta = 1e-4;
   double val_fraction = 0.1;
+  double val_block = 10.0;  ///< s, length of the contiguous time blocks of the train/validation split
   std::uint64_t seed = 0;
   int threads = 0;          ///< 0 = all cores
 };
