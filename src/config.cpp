@@ -46,7 +46,7 @@ template <class V> void visit(PlannerOptions& o, V& v) {
 }
 template <class V> void visit(RewardOptions& o, V& v) {
   v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
-  v("max_exponent", o.max_exponent);
+  v("max_exponent", o.max_exponent); v("goal_lower_clip", o.goal_lower_clip);
 }
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius);

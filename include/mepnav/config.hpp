@@ -93,6 +93,9 @@ struct RewardOptions {
   double sigma = 10.0;  ///< exponential scale (Eq. 5)
   TraversabilityForm form = TraversabilityForm::kContinuous;
   double max_exponent = 30.0;  ///< clamp on sigma (eta tau~ - beta) so nothing overflows
+  /// Eq. 4 clips eta R_g below at 0 (paper). false keeps negative progress (upper clip only), so that
+  /// samples still rank when the goal is behind the robot (docs/planner.md, "The goal plateau").
+  bool goal_lower_clip = true;
 };
 
 /// `navigator:` the robot-stack control loop.

@@ -1,0 +1,95 @@
+// The part a robot stack links: planner + error predictor + image history, called once per control
+// period. command() never throws: every failure becomes a stop command (v = omega = 0) with a status
+// saying why (design brief, "Errors").
+#pragma once
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <deque>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <opencv2/core/mat.hpp>
+
+#include "mepnav/config.hpp"
+#include "mepnav/model/dubins.hpp"
+#include "mepnav/nn/error_predictor.hpp"
+#include "mepnav/plan/mppi.hpp"
+#include "mepnav/plan/rewards.hpp"
+
+namespace mepnav {
+
+enum class NavStatus {
+  kOk,                 ///< a planned command
+  kGoalReached,        ///< within navigator.goal_radius of the goal: stop
+  kNoImages,           ///< a predictor is set but no image has been pushed
+  kStaleImages,        ///< the newest image is older than navigator.max_image_age
+  kIncompleteHistory,  ///< no buffered image near one of the history times t - k n dt
+  kInvalidState,       ///< NaN or infinite state or time
+  kInvalidGoal,        ///< NaN or infinite goal
+  kPredictorFailed,    ///< the predictor threw (message says what)
+  kPlannerFailed,      ///< no sample had a finite reward, or the reward threw, or a non-finite command
+};
+std::string to_string(NavStatus s);
+
+struct NavCommand {
+  double v = 0;      ///< m/s
+  double omega = 0;  ///< rad/s
+  NavStatus status = NavStatus::kOk;
+  std::string message;  ///< empty when status is kOk
+  bool ok() const { return status == NavStatus::kOk; }
+};
+
+class Navigator {
+ public:
+  using Planner = MppiPlanner<DubinsModelf, CompositeReward>;
+
+  /// predictor may be null: then the planner uses the goal reward alone and images are not needed.
+  /// Throws mepnav::Error when the config is invalid or the predictor's horizon or number of frames
+  /// disagree with planner.horizon / label.history_frames (construction is not the control loop).
+  Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predictor);
+
+  /// Buffers a camera image taken at time t (seconds, same clock as command()). The image is copied.
+  /// Out-of-order times are inserted in order. Returns false, and counts the rejection, for an empty
+  /// image, one that is not 8-bit with 1, 3 or 4 channels, or a non-finite t. Never throws.
+  bool push_image(double t, const cv::Mat& image) noexcept;
+
+  /// The command for time t from state (x, y, yaw) toward goal (x, y), world frame. Never throws.
+  /// With a predictor, the image history is frame k = the buffered image nearest to
+  /// t - k * label.history_spacing * model.dt for k = 0..m (current first); it must lie within
+  /// navigator.max_image_age of that time, and the newest image within max_image_age of t.
+  NavCommand command(double t, const Eigen::Vector3d& state, const Eigen::Vector2d& goal) noexcept;
+
+  /// Clears the planner (mean, previous action, seed) and the image buffer.
+  void reset();
+
+  Planner& planner() { return planner_; }
+  const Planner& planner() const { return planner_; }
+  /// The reward, to add terms (e.g. an ObstaclePenaltyReward) before the first command().
+  CompositeReward& reward() { return planner_.reward(); }
+  ErrorPredictor* predictor() const { return predictor_.get(); }
+  const Config& config() const { return config_; }
+
+  std::size_t buffered_images() const { return images_.size(); }
+  std::size_t rejected_images() const { return rejected_images_; }
+  /// Times of the frames the last successful predictor call used, current first.
+  const std::vector<double>& history_times() const { return history_times_; }
+  /// The history frames (same order) of the last successful predictor call.
+  const std::vector<cv::Mat>& history_frames() const { return history_; }
+
+ private:
+  NavCommand stop(NavStatus status, std::string message);
+  NavStatus select_history(double t, std::string& message);
+
+  Config config_;
+  std::unique_ptr<ErrorPredictor> predictor_;
+  Planner planner_;
+  std::deque<std::pair<double, cv::Mat>> images_;  // sorted by time
+  std::vector<cv::Mat> history_;
+  std::vector<double> history_times_;
+  std::size_t rejected_images_ = 0;
+};
+
+}  // namespace mepnav

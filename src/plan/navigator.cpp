@@ -1,0 +1,168 @@
+#include "mepnav/plan/navigator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+
+namespace mepnav {
+
+std::string to_string(NavStatus s) {
+  switch (s) {
+    case NavStatus::kOk: return "ok";
+    case NavStatus::kGoalReached: return "goal_reached";
+    case NavStatus::kNoImages: return "no_images";
+    case NavStatus::kStaleImages: return "stale_images";
+    case NavStatus::kIncompleteHistory: return "incomplete_history";
+    case NavStatus::kInvalidState: return "invalid_state";
+    case NavStatus::kInvalidGoal: return "invalid_goal";
+    case NavStatus::kPredictorFailed: return "predictor_failed";
+    case NavStatus::kPlannerFailed: return "planner_failed";
+  }
+  return "unknown";
+}
+
+namespace {
+
+const Config& validated(const Config& c) {
+  validate(c);
+  return c;
+}
+
+std::string seconds(double s) {
+  std::ostringstream out;
+  out.precision(3);
+  out << std::fixed << s << " s";
+  return out.str();
+}
+
+}  // namespace
+
+Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predictor)
+    : config_(validated(config)),
+      predictor_(std::move(predictor)),
+      planner_(config_.planner, ControlLimits::from(config_.model, config_.planner.allow_reverse),
+               DubinsModel<double>(config_.model).cast<float>(), make_paper_reward(config_, predictor_.get())) {
+  if (predictor_ && predictor_->history_frames() != config_.label.history_frames)
+    throw Error({"", 0, 0, "label.history_frames"},
+                "the predictor expects " + std::to_string(predictor_->history_frames()) + " frames, the config says " +
+                    std::to_string(config_.label.history_frames));
+}
+
+bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
+  try {
+    const int ch = image.channels();
+    if (!std::isfinite(t) || image.empty() || image.depth() != CV_8U || !(ch == 1 || ch == 3 || ch == 4)) {
+      ++rejected_images_;
+      return false;
+    }
+    auto pos = std::upper_bound(images_.begin(), images_.end(), t,
+                                [](double value, const auto& item) { return value < item.first; });
+    images_.insert(pos, {t, image.clone()});
+    // Keep what a history can still use: m n dt back from the newest, plus the tolerance.
+    const double span = (config_.label.history_frames - 1) * config_.label.history_spacing * config_.model.dt +
+                        2.0 * config_.navigator.max_image_age;
+    const double newest = images_.back().first;
+    while (images_.size() > 1 && images_.front().first < newest - span) images_.pop_front();
+    // A hard cap in case timestamps are wildly spread (a fast camera with a long history).
+    while (images_.size() > 4096) images_.pop_front();
+    return true;
+  } catch (...) {
+    ++rejected_images_;
+    return false;
+  }
+}
+
+NavCommand Navigator::stop(NavStatus status, std::string message) {
+  // The robot executes the stop, so the next filter starts from (0, 0) (u_{i,-1}, docs/planner.md).
+  planner_.set_previous_action(Eigen::Vector2f::Zero());
+  NavCommand c;
+  c.status = status;
+  c.message = std::move(message);
+  return c;
+}
+
+NavStatus Navigator::select_history(double t, std::string& message) {
+  if (images_.empty()) {
+    message = "no camera image received yet";
+    return NavStatus::kNoImages;
+  }
+  const double tolerance = config_.navigator.max_image_age;
+  const double newest = images_.back().first;
+  if (t - newest > tolerance) {
+    message = "the newest image is " + seconds(t - newest) + " old (navigator.max_image_age " + seconds(tolerance) + ")";
+    return NavStatus::kStaleImages;
+  }
+  const int frames = config_.label.history_frames;
+  const double spacing = config_.label.history_spacing * config_.model.dt;
+  history_.resize(frames);
+  history_times_.resize(frames);
+  for (int k = 0; k < frames; ++k) {
+    const double target = t - k * spacing;
+    // Nearest buffered time to target (the buffer is sorted).
+    auto it = std::lower_bound(images_.begin(), images_.end(), target,
+                               [](const auto& item, double value) { return item.first < value; });
+    if (it == images_.end() || (it != images_.begin() && target - std::prev(it)->first < it->first - target)) --it;
+    if (std::fabs(it->first - target) > tolerance) {
+      message = "no image near t - " + std::to_string(k) + " x " + seconds(spacing) + " (nearest is " +
+                seconds(std::fabs(it->first - target)) + " away, navigator.max_image_age " + seconds(tolerance) + ")";
+      return NavStatus::kIncompleteHistory;
+    }
+    history_[k] = it->second;
+    history_times_[k] = it->first;
+  }
+  return NavStatus::kOk;
+}
+
+NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eigen::Vector2d& goal) noexcept {
+  try {
+    if (!std::isfinite(t) || !state.allFinite()) return stop(NavStatus::kInvalidState, "state or time is NaN or infinite");
+    if (!goal.allFinite()) return stop(NavStatus::kInvalidGoal, "goal is NaN or infinite");
+    const double distance = (goal - state.head<2>()).norm();
+    if (distance <= config_.navigator.goal_radius) {
+      planner_.reset();
+      return stop(NavStatus::kGoalReached, "within " + std::to_string(config_.navigator.goal_radius) + " m of the goal");
+    }
+    if (predictor_) {
+      std::string message;
+      const NavStatus s = select_history(t, message);
+      if (s != NavStatus::kOk) return stop(s, message);
+      try {
+        predictor_->set_image_history(history_);
+      } catch (const std::exception& e) {
+        return stop(NavStatus::kPredictorFailed, std::string("set_image_history: ") + e.what());
+      }
+    }
+    Eigen::Vector2f u;
+    try {
+      u = planner_.plan(state, goal);
+    } catch (const std::exception& e) {
+      // Exceptions come from the reward terms, i.e. the predictor in the paper's reward.
+      return stop(predictor_ ? NavStatus::kPredictorFailed : NavStatus::kPlannerFailed, e.what());
+    }
+    const MppiStats& stats = planner_.stats();
+    if (!stats.valid)
+      return stop(NavStatus::kPlannerFailed,
+                  "no sample had a finite reward (" + std::to_string(stats.dropped_samples) + " dropped)");
+    if (!u.allFinite()) return stop(NavStatus::kPlannerFailed, "the planned command is not finite");
+    NavCommand c;
+    c.v = u.x();
+    c.omega = u.y();
+    return c;
+  } catch (const std::exception& e) {
+    return stop(NavStatus::kPlannerFailed, std::string("unexpected error: ") + e.what());
+  } catch (...) {
+    return stop(NavStatus::kPlannerFailed, "unexpected error");
+  }
+}
+
+void Navigator::reset() {
+  planner_.reset();
+  images_.clear();
+  history_.clear();
+  history_times_.clear();
+}
+
+}  // namespace mepnav

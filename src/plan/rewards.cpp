@@ -1,0 +1,95 @@
+#include "mepnav/plan/rewards.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "mepnav/error.hpp"
+#include "mepnav/nn/error_predictor.hpp"
+
+namespace mepnav {
+
+void GoalReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {
+  const Eigen::Index n = r.samples(), horizon = r.horizon();
+  const auto& x = *r.x;
+  const auto& y = *r.y;
+  values_.resize(n);
+  values_.setZero();
+  inv_dist_.resize(n);
+  const float gx = r.goal.x(), gy = r.goal.y();
+  for (Eigen::Index t = 0; t < horizon; ++t) {
+    inv_dist_ = ((gx - x.col(t)).square() + (gy - y.col(t)).square()).sqrt();
+    // On the goal the direction (g - p_t) / ||g - p_t|| is undefined: that step contributes 0.
+    inv_dist_ = (inv_dist_ > 1e-6f).select(inv_dist_.inverse(), 0.0f);
+    values_ += ((x.col(t + 1) - x.col(t)) * (gx - x.col(t)) + (y.col(t + 1) - y.col(t)) * (gy - y.col(t))) *
+               inv_dist_;
+  }
+  // Eq. 4: alpha is inside R_g (Eq. 3), so it scales before the clip to [0, 1].
+  if (lower_clip_)
+    values_ = (values_ * (alpha_ * eta_)).max(0.0f).min(1.0f);
+  else
+    values_ = (values_ * (alpha_ * eta_)).min(1.0f);
+  reward += values_;
+}
+
+float traversability_reward(float s, float beta, float sigma, float max_exponent, TraversabilityForm form) {
+  if (s <= beta) return 0.0f;  // false for NaN: NaN goes on and stays NaN
+  const float e = sigma * (s - beta);
+  const float clamped = (std::isnan(e) || e < max_exponent) ? e : max_exponent;  // NaN stays NaN
+  const float g = std::exp(clamped);
+  return form == TraversabilityForm::kPaper ? -g - 1.0f : -(g - 1.0f);
+}
+
+TraversabilityReward::TraversabilityReward(ErrorPredictor* predictor, const RewardOptions& reward,
+                                           const ModelOptions& model, int horizon)
+    : predictor_(predictor),
+      eta_(float(reward_eta(model.v_max, horizon, model.dt))),
+      beta_(float(reward.beta)),
+      sigma_(float(reward.sigma)),
+      max_exponent_(float(reward.max_exponent)),
+      form_(reward.form) {
+  if (!predictor_) throw Error("TraversabilityReward needs a predictor (got null)");
+  if (predictor_->horizon() != horizon)
+    throw Error({"", 0, 0, "planner.horizon"}, "the predictor expects H = " + std::to_string(predictor_->horizon()) +
+                                                   " actions, the planner uses " + std::to_string(horizon));
+}
+
+void TraversabilityReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {
+  const Eigen::Index n = r.samples();
+  predictor_->predict(*r.v, *r.omega, tau_);
+  if (tau_.size() != n)
+    throw Error("the error predictor returned " + std::to_string(tau_.size()) + " values for " +
+                std::to_string(n) + " sequences");
+  values_.resize(n);
+  for (Eigen::Index i = 0; i < n; ++i)
+    values_[i] = traversability_reward(eta_ * tau_[i], beta_, sigma_, max_exponent_, form_);
+  reward += values_;
+}
+
+void ObstaclePenaltyReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {
+  const Eigen::Index n = r.samples(), horizon = r.horizon();
+  const auto& x = *r.x;
+  const auto& y = *r.y;
+  hit_.resize(n);
+  hit_.setConstant(false);
+  for (const Circle& c : circles_) {
+    // Circles are in world coordinates; the rollouts are relative to r.origin (double -> float
+    // after the subtraction, so precision is kept near the robot).
+    const float cx = float(c.x - r.origin.x()), cy = float(c.y - r.origin.y());
+    const float reach = float(c.radius + robot_radius_);
+    const float reach2 = reach * reach;
+    for (Eigen::Index t = 1; t <= horizon; ++t)
+      hit_ = hit_ || ((x.col(t) - cx).square() + (y.col(t) - cy).square() < reach2);
+  }
+  values_.resize(n);
+  values_ = hit_.select(Eigen::ArrayXf::Constant(n, penalty_), 0.0f);
+  reward += values_;
+}
+
+CompositeReward make_paper_reward(const Config& config, ErrorPredictor* predictor) {
+  CompositeReward reward;
+  reward.emplace<GoalReward>(config.reward, config.model, config.planner.horizon);
+  if (predictor) reward.emplace<TraversabilityReward>(predictor, config.reward, config.model, config.planner.horizon);
+  return reward;
+}
+
+}  // namespace mepnav
