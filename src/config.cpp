@@ -51,6 +51,14 @@ template <class V> void visit(RewardOptions& o, V& v) {
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius);
 }
+template <class V> void visit(SimOptions& o, V& v) {
+  v("physics_dt", o.physics_dt); v("camera_rate", o.camera_rate); v("odometry_noise", o.odometry_noise);
+  v("odometry_yaw_noise", o.odometry_yaw_noise); v("actuation_noise_v", o.actuation_noise_v);
+  v("actuation_noise_omega", o.actuation_noise_omega); v("robot_length", o.robot_length);
+  v("robot_width", o.robot_width); v("stuck_time", o.stuck_time); v("stuck_distance", o.stuck_distance);
+  v("reset_gap", o.reset_gap); v("reset_clearance", o.reset_clearance); v("view_range", o.view_range);
+  v("goal_time_limit", o.goal_time_limit); v("min_goal_distance", o.min_goal_distance);
+}
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
   v("fx", o.fx); v("fy", o.fy); v("cx", o.cx); v("cy", o.cy); v("mount_height", o.mount_height);
@@ -59,6 +67,7 @@ template <class V> void visit(CameraOptions& o, V& v) {
 template <class V> void visit(Config& c, V& v) {
   v.section("model", c.model); v.section("label", c.label); v.section("network", c.network);
   v.section("train", c.train); v.section("planner", c.planner); v.section("reward", c.reward);
+  v.section("sim", c.sim);
   v.section("navigator", c.navigator); v.section("camera", c.camera);
 }
 
@@ -209,6 +218,25 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   c.finite("goal_radius", o.goal_radius);
   return c.take();
 }
+std::vector<ConfigProblem> check(const SimOptions& o) {
+  Checker c("sim");
+  c.in_range("physics_dt", o.physics_dt, 1e-4, 1.0);
+  c.in_range("camera_rate", o.camera_rate, 0.1, 1000.0);
+  c.in_range("odometry_noise", o.odometry_noise, 0.0, 10.0);
+  c.in_range("odometry_yaw_noise", o.odometry_yaw_noise, 0.0, 3.0);
+  c.in_range("actuation_noise_v", o.actuation_noise_v, 0.0, 10.0);
+  c.in_range("actuation_noise_omega", o.actuation_noise_omega, 0.0, 10.0);
+  c.in_range("robot_length", o.robot_length, 0.05, 20.0);
+  c.in_range("robot_width", o.robot_width, 0.05, 20.0);
+  c.in_range("stuck_time", o.stuck_time, 0.1, 3600.0);
+  c.in_range("stuck_distance", o.stuck_distance, 0.0, 100.0);
+  c.in_range("reset_gap", o.reset_gap, 0.0, 3600.0);
+  c.in_range("reset_clearance", o.reset_clearance, 0.0, 100.0);
+  c.in_range("view_range", o.view_range, 1.0, 10000.0);
+  c.in_range("goal_time_limit", o.goal_time_limit, 1.0, 1e6);
+  c.in_range("min_goal_distance", o.min_goal_distance, 0.0, 1e4);
+  return c.take();
+}
 std::vector<ConfigProblem> check(const CameraOptions& o) {
   Checker c("camera");
   c.in_range("image_width", o.image_width, 1, 16384);
@@ -225,6 +253,11 @@ std::vector<ConfigProblem> check(const Config& cfg) {
   std::vector<ConfigProblem> all;
   auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
   append(check(cfg.model)); append(check(cfg.label)); append(check(cfg.network)); append(check(cfg.train));
+  append(check(cfg.sim));
+  // A reset must split the run for the labeler, so that no labeled window spans the jump.
+  if (!(cfg.sim.reset_gap > cfg.label.max_gap))
+    all.emplace_back("sim.reset_gap", "must exceed label.max_gap (" + Checker::num(cfg.label.max_gap) + "), got " +
+                                          Checker::num(cfg.sim.reset_gap));
   append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
   if (cfg.planner.horizon != cfg.label.horizon) {
     all.emplace_back("planner.horizon", "must equal label.horizon (" + std::to_string(cfg.label.horizon) +

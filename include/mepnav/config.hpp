@@ -104,6 +104,26 @@ struct NavigatorOptions {
   double goal_radius = 0.5;    ///< m, goal reached inside this radius
 };
 
+/// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself
+/// is `model:` (gains, delay, lags) with terrain effects from the world file.
+struct SimOptions {
+  double physics_dt = 0.02;             ///< s, integration substep; model.dt is split into round(dt / physics_dt) substeps
+  double camera_rate = 10.0;            ///< Hz, camera frames (paper: 10 Hz)
+  double odometry_noise = 0.02;         ///< m, std of GPS-like white noise on the logged x and y
+  double odometry_yaw_noise = 0.005;    ///< rad, std of white noise on the logged yaw
+  double actuation_noise_v = 0.03;      ///< m/s, std of Gaussian noise on the realized speed
+  double actuation_noise_omega = 0.03;  ///< rad/s, std of Gaussian noise on the realized yaw rate
+  double robot_length = 0.99;           ///< m, collision box along x (Clearpath Husky)
+  double robot_width = 0.67;            ///< m, collision box along y (Clearpath Husky)
+  double stuck_time = 3.0;              ///< s, stuck this long (commanded to move, not moving) -> reset
+  double stuck_distance = 0.1;          ///< m, "not moving": moved less than this in stuck_time
+  double reset_gap = 1.0;               ///< s, time gap a reset leaves in the log; must exceed label.max_gap
+  double reset_clearance = 0.3;         ///< m, a reset pose keeps this distance from every obstacle
+  double view_range = 40.0;             ///< m, the renderer ignores obstacles farther than this
+  double goal_time_limit = 60.0;        ///< s, navigate driver: a new goal after this long
+  double min_goal_distance = 4.0;       ///< m, navigate driver: goals are at least this far away
+};
+
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).
 struct CameraOptions {
   int image_width = 128;
@@ -125,6 +145,7 @@ struct Config {
   PlannerOptions planner;
   RewardOptions reward;
   NavigatorOptions navigator;
+  SimOptions sim;
   CameraOptions camera;
 };
 
@@ -139,6 +160,7 @@ std::vector<ConfigProblem> check(const TrainOptions& o);
 std::vector<ConfigProblem> check(const PlannerOptions& o);
 std::vector<ConfigProblem> check(const RewardOptions& o);
 std::vector<ConfigProblem> check(const NavigatorOptions& o);
+std::vector<ConfigProblem> check(const SimOptions& o);
 std::vector<ConfigProblem> check(const CameraOptions& o);
 /// All sections plus the cross-section rules (planner.horizon == label.horizon, ...).
 std::vector<ConfigProblem> check(const Config& c);
