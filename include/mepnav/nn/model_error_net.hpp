@@ -1,0 +1,193 @@
+// ModelErrorNet: the paper's model-error network tau~_theta(I, u) (Polevoy et al. 2022, Fig. 3,
+// "Model Error Prediction"), forward and backward in Eigen, with PyTorch's parameter names and layouts.
+// docs/network.md specifies it layer by layer (and lists the equivalent PyTorch module).
+//
+//   image (3*(m+1), rows, cols) -> convK(ReLU) ... -> flatten -> fc1, ReLU -> fc2
+//        -> init1, ReLU -> init2 -> [h0 (first lstm_hidden), c0 (last lstm_hidden)]
+//   actions u_t = (v_t / v_max, omega_t / omega_max), t = 0..H-1 -> act1, ReLU -> act2 -> LSTM(h0, c0)
+//   -> the H LSTM outputs concatenated in time order -> head1, LeakyReLU -> ... -> headK -> tau~ (1 value)
+//
+// Two forward paths share every layer:
+//  * the training / per-sample path: B samples, each with its own image and action sequence;
+//  * the planning path (ErrorPredictor): the image branch once per history (encode_image), then N action
+//    sequences as one batch sharing h0, c0 (predict_sequences). No allocation once warmed up for N.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mepnav/config.hpp"
+#include "mepnav/nn/error_predictor.hpp"
+#include "mepnav/nn/layers.hpp"
+#include "mepnav/nn/safetensors.hpp"
+
+namespace mepnav::nn {
+
+/// The sizes a network is built from: network options plus horizon, history and the action scales
+/// (all stored in a weights file's __metadata__).
+struct NetworkShape {
+  NetworkOptions network;
+  int horizon = 20;          ///< H (label.horizon)
+  int history_frames = 2;    ///< m+1 (label.history_frames)
+  double v_max = 0.8;        ///< m/s (model.v_max); actions are divided by it inside the net
+  double omega_max = 1.0;    ///< rad/s (model.omega_max)
+
+  static NetworkShape from_config(const Config& c) {
+    NetworkShape s;
+    s.network = c.network;
+    s.horizon = c.label.horizon;
+    s.history_frames = c.label.history_frames;
+    s.v_max = c.model.v_max;
+    s.omega_max = c.model.omega_max;
+    return s;
+  }
+};
+
+template <class Scalar>
+class ModelErrorNet {
+ public:
+  using Mat = MatrixX<Scalar>;
+
+  /// All activations of one forward pass of up to `capacity` samples (or sequences), kept for backward.
+  /// Buffers are Eigen-allocated (aligned the same way in every workspace, so that every thread's
+  /// arithmetic is bit-identical) and only reallocated when the batch size grows.
+  struct Workspace {
+    int batch = 0;                       ///< B (training) or N (planning) of the last forward
+    std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
+    Mat cols, dcols;                     ///< im2col workspaces (largest layer)
+    Mat fc1, fc2, init1, init2;          ///< (width, B)
+    Mat act_in, act1, act2;              ///< (2 | act widths, H*B), column t*B + b (time-major)
+    Mat hs, cs, gates;                   ///< LSTM, see Lstm<Scalar>
+    Mat head_in;                         ///< (H*lstm_hidden, B): column b = [h_1; ...; h_H] of sample b
+    std::vector<Mat> head;               ///< per head layer output (width, B); last is (1, B)
+    // backward
+    Mat d_head_in, d_lstm_out, dgates, dh_run, dc_run, dh0, dc0, d_act2, d_act1;
+    Mat d_init2, d_init1, d_fc2, d_fc1, d_flat;
+    std::vector<Mat> d_head, d_conv;
+    Mat d_act_in, d_image;               ///< input gradients (only with want_input_gradients)
+    // planning
+    VectorX<Scalar> h0c0;                ///< output of init2 for the last encoded image (2*lstm_hidden)
+  };
+
+  explicit ModelErrorNet(const NetworkShape& shape);
+
+  const NetworkShape& shape() const { return shape_; }
+  int horizon() const { return shape_.horizon; }
+  int history_frames() const { return shape_.history_frames; }
+  /// 3 * history_frames channels, image_rows x image_cols.
+  int input_channels() const { return 3 * shape_.history_frames; }
+  /// Scalars of one image sample: input_channels * image_rows * image_cols.
+  std::size_t image_size() const { return image_size_; }
+
+  const ParameterLayout& layout() const { return layout_; }
+  /// All parameters, flat, in layout() order, each tensor in PyTorch's row-major layout.
+  std::vector<Scalar>& parameters() { return params_; }
+  const std::vector<Scalar>& parameters() const { return params_; }
+
+  /// Seeded initialisation: He (Kaiming) uniform for layers followed by (leaky) ReLU, Xavier (Glorot)
+  /// uniform for the others and the LSTM, biases zero. Same seed -> same weights on any machine (the
+  /// random numbers come from std::mt19937_64 mapped to [0, 1) by hand, not from a std distribution).
+  void initialize(std::uint64_t seed);
+
+  /// Training / per-sample forward for B samples.
+  ///   images:  B x C x rows x cols, NCHW contiguous, already normalised (image_input.hpp);
+  ///   actions: B x H x 2 raw commands (v m/s, omega rad/s), element [(b*H + t)*2 + {0, 1}];
+  ///   tau:     B outputs (metres).
+  void forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws, Scalar* tau) const;
+
+  /// Backward of the last forward(ws): dtau (B) = dL/dtau; ADDS dL/dtheta into grad (layout().size()).
+  /// With want_input_gradients, also fills ws.d_image (image_size(), B) and ws.d_act_in (2, H*B,
+  /// time-major, w.r.t. the NORMALISED actions; divide by v_max / omega_max for raw units).
+  void backward(const Scalar* images, const Scalar* dtau, Workspace& ws, Scalar* grad,
+                bool want_input_gradients = false) const;
+
+  /// Planning path, step 1: the image branch on one history (image_size() scalars, normalised CHW),
+  /// stores h0, c0 in ws.
+  void encode_image(const Scalar* image, Workspace& ws) const;
+  /// Planning path, step 2: N sequences sharing the last encoded h0, c0, as one batch.
+  ///   v, omega: (N, H) column-major, element (i, t) = command t of sequence i (raw units);
+  ///   tau: N outputs. Allocates only when N grows.
+  void predict_sequences(const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& v,
+                         const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& omega,
+                         Workspace& ws, Scalar* tau) const;
+
+ private:
+  void image_branch(const Scalar* images, int B, Workspace& ws) const;  // -> ws.init2
+  void sequence_branch(int N, Workspace& ws, Scalar* tau) const;        // ws.act_in, hs/cs block 0 set
+  void reserve(int B, Workspace& ws, bool training) const;
+
+  NetworkShape shape_;
+  ParameterLayout layout_;
+  std::vector<Scalar> params_;
+  std::size_t image_size_ = 0;
+  std::vector<Conv2d<Scalar>> convs_;
+  Linear<Scalar> fc1_, fc2_, init1_, init2_, act1_, act2_;
+  Lstm<Scalar> lstm_;
+  std::vector<Linear<Scalar>> head_;
+};
+
+extern template class ModelErrorNet<float>;
+extern template class ModelErrorNet<double>;
+
+// ---------------------------------------------------------------------------------------------------
+// Weights files (safetensors, docs/network.md "Weights file").
+
+/// The __metadata__ a mepnav weights file carries: "format" = "mepnav.model_error_net", "network"
+/// (NetworkOptions as JSON), "horizon", "history_frames", "v_max", "omega_max", and any extra entries
+/// (the trainer adds "training", a JSON string).
+std::map<std::string, std::string> weights_metadata(const NetworkShape& shape);
+
+/// Writes the network's parameters (atomically) under their PyTorch names, F32, with weights_metadata
+/// plus extra_metadata.
+void save_weights(const ModelErrorNet<float>& net, const std::string& path,
+                  const std::map<std::string, std::string>& extra_metadata = {});
+
+/// Loads parameters into net. Checks every tensor's presence and shape against the network the net
+/// was built for, rejects extra tensors, and if the file has mepnav __metadata__, checks that horizon,
+/// history_frames, v_max and omega_max agree. A PyTorch-written file (no __metadata__) is accepted
+/// when names and shapes match. Throws mepnav::Error naming the file and the tensor or key.
+/// Returns the file's __metadata__.
+std::map<std::string, std::string> load_weights(ModelErrorNet<float>& net, const std::string& path);
+
+/// The checks of load_weights on an already parsed file, then copies the tensors named prefix + NAME
+/// into net (the checkpoint keeps several parameter sets in one file under prefixes; with a non-empty
+/// prefix, tensors with other prefixes are ignored). `file` is used in error messages.
+void assign_parameters(ModelErrorNet<float>& net, const std::string& file, const SafetensorsFile& contents,
+                       const std::string& prefix = "");
+/// The parameters as safetensors tensors named prefix + NAME.
+void add_parameters(const ModelErrorNet<float>& net, SafetensorsFile& contents, const std::string& prefix = "");
+
+// ---------------------------------------------------------------------------------------------------
+/// mepnav::ErrorPredictor backed by ModelErrorNet<float> (the planner's view of the network).
+class ModelErrorPredictor : public ErrorPredictor {
+ public:
+  explicit ModelErrorPredictor(std::shared_ptr<const ModelErrorNet<float>> net);
+  int horizon() const override { return net_->horizon(); }
+  int history_frames() const override { return net_->history_frames(); }
+  /// Preprocesses with nn::preprocess_frame + nn::frames_to_input (image_input.hpp), then runs the
+  /// image branch once.
+  void set_image_history(const std::vector<cv::Mat>& frames) override;
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) override;
+  const ModelErrorNet<float>& net() const { return *net_; }
+
+ private:
+  std::shared_ptr<const ModelErrorNet<float>> net_;
+  ModelErrorNet<float>::Workspace ws_;
+  std::vector<std::uint8_t> frames_u8_;
+  std::vector<float> input_;
+  bool have_image_ = false;
+};
+
+}  // namespace mepnav::nn
+
+namespace mepnav {
+
+/// Loads a weights file (mepnav- or PyTorch-written safetensors) for the network described by config
+/// (network:, label.horizon, label.history_frames, model.v_max / omega_max). Throws mepnav::Error
+/// naming the file (and tensor or key) when it cannot be read or does not fit the configuration.
+std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config);
+
+}  // namespace mepnav

@@ -1,0 +1,503 @@
+// ModelErrorNet forward/backward (float and double), weights files, and the ErrorPredictor adapter.
+#include "mepnav/nn/model_error_net.hpp"
+
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+#include "mepnav/nn/image_input.hpp"
+
+namespace mepnav::nn {
+
+namespace {
+
+void check_shape(const NetworkShape& s) {
+  auto problems = check(s.network);
+  if (s.horizon < 1) problems.push_back({"label.horizon", "must be >= 1"});
+  if (s.history_frames < 1) problems.push_back({"label.history_frames", "must be >= 1"});
+  if (!(s.v_max > 0) || !std::isfinite(s.v_max)) problems.push_back({"model.v_max", "must be > 0"});
+  if (!(s.omega_max > 0) || !std::isfinite(s.omega_max)) problems.push_back({"model.omega_max", "must be > 0"});
+  if (!problems.empty()) {
+    std::string key = problems.front().first;
+    if (key.find('.') == std::string::npos) key = "network." + key;
+    throw Error(SourceLocation{"", 0, 0, key}, problems.front().second);
+  }
+}
+
+// Portable uniform in [0, 1): std::uniform_real_distribution is implementation-defined.
+double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+}  // namespace
+
+template <class Scalar>
+ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape) : shape_(shape) {
+  check_shape(shape_);
+  const auto& n = shape_.network;
+  int channels = input_channels(), rows = n.image_rows, cols = n.image_cols;
+  image_size_ = flatten_size(channels, rows, cols);
+  for (std::size_t l = 0; l < n.conv_channels.size(); ++l) {
+    convs_.emplace_back(layout_, "conv" + std::to_string(l + 1), channels, n.conv_channels[l], n.conv_kernels[l],
+                        n.conv_strides[l], rows, cols);
+    channels = convs_.back().out_channels;
+    rows = convs_.back().out_rows;
+    cols = convs_.back().out_cols;
+  }
+  const int flat = static_cast<int>(flatten_size(channels, rows, cols));
+  fc1_ = Linear<Scalar>(layout_, "fc1", flat, n.image_fc);
+  fc2_ = Linear<Scalar>(layout_, "fc2", n.image_fc, n.image_embedding);
+  init1_ = Linear<Scalar>(layout_, "init1", n.image_embedding, n.init_hidden);
+  init2_ = Linear<Scalar>(layout_, "init2", n.init_hidden, 2 * n.lstm_hidden);
+  act1_ = Linear<Scalar>(layout_, "act1", 2, n.action_hidden);
+  act2_ = Linear<Scalar>(layout_, "act2", n.action_hidden, n.action_embedding);
+  lstm_ = Lstm<Scalar>(layout_, "lstm", n.action_embedding, n.lstm_hidden);
+  int in = shape_.horizon * n.lstm_hidden;
+  for (std::size_t i = 0; i <= n.head_hidden.size(); ++i) {
+    const int out = i < n.head_hidden.size() ? n.head_hidden[i] : 1;
+    head_.emplace_back(layout_, "head" + std::to_string(i + 1), in, out);
+    in = out;
+  }
+  params_.assign(layout_.size(), Scalar(0));
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::initialize(std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  const std::string last_head = "head" + std::to_string(head_.size()) + ".";
+  for (const auto& p : layout_.entries()) {
+    Scalar* w = params_.data() + p.offset;
+    if (ends_with(p.name, ".bias") || p.name.rfind("lstm.bias", 0) == 0) {
+      std::fill(w, w + p.size, Scalar(0));
+      continue;
+    }
+    // He for layers followed by a (leaky) ReLU, Xavier for linear outputs and the LSTM.
+    const bool he = p.name.rfind("conv", 0) == 0 || p.name.rfind("fc1.", 0) == 0 ||
+                    p.name.rfind("init1.", 0) == 0 || p.name.rfind("act1.", 0) == 0 ||
+                    (p.name.rfind("head", 0) == 0 && p.name.rfind(last_head, 0) != 0);
+    const double bound = he ? std::sqrt(6.0 / p.fan_in) : std::sqrt(6.0 / (p.fan_in + p.fan_out));
+    for (std::size_t i = 0; i < p.size; ++i) w[i] = static_cast<Scalar>((2.0 * uniform01(rng) - 1.0) * bound);
+  }
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
+  // Eigen's resize is a no-op when the size does not change, so a warmed-up workspace never allocates.
+  const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  const auto& n = shape_.network;
+  ws.batch = B;
+  ws.act_in.resize(2, T * B);
+  ws.act1.resize(n.action_hidden, T * B);
+  ws.act2.resize(n.action_embedding, T * B);
+  ws.hs.resize(Hd, (T + 1) * B);
+  ws.cs.resize(Hd, (T + 1) * B);
+  ws.gates.resize(4 * Hd, T * B);
+  ws.head_in.resize(T * Hd, B);
+  ws.head.resize(head_.size());
+  for (std::size_t i = 0; i < head_.size(); ++i) ws.head[i].resize(head_[i].out, B);
+  if (!training) return;
+  ws.d_head.resize(head_.size());
+  for (std::size_t i = 0; i < head_.size(); ++i) ws.d_head[i].resize(head_[i].out, B);
+  ws.d_head_in.resize(T * Hd, B);
+  ws.d_lstm_out.resize(Hd, T * B);
+  ws.dgates.resize(4 * Hd, T * B);
+  ws.dh_run.resize(Hd, B);
+  ws.dc_run.resize(Hd, B);
+  ws.dh0.resize(Hd, B);
+  ws.dc0.resize(Hd, B);
+  ws.d_act2.resize(n.action_embedding, T * B);
+  ws.d_act1.resize(n.action_hidden, T * B);
+  ws.d_act_in.resize(2, T * B);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace& ws) const {
+  const Scalar* p = params_.data();
+  std::size_t cols_size = 0;
+  for (const auto& c : convs_) cols_size = std::max(cols_size, c.columns_size());
+  ws.cols.resize(static_cast<Eigen::Index>(cols_size), 1);
+  ws.conv_out.resize(convs_.size());
+  for (std::size_t l = 0; l < convs_.size(); ++l)
+    ws.conv_out[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), B);
+  ws.fc1.resize(fc1_.out, B);
+  ws.fc2.resize(fc2_.out, B);
+  ws.init1.resize(init1_.out, B);
+  ws.init2.resize(init2_.out, B);
+  for (int b = 0; b < B; ++b) {
+    const Scalar* x = images + static_cast<std::size_t>(b) * image_size_;
+    for (std::size_t l = 0; l < convs_.size(); ++l) {
+      Scalar* y = ws.conv_out[l].col(b).data();
+      convs_[l].forward(p, x, y, ws.cols.data());
+      relu_inplace(y, convs_[l].output_size());
+      x = y;
+    }
+  }
+  fc1_.forward(p, ws.conv_out.back(), ws.fc1);
+  relu_inplace(ws.fc1);
+  fc2_.forward(p, ws.fc1, ws.fc2);
+  init1_.forward(p, ws.fc2, ws.init1);
+  relu_inplace(ws.init1);
+  init2_.forward(p, ws.init1, ws.init2);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) const {
+  const Scalar* p = params_.data();
+  const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  act1_.forward(p, ws.act_in, ws.act1);
+  relu_inplace(ws.act1);
+  act2_.forward(p, ws.act1, ws.act2);
+  lstm_.forward(p, ws.act2, T, N, ws.hs, ws.cs, ws.gates);
+  // The head sees the H outputs of one sequence concatenated in time order (paper: "we flatten the
+  // output of the LSTM into a single feature vector").
+  for (int t = 0; t < T; ++t)
+    ws.head_in.middleRows(static_cast<Eigen::Index>(t) * Hd, Hd) =
+        ws.hs.middleCols(static_cast<Eigen::Index>(t + 1) * N, N);
+  const Scalar slope = static_cast<Scalar>(shape_.network.leaky_slope);
+  for (std::size_t i = 0; i < head_.size(); ++i) {
+    head_[i].forward(p, i == 0 ? ws.head_in : ws.head[i - 1], ws.head[i]);
+    if (i + 1 < head_.size()) leaky_relu_inplace(ws.head[i].data(), static_cast<std::size_t>(ws.head[i].size()), slope);
+  }
+  for (int j = 0; j < N; ++j) tau[j] = ws.head.back()(0, j);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws,
+                                    Scalar* tau) const {
+  const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  reserve(B, ws, true);
+  image_branch(images, B, ws);
+  ws.hs.leftCols(B) = ws.init2.topRows(Hd);
+  ws.cs.leftCols(B) = ws.init2.bottomRows(Hd);
+  const Scalar inv_v = static_cast<Scalar>(1.0 / shape_.v_max), inv_w = static_cast<Scalar>(1.0 / shape_.omega_max);
+  for (int b = 0; b < B; ++b)
+    for (int t = 0; t < T; ++t) {
+      const Scalar* a = actions + (static_cast<std::size_t>(b) * T + t) * 2;
+      ws.act_in(0, t * B + b) = a[0] * inv_v;
+      ws.act_in(1, t * B + b) = a[1] * inv_w;
+    }
+  sequence_branch(B, ws, tau);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* dtau, Workspace& ws, Scalar* grad,
+                                     bool want_input_gradients) const {
+  const Scalar* p = params_.data();
+  const int B = ws.batch, T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  const Scalar slope = static_cast<Scalar>(shape_.network.leaky_slope);
+  const std::size_t K = head_.size();
+  for (int j = 0; j < B; ++j) ws.d_head[K - 1](0, j) = dtau[j];
+  for (std::size_t i = K; i-- > 0;) {
+    const Mat& x = i == 0 ? ws.head_in : ws.head[i - 1];
+    head_[i].accumulate_gradients(x, ws.d_head[i], grad);
+    if (i > 0) {
+      head_[i].input_gradient(p, ws.d_head[i], ws.d_head[i - 1]);
+      leaky_relu_backward_inplace(ws.head[i - 1].data(), ws.d_head[i - 1].data(),
+                                  static_cast<std::size_t>(ws.head[i - 1].size()), slope);
+    } else {
+      head_[i].input_gradient(p, ws.d_head[i], ws.d_head_in);
+    }
+  }
+  for (int t = 0; t < T; ++t)
+    ws.d_lstm_out.middleCols(static_cast<Eigen::Index>(t) * B, B) =
+        ws.d_head_in.middleRows(static_cast<Eigen::Index>(t) * Hd, Hd);
+  lstm_.backward(p, ws.act2, T, B, ws.hs, ws.cs, ws.gates, ws.d_lstm_out, grad, ws.dgates, ws.dh_run, ws.dc_run,
+                 &ws.d_act2, ws.dh0, ws.dc0);
+  act2_.accumulate_gradients(ws.act1, ws.d_act2, grad);
+  act2_.input_gradient(p, ws.d_act2, ws.d_act1);
+  relu_backward_inplace(ws.act1.data(), ws.d_act1.data(), static_cast<std::size_t>(ws.act1.size()));
+  act1_.accumulate_gradients(ws.act_in, ws.d_act1, grad);
+  if (want_input_gradients) act1_.input_gradient(p, ws.d_act1, ws.d_act_in);
+
+  ws.d_init2.resize(init2_.out, B);
+  ws.d_init2.topRows(Hd) = ws.dh0;
+  ws.d_init2.bottomRows(Hd) = ws.dc0;
+  ws.d_init1.resize(init1_.out, B);
+  ws.d_fc2.resize(fc2_.out, B);
+  ws.d_fc1.resize(fc1_.out, B);
+  ws.d_flat.resize(fc1_.in, B);
+  init2_.accumulate_gradients(ws.init1, ws.d_init2, grad);
+  init2_.input_gradient(p, ws.d_init2, ws.d_init1);
+  relu_backward_inplace(ws.init1.data(), ws.d_init1.data(), static_cast<std::size_t>(ws.init1.size()));
+  init1_.accumulate_gradients(ws.fc2, ws.d_init1, grad);
+  init1_.input_gradient(p, ws.d_init1, ws.d_fc2);
+  fc2_.accumulate_gradients(ws.fc1, ws.d_fc2, grad);
+  fc2_.input_gradient(p, ws.d_fc2, ws.d_fc1);
+  relu_backward_inplace(ws.fc1.data(), ws.d_fc1.data(), static_cast<std::size_t>(ws.fc1.size()));
+  fc1_.accumulate_gradients(ws.conv_out.back(), ws.d_fc1, grad);
+  fc1_.input_gradient(p, ws.d_fc1, ws.d_flat);
+
+  const std::size_t L = convs_.size();
+  ws.d_conv.resize(L);
+  std::size_t cols_size = 0;
+  for (const auto& c : convs_) cols_size = std::max(cols_size, c.columns_size());
+  ws.dcols.resize(static_cast<Eigen::Index>(cols_size), 1);
+  for (std::size_t l = 0; l + 1 < L; ++l)
+    ws.d_conv[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), B);
+  if (want_input_gradients) ws.d_image.resize(static_cast<Eigen::Index>(image_size_), B);
+  Mat* d = &ws.d_flat;
+  relu_backward_inplace(ws.conv_out[L - 1].data(), d->data(), static_cast<std::size_t>(d->size()));
+  for (std::size_t l = L; l-- > 0;) {
+    for (int b = 0; b < B; ++b) {
+      const Scalar* x = l == 0 ? images + static_cast<std::size_t>(b) * image_size_ : ws.conv_out[l - 1].col(b).data();
+      Scalar* dx = l > 0 ? ws.d_conv[l - 1].col(b).data() : (want_input_gradients ? ws.d_image.col(b).data() : nullptr);
+      convs_[l].backward(p, x, d->col(b).data(), grad, dx, ws.cols.data(), ws.dcols.data());
+    }
+    if (l > 0) {
+      d = &ws.d_conv[l - 1];
+      relu_backward_inplace(ws.conv_out[l - 1].data(), d->data(), static_cast<std::size_t>(d->size()));
+    }
+  }
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::encode_image(const Scalar* image, Workspace& ws) const {
+  image_branch(image, 1, ws);
+  ws.h0c0 = ws.init2.col(0);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::predict_sequences(
+    const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& v,
+    const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& omega, Workspace& ws,
+    Scalar* tau) const {
+  const int N = static_cast<int>(v.rows()), T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  reserve(N, ws, false);
+  if (ws.h0c0.size() != 2 * Hd) ws.h0c0.setZero(2 * Hd);
+  ws.hs.leftCols(N) = ws.h0c0.head(Hd).replicate(1, N);
+  ws.cs.leftCols(N) = ws.h0c0.tail(Hd).replicate(1, N);
+  const Scalar inv_v = static_cast<Scalar>(1.0 / shape_.v_max), inv_w = static_cast<Scalar>(1.0 / shape_.omega_max);
+  for (int t = 0; t < T; ++t) {
+    ws.act_in.row(0).segment(static_cast<Eigen::Index>(t) * N, N) = v.col(t).matrix().transpose() * inv_v;
+    ws.act_in.row(1).segment(static_cast<Eigen::Index>(t) * N, N) = omega.col(t).matrix().transpose() * inv_w;
+  }
+  sequence_branch(N, ws, tau);
+}
+
+template class ModelErrorNet<float>;
+template class ModelErrorNet<double>;
+
+// ---------------------------------------------------------------------------------------------------
+
+namespace {
+
+nlohmann::json network_json(const NetworkOptions& n) {
+  return nlohmann::json{{"image_rows", n.image_rows},
+                        {"image_cols", n.image_cols},
+                        {"conv_channels", n.conv_channels},
+                        {"conv_kernels", n.conv_kernels},
+                        {"conv_strides", n.conv_strides},
+                        {"image_fc", n.image_fc},
+                        {"image_embedding", n.image_embedding},
+                        {"init_hidden", n.init_hidden},
+                        {"action_hidden", n.action_hidden},
+                        {"action_embedding", n.action_embedding},
+                        {"lstm_hidden", n.lstm_hidden},
+                        {"head_hidden", n.head_hidden},
+                        {"leaky_slope", n.leaky_slope}};
+}
+
+std::string format_number(double v) {
+  std::ostringstream s;
+  s.precision(17);
+  s << v;
+  return s.str();
+}
+
+constexpr const char* kFormat = "mepnav.model_error_net";
+
+void check_metadata(const NetworkShape& shape, const std::string& file,
+                    const std::map<std::string, std::string>& meta) {
+  auto it = meta.find("format");
+  if (it == meta.end() || it->second != kFormat) return;  // not ours (e.g. PyTorch's): shapes decide
+  auto get = [&](const std::string& key) -> const std::string& {
+    auto f = meta.find(key);
+    if (f == meta.end())
+      throw Error(SourceLocation{file, 0, 0, "__metadata__." + key}, "missing in a mepnav weights file");
+    return f->second;
+  };
+  auto as_number = [&](const std::string& key) {
+    const std::string& s = get(key);
+    try {
+      std::size_t used = 0;
+      double v = std::stod(s, &used);
+      if (used != s.size()) throw std::invalid_argument(s);
+      return v;
+    } catch (const std::exception&) {
+      throw Error(SourceLocation{file, 0, 0, "__metadata__." + key}, "is not a number: '" + s + "'");
+    }
+  };
+  auto expect_int = [&](const std::string& key, int want, const std::string& config_key) {
+    const double got = as_number(key);
+    if (got != want)
+      throw Error(SourceLocation{file, 0, 0, "__metadata__." + key},
+                  "the weights were trained with " + key + " " + format_number(got) + " but " + config_key +
+                      " is " + std::to_string(want));
+  };
+  auto expect_real = [&](const std::string& key, double want, const std::string& config_key) {
+    const double got = as_number(key);
+    if (std::abs(got - want) > 1e-9 * std::max(1.0, std::abs(want)))
+      throw Error(SourceLocation{file, 0, 0, "__metadata__." + key},
+                  "the weights were trained with " + key + " " + format_number(got) + " but " + config_key +
+                      " is " + format_number(want) + " (actions are divided by it inside the network)");
+  };
+  expect_int("horizon", shape.horizon, "label.horizon");
+  expect_int("history_frames", shape.history_frames, "label.history_frames");
+  expect_real("v_max", shape.v_max, "model.v_max");
+  expect_real("omega_max", shape.omega_max, "model.omega_max");
+  nlohmann::json stored;
+  try {
+    stored = nlohmann::json::parse(get("network"));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(SourceLocation{file, 0, 0, "__metadata__.network"}, std::string("is not valid JSON: ") + e.what());
+  }
+  const nlohmann::json want = network_json(shape.network);
+  for (auto w = want.begin(); w != want.end(); ++w) {
+    if (!stored.contains(w.key()) || stored[w.key()] != w.value())
+      throw Error(SourceLocation{file, 0, 0, "__metadata__.network"},
+                  "the weights were trained with network." + w.key() + " = " +
+                      (stored.contains(w.key()) ? stored[w.key()].dump() : std::string("(absent)")) +
+                      " but the configuration has " + w.value().dump());
+  }
+}
+
+}  // namespace
+
+std::map<std::string, std::string> weights_metadata(const NetworkShape& shape) {
+  return {{"format", kFormat},
+          {"format_version", "1"},
+          {"network", network_json(shape.network).dump()},
+          {"horizon", std::to_string(shape.horizon)},
+          {"history_frames", std::to_string(shape.history_frames)},
+          {"v_max", format_number(shape.v_max)},
+          {"omega_max", format_number(shape.omega_max)}};
+}
+
+void add_parameters(const ModelErrorNet<float>& net, SafetensorsFile& contents, const std::string& prefix) {
+  for (const auto& p : net.layout().entries()) {
+    SafetensorsTensor t;
+    t.shape = p.shape;
+    t.data.assign(net.parameters().begin() + static_cast<std::ptrdiff_t>(p.offset),
+                  net.parameters().begin() + static_cast<std::ptrdiff_t>(p.offset + p.size));
+    contents.tensors[prefix + p.name] = std::move(t);
+  }
+}
+
+void save_weights(const ModelErrorNet<float>& net, const std::string& path,
+                  const std::map<std::string, std::string>& extra_metadata) {
+  SafetensorsFile f;
+  f.has_metadata = true;
+  f.metadata = weights_metadata(net.shape());
+  for (const auto& [k, v] : extra_metadata) f.metadata[k] = v;
+  add_parameters(net, f);
+  write_safetensors(path, f);
+}
+
+void assign_parameters(ModelErrorNet<float>& net, const std::string& file, const SafetensorsFile& contents,
+                       const std::string& prefix) {
+  if (prefix.empty()) check_metadata(net.shape(), file, contents.metadata);
+  for (const auto& p : net.layout().entries()) {
+    auto it = contents.tensors.find(prefix + p.name);
+    if (it == contents.tensors.end())
+      throw Error(SourceLocation{file, 0, 0, prefix + p.name},
+                  "missing tensor (the configured network needs shape " + shape_to_string(p.shape) + ")");
+    if (it->second.shape != p.shape) {
+      std::string hint;
+      if (p.name == "head1.weight")
+        hint = " (its second dimension is label.horizon x network.lstm_hidden = " + std::to_string(net.horizon()) +
+               " x " + std::to_string(net.shape().network.lstm_hidden) + ")";
+      else if (p.name == "conv1.weight")
+        hint = " (its second dimension is 3 x label.history_frames = " + std::to_string(net.input_channels()) + ")";
+      else if (p.name == "fc1.weight")
+        hint = " (its second dimension is the flattened output of the last convolution for a " +
+               std::to_string(net.shape().network.image_rows) + " x " + std::to_string(net.shape().network.image_cols) +
+               " image)";
+      throw Error(SourceLocation{file, 0, 0, prefix + p.name},
+                  "shape " + shape_to_string(it->second.shape) + " does not match the configured network's " +
+                      shape_to_string(p.shape) + hint);
+    }
+  }
+  for (const auto& [name, t] : contents.tensors) {
+    if (name.compare(0, prefix.size(), prefix) != 0) {
+      if (prefix.empty()) throw Error(SourceLocation{file, 0, 0, name}, "unexpected tensor");
+      continue;
+    }
+    if (!net.layout().find(name.substr(prefix.size())))
+      throw Error(SourceLocation{file, 0, 0, name},
+                  "unexpected tensor: the configured network has no parameter of this name");
+  }
+  for (const auto& p : net.layout().entries()) {
+    const auto& t = contents.tensors.at(prefix + p.name);
+    std::copy(t.data.begin(), t.data.end(), net.parameters().begin() + static_cast<std::ptrdiff_t>(p.offset));
+  }
+}
+
+std::map<std::string, std::string> load_weights(ModelErrorNet<float>& net, const std::string& path) {
+  const SafetensorsFile f = read_safetensors(path);
+  assign_parameters(net, path, f);
+  return f.metadata;
+}
+
+// ---------------------------------------------------------------------------------------------------
+
+ModelErrorPredictor::ModelErrorPredictor(std::shared_ptr<const ModelErrorNet<float>> net) : net_(std::move(net)) {
+  const auto& n = net_->shape().network;
+  frames_u8_.resize(static_cast<std::size_t>(net_->history_frames()) * 3 * n.image_rows * n.image_cols);
+  input_.assign(net_->image_size(), 0.0f);
+  // Until the first image history arrives the network sees a mid-grey image (all zeros after
+  // normalisation), so predict() is defined and never throws.
+  net_->encode_image(input_.data(), ws_);
+}
+
+void ModelErrorPredictor::set_image_history(const std::vector<cv::Mat>& frames) {
+  const int F = net_->history_frames();
+  if (static_cast<int>(frames.size()) != F)
+    throw Error("ModelErrorPredictor::set_image_history: expected " + std::to_string(F) +
+                " images (label.history_frames), got " + std::to_string(frames.size()));
+  const auto& n = net_->shape().network;
+  const std::size_t frame_size = static_cast<std::size_t>(3) * n.image_rows * n.image_cols;
+  std::vector<const std::uint8_t*> ptrs(static_cast<std::size_t>(F));
+  for (int i = 0; i < F; ++i) {
+    preprocess_frame(frames[static_cast<std::size_t>(i)], n.image_rows, n.image_cols, frames_u8_.data() + i * frame_size);
+    ptrs[static_cast<std::size_t>(i)] = frames_u8_.data() + i * frame_size;
+  }
+  frames_to_input(ptrs.data(), F, n.image_rows, n.image_cols, input_.data());
+  net_->encode_image(input_.data(), ws_);
+  have_image_ = true;
+}
+
+void ModelErrorPredictor::predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) {
+  if (v.cols() != net_->horizon() || omega.cols() != net_->horizon() || v.rows() != omega.rows())
+    throw Error("ModelErrorPredictor::predict: v and omega must both be (N, " + std::to_string(net_->horizon()) +
+                "), got (" + std::to_string(v.rows()) + ", " + std::to_string(v.cols()) + ") and (" +
+                std::to_string(omega.rows()) + ", " + std::to_string(omega.cols()) + ")");
+  if (tau.size() != v.rows()) tau.resize(v.rows());
+  if (v.rows() == 0) return;
+  net_->predict_sequences(v, omega, ws_, tau.data());
+}
+
+}  // namespace mepnav::nn
+
+namespace mepnav {
+
+std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config) {
+  nn::NetworkShape shape = nn::NetworkShape::from_config(config);
+  std::shared_ptr<nn::ModelErrorNet<float>> net;
+  try {
+    net = std::make_shared<nn::ModelErrorNet<float>>(shape);
+  } catch (const Error& e) {
+    throw Error(SourceLocation{weights_path, 0, 0, e.where().field}, "invalid network configuration: " + e.message());
+  }
+  nn::load_weights(*net, weights_path);
+  return std::make_unique<nn::ModelErrorPredictor>(std::move(net));
+}
+
+}  // namespace mepnav
