@@ -1,0 +1,133 @@
+// The self-supervised model-error labeler (paper "Problem Formulation", Eq. 1, and "Dataset
+// Collection"): a run log is resampled onto a uniform dt grid, and every grid time k whose whole
+// window lies in valid data becomes one sample
+//   (images I_k, I_{k-n}, ..., I_{k-mn};  actions u_k .. u_{k+H-1};  tau_k)
+// with tau_k = max_{j=0..H} || x_j - xhat_{k+j} ||, x the canonical (Dubins, Eq. 7) rollout of the
+// actions from xhat_k and xhat the realized (odometry) states. docs/labeling.md has the math and
+// every choice made where the paper is silent; docs/data-format.md the output files.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "mepnav/config.hpp"
+#include "mepnav/log/run_log.hpp"
+#include "mepnav/model/dubins.hpp"
+
+namespace mepnav {
+
+/// A run's streams on the grid t_k = t_start + k dt, k = 0 .. size()-1. Every array has one entry
+/// per grid time (index k).
+struct ResampledRun {
+  double t_start = 0.0;   ///< s, the latest first timestamp of the three streams (commands + delay)
+  double t_end = 0.0;     ///< s, the earliest last timestamp of the three streams (commands + delay)
+  double dt = 0.1;        ///< s, model.dt
+  Eigen::ArrayXd t;       ///< s, t_start + k dt
+  Eigen::ArrayXd x, y;    ///< m, odometry interpolated linearly
+  Eigen::ArrayXd yaw;     ///< rad, odometry yaw unwrapped, interpolated, wrapped to (-pi, pi]
+  Eigen::ArrayXd v;       ///< m/s, the command acting at t_k: commands sampled at t_k - model.delay
+  Eigen::ArrayXd omega;   ///< rad/s, likewise
+  std::vector<int> image;    ///< index into RunLog::images of the nearest image within
+                             ///< label.image_tolerance, or -1
+  std::vector<int> segment;  ///< 0-based segment of the grid time, or -1 if it lies inside a gap
+  int segments = 0;          ///< number of segments
+  std::size_t size() const { return static_cast<std::size_t>(t.size()); }
+};
+
+/// Why a grid time yields no sample. Each grid time without a sample is counted under exactly one
+/// reason, the first that applies in this order.
+struct DropCounts {
+  std::size_t in_gap = 0;                        ///< t_k lies inside a gap > max_gap of some stream
+  std::size_t history_before_segment_start = 0;  ///< k - m n is before the first grid time of k's segment
+  std::size_t horizon_past_segment_end = 0;      ///< k + H is past the last grid time of k's segment
+  std::size_t no_image = 0;                      ///< no image within image_tolerance of t_k
+  std::size_t no_history_image = 0;              ///< ... of one of t_{k-n}, ..., t_{k-mn}
+  std::size_t total() const {
+    return in_gap + history_before_segment_start + horizon_past_segment_end + no_image + no_history_image;
+  }
+  DropCounts& operator+=(const DropCounts& o);
+};
+
+/// The samples of one run, as structures of arrays; N = size().
+struct LabeledSamples {
+  int horizon = 0;  ///< H
+  int frames = 0;   ///< m + 1
+  std::vector<std::size_t> grid_index;  ///< k of each sample
+  std::vector<int> segment;             ///< segment of each sample
+  std::vector<double> t, tau;           ///< s; model error (Eq. 1), m (or m + w rad for pose)
+  std::vector<double> x0, y0, yaw0;     ///< realized start state xhat_k, yaw0 wrapped to (-pi, pi]
+  /// Row-major (N, H): action j of sample s is v[s * H + j], omega[s * H + j] (u_{k+j}).
+  std::vector<double> v, omega;
+  /// Row-major (N, frames): image f of sample s is images[s * frames + f], an index into
+  /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
+  std::vector<int> images;
+  std::size_t size() const { return t.size(); }
+};
+
+/// One labeled run.
+struct LabeledRun {
+  std::string name;                      ///< the run as the user named it (labels.csv column `run`)
+  std::filesystem::path dir;             ///< RunLog::dir, image files are relative to it
+  std::vector<std::string> image_files;  ///< RunLog::images.file
+  ResampledRun grid;
+  LabeledSamples samples;
+  DropCounts dropped;      ///< grid times without a sample, by reason
+  RunLogDrops log_drops;   ///< rows the run-log reader dropped (duplicates), copied from RunLog
+};
+
+/// Resamples log onto the dt grid (docs/labeling.md, "Resampling"). Throws mepnav::Error when the
+/// log is invalid (validate_run_log) or when the three streams do not overlap in time.
+ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const LabelOptions& label);
+
+/// Turns run logs into samples. Holds the options and the canonical model; label() is const and
+/// keeps no state, so one labeler may label several runs (also from several threads).
+class ModelErrorLabeler {
+ public:
+  /// Throws mepnav::Error when the options are out of range (check(ModelOptions), check(LabelOptions)).
+  ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label);
+
+  /// Labels one run. `name` is the run's name in labels.csv (defaults to log.dir as a string).
+  LabeledRun label(const RunLog& log, const std::string& name = "") const;
+
+  /// The state error of the configured norm between a canonical and a realized state:
+  ///   pose:     sqrt(dx^2 + dy^2 + (w wrap(dyaw))^2),  w = label.heading_weight
+  ///   position: sqrt(dx^2 + dy^2)
+  double state_error(double dx, double dy, double dyaw) const;
+
+  /// The canonical and realized trajectories of sample s of run: (H + 1, 3) each, row j = state at
+  /// grid time k + j as (x, y, yaw), yaw wrapped to (-pi, pi]. The sample's tau is the maximum of
+  /// state_error over the rows.
+  void trajectories(const LabeledRun& run, std::size_t s, DubinsModeld::States& canonical,
+                    DubinsModeld::States& realized) const;
+
+  const ModelOptions& model_options() const { return model_options_; }
+  const LabelOptions& label_options() const { return label_; }
+
+ private:
+  ModelOptions model_options_;
+  LabelOptions label_;
+  DubinsModeld model_;
+};
+
+/// Summary statistics of tau: min, mean, p50, p95, max (percentiles by linear interpolation between
+/// order statistics, as numpy's default). All zero with count = 0 when there are no samples.
+struct TauStats {
+  std::size_t count = 0;
+  double min = 0, mean = 0, p50 = 0, p95 = 0, max = 0;
+};
+TauStats tau_stats(std::vector<double> tau);
+
+/// Writes the dataset into out_dir, each file atomically:
+///   labels.csv    run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,...,v_{H-1},omega_{H-1},image_0,...,image_m
+///                 image paths relative to out_dir (image_0 current)
+///   summary.json  samples, dropped by reason, tau stats, the config (YAML text), per-run figures
+/// and, when trajectories_file is not empty, the canonical and realized trajectory of every sample
+/// (docs/data-format.md). `config` must be the configuration the runs were labeled with.
+/// Throws mepnav::Error when a run name or image path cannot be written as a CSV field.
+void write_dataset(const std::filesystem::path& out_dir, const std::vector<LabeledRun>& runs, const Config& config,
+                   const std::filesystem::path& trajectories_file = {});
+
+}  // namespace mepnav

@@ -1,0 +1,471 @@
+#include "mepnav/label/labeler.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <ostream>
+#include <system_error>
+
+#include "mepnav/error.hpp"
+#include "mepnav/io/atomic_file.hpp"
+#include "mepnav/model/angles.hpp"
+
+namespace mepnav {
+
+namespace fs = std::filesystem;
+
+DropCounts& DropCounts::operator+=(const DropCounts& o) {
+  in_gap += o.in_gap;
+  history_before_segment_start += o.history_before_segment_start;
+  horizon_past_segment_end += o.horizon_past_segment_end;
+  no_image += o.no_image;
+  no_history_image += o.no_history_image;
+  return *this;
+}
+
+namespace {
+
+// Grid times are computed as t_start + k dt, so comparisons against stream timestamps and the image
+// tolerance allow for rounding of that sum (a nanosecond is far below any clock resolution we see).
+constexpr double kTimeSlack = 1e-9;
+
+/// Walks a sorted timestamp array alongside increasing query times. After advance(q):
+/// t[i] <= q < t[i+1] (i is clamped to [0, n-2] for n >= 2, so a query before t[0] or after t[n-1]
+/// extrapolates nothing: callers clamp), and `crossed_gap` is set if some interval with a gap
+/// larger than max_gap was stepped over since the last reset.
+class StreamCursor {
+ public:
+  StreamCursor(const std::vector<double>& t, double max_gap) : t_(t), max_gap_(max_gap) {}
+  void advance(double q) {
+    while (i_ + 1 < t_.size() && t_[i_ + 1] <= q) {
+      if (t_[i_ + 1] - t_[i_] > max_gap_) crossed_gap_ = true;
+      ++i_;
+    }
+  }
+  std::size_t index() const { return i_; }
+  /// q lies strictly inside an interval longer than max_gap.
+  bool in_gap(double q) const {
+    return i_ + 1 < t_.size() && q > t_[i_] && t_[i_ + 1] - t_[i_] > max_gap_;
+  }
+  bool take_crossed_gap() {
+    const bool c = crossed_gap_;
+    crossed_gap_ = false;
+    return c;
+  }
+  /// Linear interpolation of values at q (clamped to the end values outside [t[0], t[n-1]]).
+  double linear(const std::vector<double>& values, double q) const {
+    if (q <= t_[i_] || i_ + 1 >= t_.size()) return values[i_];
+    const double t0 = t_[i_], t1 = t_[i_ + 1];
+    if (q >= t1) return values[i_ + 1];
+    const double a = (q - t0) / (t1 - t0);
+    return values[i_] + a * (values[i_ + 1] - values[i_]);
+  }
+  /// The value of the last sample at or before q (the first sample when q is before it).
+  double hold(const std::vector<double>& values, double q) const {
+    if (i_ + 1 < t_.size() && t_[i_ + 1] <= q) return values[i_ + 1];
+    return values[i_];
+  }
+  /// Index of the sample nearest to q, or -1 when it is further than tolerance.
+  int nearest(double q, double tolerance) const {
+    std::size_t best = i_;
+    double d = std::abs(t_[i_] - q);
+    if (i_ + 1 < t_.size()) {
+      const double d1 = std::abs(t_[i_ + 1] - q);
+      if (d1 < d) {
+        best = i_ + 1;
+        d = d1;
+      }
+    }
+    return d <= tolerance + kTimeSlack ? static_cast<int>(best) : -1;
+  }
+
+ private:
+  const std::vector<double>& t_;
+  double max_gap_;
+  std::size_t i_ = 0;
+  bool crossed_gap_ = false;
+};
+
+std::string range_text(const std::vector<double>& t, double shift = 0.0) {
+  return "[" + format_double(t.front() + shift) + ", " + format_double(t.back() + shift) + "]";
+}
+
+bool csv_safe(const std::string& s) { return s.find_first_of(",\"\n\r") == std::string::npos; }
+
+}  // namespace
+
+ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const LabelOptions& label) {
+  validate_run_log(log);
+  const auto& odo = log.odometry;
+  const auto& cmd = log.commands;
+  const auto& img = log.images;
+  const double d = model.delay;
+
+  ResampledRun g;
+  g.dt = model.dt;
+  g.t_start = std::max({odo.t.front(), cmd.t.front() + d, img.t.front()});
+  g.t_end = std::min({odo.t.back(), cmd.t.back() + d, img.t.back()});
+  if (g.t_end < g.t_start) {
+    throw Error({log.dir.string()}, "the streams do not overlap in time: odometry " + range_text(odo.t) +
+                                        ", commands (+ delay " + format_double(d) + " s) " + range_text(cmd.t, d) +
+                                        ", images " + range_text(img.t));
+  }
+  const auto n = static_cast<Eigen::Index>(std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack)) + 1;
+  g.t.resize(n);
+  g.x.resize(n);
+  g.y.resize(n);
+  g.yaw.resize(n);
+  g.v.resize(n);
+  g.omega.resize(n);
+  g.image.assign(static_cast<std::size_t>(n), -1);
+  g.segment.assign(static_cast<std::size_t>(n), -1);
+
+  // Yaw is unwrapped along the odometry stream before interpolating (consecutive samples are
+  // assumed less than pi apart), so that interpolating across +-pi goes the short way round.
+  std::vector<double> yaw_unwrapped(odo.size());
+  yaw_unwrapped[0] = odo.yaw[0];
+  for (std::size_t i = 1; i < odo.size(); ++i) {
+    yaw_unwrapped[i] = yaw_unwrapped[i - 1] + wrap_angle_fast(odo.yaw[i] - odo.yaw[i - 1]);
+  }
+
+  StreamCursor co(odo.t, label.max_gap), cc(cmd.t, label.max_gap), ci(img.t, label.max_gap);
+  const bool hold = label.command_interpolation == CommandInterpolation::kHold;
+  int segment = -1;
+  bool previous_valid = false;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const double t = g.t_start + static_cast<double>(k) * g.dt;
+    const double tc = t - d;  // the command acting at t was sent at t - delay
+    g.t(k) = t;
+    co.advance(t);
+    cc.advance(tc);
+    ci.advance(t);
+    g.x(k) = co.linear(odo.x, t);
+    g.y(k) = co.linear(odo.y, t);
+    g.yaw(k) = wrap_angle_fast(co.linear(yaw_unwrapped, t));
+    g.v(k) = hold ? cc.hold(cmd.v, tc + kTimeSlack) : cc.linear(cmd.v, tc);
+    g.omega(k) = hold ? cc.hold(cmd.omega, tc + kTimeSlack) : cc.linear(cmd.omega, tc);
+    g.image[static_cast<std::size_t>(k)] = ci.nearest(t, label.image_tolerance);
+
+    const bool crossed = co.take_crossed_gap() | cc.take_crossed_gap() | ci.take_crossed_gap();
+    const bool valid = !(co.in_gap(t) || cc.in_gap(tc) || ci.in_gap(t));
+    if (valid) {
+      if (!previous_valid || crossed) ++segment;
+      g.segment[static_cast<std::size_t>(k)] = segment;
+    }
+    previous_valid = valid;
+  }
+  g.segments = segment + 1;
+  return g;
+}
+
+ModelErrorLabeler::ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label)
+    : model_options_(model), label_(label), model_(model) {
+  auto problems = check(model);
+  const auto label_problems = check(label);
+  problems.insert(problems.end(), label_problems.begin(), label_problems.end());
+  if (!problems.empty()) {
+    throw Error(SourceLocation{"", 0, 0, problems.front().first}, problems.front().second);
+  }
+}
+
+double ModelErrorLabeler::state_error(double dx, double dy, double dyaw) const {
+  if (label_.error_norm == ErrorNorm::kPosition) return std::sqrt(dx * dx + dy * dy);
+  const double h = label_.heading_weight * wrap_angle_fast(dyaw);
+  return std::sqrt(dx * dx + dy * dy + h * h);
+}
+
+LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) const {
+  LabeledRun run;
+  run.name = name.empty() ? log.dir.string() : name;
+  run.dir = log.dir;
+  run.image_files = log.images.file;
+  run.log_drops = log.drops;
+  run.grid = resample_run(log, model_options_, label_);
+  const ResampledRun& g = run.grid;
+
+  const int horizon = label_.horizon;
+  const int frames = label_.history_frames;
+  const int spacing = label_.history_spacing;
+  const auto history = static_cast<std::ptrdiff_t>(frames - 1) * spacing;  // m n grid steps back
+  const auto n = static_cast<std::ptrdiff_t>(g.size());
+
+  LabeledSamples& out = run.samples;
+  out.horizon = horizon;
+  out.frames = frames;
+
+  // First and last grid index of each segment.
+  std::vector<std::ptrdiff_t> seg_first(static_cast<std::size_t>(g.segments), -1), seg_last(static_cast<std::size_t>(g.segments), -1);
+  for (std::ptrdiff_t k = 0; k < n; ++k) {
+    const int s = g.segment[static_cast<std::size_t>(k)];
+    if (s < 0) continue;
+    if (seg_first[static_cast<std::size_t>(s)] < 0) seg_first[static_cast<std::size_t>(s)] = k;
+    seg_last[static_cast<std::size_t>(s)] = k;
+  }
+
+  DubinsModeld::Controls u(horizon, 2);
+  DubinsModeld::States states(horizon + 1, 3);
+  const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
+  out.grid_index.reserve(reserve);
+  out.t.reserve(reserve);
+  out.tau.reserve(reserve);
+  out.v.reserve(reserve * static_cast<std::size_t>(horizon));
+  out.omega.reserve(reserve * static_cast<std::size_t>(horizon));
+  out.images.reserve(reserve * static_cast<std::size_t>(frames));
+
+  for (std::ptrdiff_t k = 0; k < n; ++k) {
+    const int s = g.segment[static_cast<std::size_t>(k)];
+    if (s < 0) {
+      ++run.dropped.in_gap;
+      continue;
+    }
+    if (k - history < seg_first[static_cast<std::size_t>(s)]) {
+      ++run.dropped.history_before_segment_start;
+      continue;
+    }
+    if (k + horizon > seg_last[static_cast<std::size_t>(s)]) {
+      ++run.dropped.horizon_past_segment_end;
+      continue;
+    }
+    if (g.image[static_cast<std::size_t>(k)] < 0) {
+      ++run.dropped.no_image;
+      continue;
+    }
+    bool history_ok = true;
+    for (int f = 1; f < frames; ++f) history_ok &= g.image[static_cast<std::size_t>(k - f * spacing)] >= 0;
+    if (!history_ok) {
+      ++run.dropped.no_history_image;
+      continue;
+    }
+
+    // Eq. 1: canonical rollout from the realized state xhat_k with the actions u_k .. u_{k+H-1}.
+    u.col(0) = g.v.segment(k, horizon).matrix();
+    u.col(1) = g.omega.segment(k, horizon).matrix();
+    const Eigen::Vector3d x0(g.x(k), g.y(k), g.yaw(k));
+    model_.rollout(x0, u, states);
+    double tau = 0.0;  // j = 0 contributes 0 by construction
+    for (int j = 1; j <= horizon; ++j) {
+      const double e = state_error(states(j, 0) - g.x(k + j), states(j, 1) - g.y(k + j), states(j, 2) - g.yaw(k + j));
+      tau = std::max(tau, e);
+    }
+
+    out.grid_index.push_back(static_cast<std::size_t>(k));
+    out.segment.push_back(s);
+    out.t.push_back(g.t(k));
+    out.tau.push_back(tau);
+    out.x0.push_back(g.x(k));
+    out.y0.push_back(g.y(k));
+    out.yaw0.push_back(g.yaw(k));
+    for (int j = 0; j < horizon; ++j) {
+      out.v.push_back(g.v(k + j));
+      out.omega.push_back(g.omega(k + j));
+    }
+    for (int f = 0; f < frames; ++f) out.images.push_back(g.image[static_cast<std::size_t>(k - f * spacing)]);
+  }
+  return run;
+}
+
+void ModelErrorLabeler::trajectories(const LabeledRun& run, std::size_t s, DubinsModeld::States& canonical,
+                                     DubinsModeld::States& realized) const {
+  const ResampledRun& g = run.grid;
+  const int horizon = run.samples.horizon;
+  const auto k = static_cast<Eigen::Index>(run.samples.grid_index.at(s));
+  DubinsModeld::Controls u(horizon, 2);
+  u.col(0) = g.v.segment(k, horizon).matrix();
+  u.col(1) = g.omega.segment(k, horizon).matrix();
+  model_.rollout(Eigen::Vector3d(g.x(k), g.y(k), g.yaw(k)), u, canonical);
+  realized.resize(horizon + 1, 3);
+  for (int j = 0; j <= horizon; ++j) {
+    canonical(j, 2) = wrap_angle_fast(canonical(j, 2));
+    realized(j, 0) = g.x(k + j);
+    realized(j, 1) = g.y(k + j);
+    realized(j, 2) = g.yaw(k + j);
+  }
+}
+
+TauStats tau_stats(std::vector<double> tau) {
+  TauStats s;
+  s.count = tau.size();
+  if (tau.empty()) return s;
+  std::sort(tau.begin(), tau.end());
+  s.min = tau.front();
+  s.max = tau.back();
+  s.mean = std::accumulate(tau.begin(), tau.end(), 0.0) / static_cast<double>(tau.size());
+  auto percentile = [&](double p) {
+    const double pos = p * static_cast<double>(tau.size() - 1);
+    const auto lo = static_cast<std::size_t>(std::floor(pos));
+    const std::size_t hi = std::min(lo + 1, tau.size() - 1);
+    return tau[lo] + (pos - static_cast<double>(lo)) * (tau[hi] - tau[lo]);
+  };
+  s.p50 = percentile(0.5);
+  s.p95 = percentile(0.95);
+  return s;
+}
+
+namespace {
+
+nlohmann::json to_json(const DropCounts& d) {
+  return {{"in_gap", d.in_gap},
+          {"history_before_segment_start", d.history_before_segment_start},
+          {"horizon_past_segment_end", d.horizon_past_segment_end},
+          {"no_image", d.no_image},
+          {"no_history_image", d.no_history_image},
+          {"total", d.total()}};
+}
+
+nlohmann::json to_json(const RunLogDrops& d) {
+  return {{"odometry_duplicate_timestamps", d.odometry_duplicates},
+          {"command_duplicate_timestamps", d.command_duplicates},
+          {"image_duplicate_timestamps", d.image_duplicates},
+          {"total", d.total()}};
+}
+
+nlohmann::json to_json(const TauStats& s) {
+  if (s.count == 0) return nullptr;
+  return {{"min", s.min}, {"mean", s.mean}, {"p50", s.p50}, {"p95", s.p95}, {"max", s.max}};
+}
+
+/// Image paths as written in labels.csv: relative to the output directory.
+std::vector<std::string> relative_image_paths(const LabeledRun& run, const fs::path& out_abs) {
+  std::error_code ec;
+  const fs::path run_abs = fs::absolute(run.dir.empty() ? fs::path(".") : run.dir, ec);
+  fs::path run_rel = fs::relative(run_abs, out_abs, ec);
+  if (ec || run_rel.empty()) run_rel = run_abs;
+  std::vector<std::string> out(run.image_files.size());
+  for (std::size_t i = 0; i < run.image_files.size(); ++i) {
+    const fs::path file(run.image_files[i]);
+    fs::path p = file.is_absolute() ? fs::relative(file, out_abs, ec) : (run_rel / file);
+    if (p.empty()) p = file;
+    out[i] = p.lexically_normal().generic_string();
+    if (!csv_safe(out[i])) {
+      throw Error({(run.dir / "images.csv").string(), static_cast<int>(i + 2), 2, "file"},
+                  "image path '" + out[i] + "' cannot be written to labels.csv (contains ',', '\"' or a line break)");
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs, const Config& config,
+                   const fs::path& trajectories_file) {
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw Error({out_dir.string()}, "cannot create output directory: " + ec.message());
+  const fs::path out_abs = fs::absolute(out_dir);
+  const int horizon = config.label.horizon;
+  const int frames = config.label.history_frames;
+
+  std::vector<std::vector<std::string>> image_paths;
+  image_paths.reserve(runs.size());
+  for (const LabeledRun& run : runs) {
+    if (!csv_safe(run.name)) {
+      throw Error({run.name}, "run name cannot be written to labels.csv (contains ',', '\"' or a line break)");
+    }
+    if (run.samples.size() > 0 && (run.samples.horizon != horizon || run.samples.frames != frames)) {
+      throw Error({run.name}, "run was labeled with a different label.horizon or label.history_frames than the config");
+    }
+    image_paths.push_back(relative_image_paths(run, out_abs));
+  }
+
+  io::write_file_atomically(out_dir / "labels.csv", [&](std::ostream& out) {
+    out << "run,segment,t,tau,x0,y0,yaw0";
+    for (int j = 0; j < horizon; ++j) out << ",v_" << j << ",omega_" << j;
+    for (int f = 0; f < frames; ++f) out << ",image_" << f;
+    out << '\n';
+    std::string line;
+    for (std::size_t r = 0; r < runs.size(); ++r) {
+      const LabeledSamples& s = runs[r].samples;
+      for (std::size_t i = 0; i < s.size(); ++i) {
+        line.clear();
+        line += runs[r].name;
+        line += ',';
+        line += std::to_string(s.segment[i]);
+        for (double v : {s.t[i], s.tau[i], s.x0[i], s.y0[i], s.yaw0[i]}) {
+          line += ',';
+          line += format_double(v);
+        }
+        for (int j = 0; j < horizon; ++j) {
+          line += ',';
+          line += format_double(s.v[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+          line += ',';
+          line += format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+        }
+        for (int f = 0; f < frames; ++f) {
+          line += ',';
+          line += image_paths[r][static_cast<std::size_t>(s.images[i * static_cast<std::size_t>(frames) + static_cast<std::size_t>(f)])];
+        }
+        line += '\n';
+        out << line;
+      }
+    }
+  });
+
+  if (!trajectories_file.empty()) {
+    const ModelErrorLabeler labeler(config.model, config.label);
+    io::write_file_atomically(trajectories_file, [&](std::ostream& out) {
+      out << "run,segment,t,j,x_canonical,y_canonical,yaw_canonical,x_realized,y_realized,yaw_realized,error\n";
+      DubinsModeld::States canonical, realized;
+      std::string line;
+      for (const LabeledRun& run : runs) {
+        const LabeledSamples& s = run.samples;
+        for (std::size_t i = 0; i < s.size(); ++i) {
+          labeler.trajectories(run, i, canonical, realized);
+          for (int j = 0; j <= s.horizon; ++j) {
+            line.clear();
+            line += run.name + ',' + std::to_string(s.segment[i]) + ',' + format_double(s.t[i]) + ',' + std::to_string(j);
+            for (int c = 0; c < 3; ++c) line += ',' + format_double(canonical(j, c));
+            for (int c = 0; c < 3; ++c) line += ',' + format_double(realized(j, c));
+            const double e = labeler.state_error(canonical(j, 0) - realized(j, 0), canonical(j, 1) - realized(j, 1),
+                                                 canonical(j, 2) - realized(j, 2));
+            line += ',' + format_double(e) + '\n';
+            out << line;
+          }
+        }
+      }
+    });
+  }
+
+  nlohmann::json summary;
+  std::vector<double> all_tau;
+  DropCounts dropped;
+  RunLogDrops log_drops;
+  std::size_t grid_times = 0;
+  nlohmann::json run_list = nlohmann::json::array();
+  for (const LabeledRun& run : runs) {
+    all_tau.insert(all_tau.end(), run.samples.tau.begin(), run.samples.tau.end());
+    dropped += run.dropped;
+    log_drops.odometry_duplicates += run.log_drops.odometry_duplicates;
+    log_drops.command_duplicates += run.log_drops.command_duplicates;
+    log_drops.image_duplicates += run.log_drops.image_duplicates;
+    grid_times += run.grid.size();
+    run_list.push_back({{"run", run.name},
+                        {"t_start", run.grid.t_start},
+                        {"t_end", run.grid.t_end},
+                        {"grid_times", run.grid.size()},
+                        {"segments", run.grid.segments},
+                        {"samples", run.samples.size()},
+                        {"dropped", to_json(run.dropped)},
+                        {"dropped_rows", to_json(run.log_drops)},
+                        {"tau", to_json(tau_stats(run.samples.tau))}});
+  }
+  summary["samples"] = all_tau.size();
+  summary["grid_times"] = grid_times;
+  summary["dropped"] = to_json(dropped);
+  summary["dropped_rows"] = to_json(log_drops);
+  summary["tau"] = to_json(tau_stats(all_tau));
+  summary["error_norm"] = to_string(config.label.error_norm);
+  summary["horizon"] = horizon;
+  summary["history_frames"] = frames;
+  summary["history_spacing"] = config.label.history_spacing;
+  summary["dt"] = config.model.dt;
+  summary["runs"] = run_list;
+  summary["files"] = {{"labels", "labels.csv"},
+                      {"trajectories", trajectories_file.empty() ? nlohmann::json(nullptr)
+                                                                 : nlohmann::json(trajectories_file.string())}};
+  summary["config"] = to_yaml(config);
+  io::write_file_atomically(out_dir / "summary.json", summary.dump(2) + "\n");
+}
+
+}  // namespace mepnav

@@ -1,0 +1,384 @@
+// Labeler: resampling (yaw across +-pi, linear vs hold, delay), tau on synthetic runs with known
+// answers (paper Eq. 1), segments and drop counts, and the dataset files.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <nlohmann/json.hpp>
+
+#include "mepnav/error.hpp"
+#include "mepnav/io/csv.hpp"
+#include "mepnav/label/labeler.hpp"
+#include "mepnav/model/angles.hpp"
+#include "test_support.hpp"
+
+namespace mepnav {
+namespace {
+
+namespace fs = std::filesystem;
+
+/// Commands at 10 Hz on [0, duration] from cmd(t), images at 10 Hz (names only: the labeler never
+/// opens them), odometry from the canonical rollout of the commands (realized = canonical), then
+/// optionally altered by `realized`.
+struct Synthetic {
+  double duration = 10.0;
+  std::function<std::pair<double, double>(double)> cmd = [](double t) {
+    return std::make_pair(0.5 + 0.2 * std::sin(t), 0.6 * std::cos(0.7 * t));
+  };
+  ModelOptions model;
+  RunLog make() const {
+    RunLog log;
+    log.dir = "synthetic";
+    const int n = static_cast<int>(std::lround(duration / 0.1)) + 1;
+    const DubinsModeld dubins(model);
+    Eigen::Vector3d x(1.0, -2.0, 3.0);  // start near +pi so that the heading crosses it
+    for (int i = 0; i < n; ++i) {
+      const double t = i * 0.1;
+      const auto [v, w] = cmd(t);
+      log.commands.push_back(t, v, w);
+      log.images.push_back(t, "images/" + std::to_string(i) + ".png");
+      log.odometry.push_back(t, x(0), x(1), wrap_angle_fast(x(2)));
+      x = dubins.step(x, Eigen::Vector2d(v, w));
+    }
+    return log;
+  }
+};
+
+LabelOptions label_options(ErrorNorm norm = ErrorNorm::kPose) {
+  LabelOptions o;
+  o.error_norm = norm;
+  return o;
+}
+
+TEST(Resample, YawIsUnwrappedAcrossPiBeforeInterpolating) {
+  RunLog log;
+  log.odometry.push_back(0.0, 0, 0, 3.0);
+  log.odometry.push_back(0.4, 0, 0, -3.0);  // +0.283 rad the short way round, through +-pi
+  log.commands.push_back(0.0, 0, 0);
+  log.commands.push_back(0.4, 0, 0);
+  log.images.push_back(0.0, "a.png");
+  log.images.push_back(0.4, "b.png");
+  LabelOptions label;
+  label.max_gap = 1.0;
+  const ResampledRun g = resample_run(log, ModelOptions{}, label);
+  ASSERT_EQ(g.size(), 5u);
+  const double step = 2 * kPi - 6.0;
+  EXPECT_NEAR(g.yaw(1), 3.0 + 0.25 * step, 1e-9);
+  EXPECT_NEAR(g.yaw(3), 3.0 + 0.75 * step - 2 * kPi, 1e-9);  // wrapped to (-pi, pi]
+  EXPECT_NEAR(g.yaw(4), -3.0, 1e-12);
+  for (int k = 0; k < 5; ++k) EXPECT_GT(std::abs(g.yaw(k)), 2.9) << k;  // never through 0
+}
+
+TEST(Resample, LinearVersusHoldCommands) {
+  RunLog log;
+  for (int i = 0; i <= 10; ++i) log.odometry.push_back(i * 0.1, 0, 0, 0);
+  log.commands.push_back(0.0, 0.0, 0.0);
+  log.commands.push_back(0.25, 1.0, -0.5);
+  log.commands.push_back(1.0, 1.0, -0.5);
+  log.images.push_back(0.0, "a.png");
+  log.images.push_back(1.0, "b.png");
+  LabelOptions label;
+  label.max_gap = 2.0;
+  const ResampledRun linear = resample_run(log, ModelOptions{}, label);
+  EXPECT_NEAR(linear.v(0), 0.0, 1e-12);
+  EXPECT_NEAR(linear.v(1), 0.4, 1e-12);
+  EXPECT_NEAR(linear.v(2), 0.8, 1e-12);
+  EXPECT_NEAR(linear.omega(2), -0.4, 1e-12);
+  EXPECT_NEAR(linear.v(3), 1.0, 1e-12);
+  label.command_interpolation = CommandInterpolation::kHold;
+  const ResampledRun hold = resample_run(log, ModelOptions{}, label);
+  EXPECT_EQ(hold.v(1), 0.0);
+  EXPECT_EQ(hold.v(2), 0.0);
+  EXPECT_EQ(hold.omega(2), 0.0);
+  EXPECT_EQ(hold.v(3), 1.0);
+  EXPECT_EQ(hold.omega(3), -0.5);
+}
+
+TEST(Resample, GridStartsAtLatestFirstTimestampAndImagesWithinTolerance) {
+  RunLog log;
+  for (int i = 0; i <= 20; ++i) log.odometry.push_back(i * 0.1, i * 0.1, 0, 0);
+  for (int i = 0; i <= 20; ++i) log.commands.push_back(0.3 + i * 0.1, 0, 0);
+  log.images.push_back(0.52, "a.png");  // 0.02 s after the grid's start 0.5
+  log.images.push_back(0.66, "b.png");  // 0.06 s from 0.6 and 0.04 from 0.7
+  log.images.push_back(1.9, "c.png");
+  const ResampledRun g = resample_run(log, ModelOptions{}, LabelOptions{});
+  // t_start = max(0, 0.3, 0.52) = 0.52, t_end = min(2.0, 2.3, 1.9) = 1.9
+  EXPECT_DOUBLE_EQ(g.t_start, 0.52);
+  EXPECT_DOUBLE_EQ(g.t_end, 1.9);
+  ASSERT_EQ(g.size(), 14u);  // 0.52, 0.62, ..., 1.82
+  EXPECT_NEAR(g.x(0), 0.52, 1e-12);
+  EXPECT_EQ(g.image[0], 0);
+  EXPECT_EQ(g.image[1], 1);   // 0.62: b is 0.04 away
+  EXPECT_EQ(g.image[2], -1);  // 0.72: b is 0.06 away, over the tolerance
+  EXPECT_EQ(g.image[13], -1);  // 1.82: c at 1.9 is 0.08 away
+}
+
+TEST(Resample, StreamsThatDoNotOverlapAreAnError) {
+  RunLog log;
+  log.dir = "run7";
+  log.odometry.push_back(0, 0, 0, 0);
+  log.odometry.push_back(1, 0, 0, 0);
+  log.commands.push_back(2, 0, 0);
+  log.commands.push_back(3, 0, 0);
+  log.images.push_back(0, "a.png");
+  try {
+    resample_run(log, ModelOptions{}, LabelOptions{});
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "run7: the streams do not overlap in time: odometry [0, 1], commands (+ delay 0 s) [2, 3], "
+                           "images [0, 0]");
+  }
+}
+
+TEST(Labeler, TauIsZeroWhenRealizedEqualsCanonical) {
+  const Synthetic synthetic;
+  for (auto interpolation : {CommandInterpolation::kLinear, CommandInterpolation::kHold}) {
+    LabelOptions label;
+    label.command_interpolation = interpolation;
+    const ModelErrorLabeler labeler(synthetic.model, label);
+    const LabeledRun run = labeler.label(synthetic.make());
+    // 101 grid times; history needs k >= 10, horizon k + 20 <= 100.
+    ASSERT_EQ(run.samples.size(), 71u);
+    for (double tau : run.samples.tau) EXPECT_NEAR(tau, 0.0, 1e-9);
+  }
+}
+
+TEST(Labeler, StuckRobotCommandedFullSpeedGivesOnePointSixMetres) {
+  RunLog log;
+  for (int i = 0; i <= 40; ++i) {
+    const double t = i * 0.1;
+    log.odometry.push_back(t, 5.0, 5.0, 1.0);  // stuck
+    log.commands.push_back(t, 0.8, 0.0);       // v_max for the whole window
+    log.images.push_back(t, "i.png");
+  }
+  for (auto norm : {ErrorNorm::kPosition, ErrorNorm::kPose}) {
+    const ModelErrorLabeler labeler(ModelOptions{}, label_options(norm));
+    const LabeledRun run = labeler.label(log);
+    ASSERT_EQ(run.samples.size(), 11u);  // k = 10 .. 20
+    for (double tau : run.samples.tau) EXPECT_NEAR(tau, 1.6, 1e-12);  // 0.8 m/s x 20 x 0.1 s
+  }
+}
+
+TEST(Labeler, HeadingErrorShowsInPoseNotInPosition) {
+  // Commanded to turn in place at 0.5 rad/s; the robot turns at 0.2 rad/s and does not move.
+  RunLog log;
+  for (int i = 0; i <= 40; ++i) {
+    const double t = i * 0.1;
+    log.odometry.push_back(t, 1.0, 2.0, wrap_angle_fast(3.0 + 0.2 * t));
+    log.commands.push_back(t, 0.0, 0.5);
+    log.images.push_back(t, "i.png");
+  }
+  const LabeledRun position = ModelErrorLabeler(ModelOptions{}, label_options(ErrorNorm::kPosition)).label(log);
+  const LabeledRun pose = ModelErrorLabeler(ModelOptions{}, label_options(ErrorNorm::kPose)).label(log);
+  LabelOptions weighted = label_options(ErrorNorm::kPose);
+  weighted.heading_weight = 2.0;
+  const LabeledRun pose2 = ModelErrorLabeler(ModelOptions{}, weighted).label(log);
+  ASSERT_EQ(pose.samples.size(), 11u);
+  for (std::size_t s = 0; s < pose.samples.size(); ++s) {
+    EXPECT_NEAR(position.samples.tau[s], 0.0, 1e-12);
+    EXPECT_NEAR(pose.samples.tau[s], 0.3 * 2.0, 1e-9);  // (0.5 - 0.2) rad/s x 2 s
+    EXPECT_NEAR(pose2.samples.tau[s], 2.0 * 0.6, 1e-9);
+  }
+}
+
+TEST(Labeler, HeadingDifferenceIsWrapped) {
+  // Commanded 2 rad/s in place, robot does not turn: dyaw reaches 4 rad, which is -2.28 wrapped;
+  // the largest wrapped difference over j = 0..20 is at j = 16: |3.2 - 2 pi| = 3.083.
+  RunLog log;
+  for (int i = 0; i <= 40; ++i) {
+    log.odometry.push_back(i * 0.1, 0, 0, 0);
+    log.commands.push_back(i * 0.1, 0.0, 2.0);
+    log.images.push_back(i * 0.1, "i.png");
+  }
+  const LabeledRun run = ModelErrorLabeler(ModelOptions{}, label_options()).label(log);
+  ASSERT_GT(run.samples.size(), 0u);
+  EXPECT_NEAR(run.samples.tau[0], 2 * kPi - 3.2, 1e-9);
+}
+
+TEST(Labeler, GapsSplitSegmentsAndEveryGridTimeIsCounted) {
+  Synthetic synthetic;
+  synthetic.duration = 12.0;
+  RunLog log = synthetic.make();
+  // A 1 s hole in the odometry between 5.0 and 6.0, and one missing image at 8.0.
+  auto& o = log.odometry;
+  for (int i = 59; i >= 51; --i) {
+    o.t.erase(o.t.begin() + i);
+    o.x.erase(o.x.begin() + i);
+    o.y.erase(o.y.begin() + i);
+    o.yaw.erase(o.yaw.begin() + i);
+  }
+  log.images.t.erase(log.images.t.begin() + 80);
+  log.images.file.erase(log.images.file.begin() + 80);
+
+  const ModelErrorLabeler labeler(synthetic.model, LabelOptions{});
+  const LabeledRun run = labeler.label(log);
+  EXPECT_EQ(run.grid.size(), 121u);
+  EXPECT_EQ(run.grid.segments, 2);
+  EXPECT_EQ(run.dropped.in_gap, 9u);  // 5.1 .. 5.9
+  // Segment 0 = k 0..50, segment 1 = k 60..120; history m n = 10 steps, horizon 20.
+  EXPECT_EQ(run.dropped.history_before_segment_start, 10u + 10u);
+  EXPECT_EQ(run.dropped.horizon_past_segment_end, 20u + 20u);
+  EXPECT_EQ(run.dropped.no_image, 1u);          // k = 80
+  EXPECT_EQ(run.dropped.no_history_image, 1u);  // k = 90 needs the image at k = 80
+  EXPECT_EQ(run.samples.size(), 21u + 31u - 2u);
+  EXPECT_EQ(run.samples.size() + run.dropped.total(), run.grid.size());
+  EXPECT_EQ(run.samples.segment.front(), 0);
+  EXPECT_EQ(run.samples.segment.back(), 1);
+  for (double tau : run.samples.tau) EXPECT_NEAR(tau, 0.0, 1e-9);  // no window straddles the hole
+  // A gap shorter than max_gap does not split.
+  LabelOptions lenient;
+  lenient.max_gap = 1.5;
+  const LabeledRun joined = ModelErrorLabeler(synthetic.model, lenient).label(log);
+  EXPECT_EQ(joined.grid.segments, 1);
+  EXPECT_EQ(joined.dropped.in_gap, 0u);
+}
+
+TEST(Labeler, ImageGapSplitsToo) {
+  Synthetic synthetic;
+  RunLog log = synthetic.make();
+  log.images.t.erase(log.images.t.begin() + 40, log.images.t.begin() + 45);  // 3.9 -> 4.5
+  log.images.file.erase(log.images.file.begin() + 40, log.images.file.begin() + 45);
+  const LabeledRun run = ModelErrorLabeler(synthetic.model, LabelOptions{}).label(log);
+  EXPECT_EQ(run.grid.segments, 2);
+  EXPECT_EQ(run.dropped.in_gap, 5u);  // 4.0 .. 4.4
+  EXPECT_EQ(run.samples.size() + run.dropped.total(), run.grid.size());
+}
+
+TEST(Labeler, CommandDelayShiftsTheCommandStream) {
+  // A robot that executes every command 0.3 s late: realized = canonical rollout of the delayed
+  // commands. With model.delay = 0.3 the labels are exact; without, they are not.
+  Synthetic synthetic;
+  synthetic.cmd = [](double t) { return std::make_pair(t < 3.0 ? 0.0 : 0.8, t < 5.0 ? 0.0 : 0.5); };
+  RunLog log = synthetic.make();
+  // Re-integrate odometry with the commands delayed by 3 steps.
+  Eigen::Vector3d x(0, 0, 0);
+  const DubinsModeld dubins;
+  for (std::size_t i = 0; i < log.odometry.size(); ++i) {
+    log.odometry.x[i] = x(0);
+    log.odometry.y[i] = x(1);
+    log.odometry.yaw[i] = x(2);
+    const std::size_t j = i >= 3 ? i - 3 : 0;
+    x = dubins.step(x, Eigen::Vector2d(log.commands.v[j], log.commands.omega[j]));
+  }
+  ModelOptions delayed;
+  delayed.delay = 0.3;
+  const ResampledRun g = resample_run(log, delayed, LabelOptions{});
+  EXPECT_NEAR(g.t_start, 0.3, 1e-12);  // commands start at 0 + delay
+  EXPECT_NEAR(g.t_end, 10.0, 1e-12);
+  // Grid time t uses the command sent at t - 0.3: the speed step sent at 3.0 acts from 3.3.
+  const auto at = [&](double t) { return static_cast<Eigen::Index>(std::lround((t - g.t_start) / 0.1)); };
+  EXPECT_NEAR(g.v(at(3.2)), 0.0, 1e-9);
+  EXPECT_NEAR(g.v(at(3.3)), 0.8, 1e-9);
+
+  const LabeledRun exact = ModelErrorLabeler(delayed, LabelOptions{}).label(log);
+  const LabeledRun undelayed = ModelErrorLabeler(ModelOptions{}, LabelOptions{}).label(log);
+  ASSERT_GT(exact.samples.size(), 0u);
+  double worst_exact = 0, worst_undelayed = 0;
+  for (double tau : exact.samples.tau) worst_exact = std::max(worst_exact, tau);
+  for (double tau : undelayed.samples.tau) worst_undelayed = std::max(worst_undelayed, tau);
+  EXPECT_LT(worst_exact, 1e-9);
+  EXPECT_GT(worst_undelayed, 0.2);  // 0.3 s at 0.8 m/s = 0.24 m behind
+}
+
+TEST(Labeler, SampleHoldsActionsImagesAndStartState) {
+  const Synthetic synthetic;
+  const RunLog log = synthetic.make();
+  const ModelErrorLabeler labeler(synthetic.model, LabelOptions{});
+  const LabeledRun run = labeler.label(log);
+  const LabeledSamples& s = run.samples;
+  ASSERT_EQ(s.grid_index.front(), 10u);
+  EXPECT_NEAR(s.t[0], 1.0, 1e-12);
+  EXPECT_NEAR(s.x0[0], log.odometry.x[10], 1e-12);
+  EXPECT_NEAR(s.yaw0[0], log.odometry.yaw[10], 1e-12);
+  for (int j = 0; j < 20; ++j) {
+    EXPECT_NEAR(s.v[j], log.commands.v[10 + j], 1e-12);
+    EXPECT_NEAR(s.omega[j], log.commands.omega[10 + j], 1e-12);
+  }
+  EXPECT_EQ(s.images[0], 10);  // current
+  EXPECT_EQ(s.images[1], 0);   // 1 s before
+  DubinsModeld::States canonical, realized;
+  labeler.trajectories(run, 0, canonical, realized);
+  ASSERT_EQ(canonical.rows(), 21);
+  for (int j = 0; j <= 20; ++j) EXPECT_NEAR(canonical(j, 0), realized(j, 0), 1e-9);
+}
+
+TEST(Labeler, RejectsBadOptions) {
+  LabelOptions label;
+  label.horizon = 0;
+  try {
+    ModelErrorLabeler(ModelOptions{}, label);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "field 'label.horizon': must be in [1, 10000], got 0");
+  }
+}
+
+TEST(TauStats, Percentiles) {
+  const TauStats s = tau_stats({4.0, 1.0, 3.0, 2.0, 5.0});
+  EXPECT_EQ(s.count, 5u);
+  EXPECT_DOUBLE_EQ(s.min, 1.0);
+  EXPECT_DOUBLE_EQ(s.max, 5.0);
+  EXPECT_DOUBLE_EQ(s.mean, 3.0);
+  EXPECT_DOUBLE_EQ(s.p50, 3.0);
+  EXPECT_DOUBLE_EQ(s.p95, 4.8);
+  EXPECT_EQ(tau_stats({}).count, 0u);
+}
+
+TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
+  test::TempDir temp;
+  const Synthetic synthetic;
+  RunLog log = synthetic.make();
+  log.dir = temp / "runs/r1";
+  Config config;
+  config.label.horizon = 5;
+  config.planner.horizon = 5;  // must agree (config cross-check)
+  const ModelErrorLabeler labeler(config.model, config.label);
+  std::vector<LabeledRun> runs{labeler.label(log, "runs/r1")};
+  write_dataset(temp / "out/ds", runs, config, temp / "out/traj.csv");
+
+  const io::CsvTable labels = io::CsvTable::read((temp / "out/ds/labels.csv").string());
+  std::vector<std::string> expected{"run", "segment", "t", "tau", "x0", "y0", "yaw0"};
+  for (int j = 0; j < 5; ++j) {
+    expected.push_back("v_" + std::to_string(j));
+    expected.push_back("omega_" + std::to_string(j));
+  }
+  expected.push_back("image_0");
+  expected.push_back("image_1");
+  EXPECT_EQ(labels.header(), expected);
+  ASSERT_EQ(labels.rows(), runs[0].samples.size());
+  EXPECT_EQ(labels.text(0, 0), "runs/r1");
+  EXPECT_EQ(labels.text(0, labels.column("image_0")), "../../runs/r1/images/10.png");
+  EXPECT_EQ(labels.text(0, labels.column("image_1")), "../../runs/r1/images/0.png");
+  EXPECT_EQ(labels.number(3, labels.column("t")), runs[0].samples.t[3]);  // exact round trip
+  EXPECT_EQ(labels.number(3, labels.column("omega_4")), runs[0].samples.omega[3 * 5 + 4]);
+
+  std::ifstream in(temp / "out/ds/summary.json");
+  const nlohmann::json summary = nlohmann::json::parse(in);
+  EXPECT_EQ(summary["samples"].get<std::size_t>(), runs[0].samples.size());
+  EXPECT_EQ(summary["grid_times"].get<std::size_t>(), 101u);
+  EXPECT_EQ(summary["dropped"]["total"].get<std::size_t>() + summary["samples"].get<std::size_t>(), 101u);
+  EXPECT_EQ(summary["dropped"]["history_before_segment_start"].get<int>(), 10);
+  EXPECT_EQ(summary["dropped"]["horizon_past_segment_end"].get<int>(), 5);
+  EXPECT_NEAR(summary["tau"]["max"].get<double>(), 0.0, 1e-9);
+  EXPECT_EQ(parse_config(summary["config"].get<std::string>()).label.horizon, 5);
+  EXPECT_EQ(summary["runs"][0]["run"], "runs/r1");
+
+  const io::CsvTable traj = io::CsvTable::read((temp / "out/traj.csv").string());
+  EXPECT_EQ(traj.rows(), runs[0].samples.size() * 6);
+  EXPECT_TRUE(traj.has_column("x_canonical"));
+  EXPECT_TRUE(traj.has_column("yaw_realized"));
+}
+
+TEST(Dataset, RejectsRunNamesThatBreakTheCsv) {
+  test::TempDir temp;
+  const Synthetic synthetic;
+  Config config;
+  const ModelErrorLabeler labeler(config.model, config.label);
+  std::vector<LabeledRun> runs{labeler.label(synthetic.make(), "a,b")};
+  EXPECT_THROW(write_dataset(temp / "out", runs, config), Error);
+  EXPECT_FALSE(fs::exists(temp / "out/labels.csv"));
+}
+
+}  // namespace
+}  // namespace mepnav
