@@ -1,0 +1,362 @@
+#include "mepnav/train/dataset.hpp"
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <exception>
+#include <filesystem>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <random>
+#include <stdexcept>
+#include <thread>
+#include <unordered_map>
+#include <utility>
+
+#include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
+#include "mepnav/io/csv.hpp"
+#include "mepnav/nn/image_input.hpp"
+
+namespace mepnav::train {
+
+namespace fs = std::filesystem;
+
+DatasetOptions DatasetOptions::from_config(const Config& config) {
+  DatasetOptions o;
+  o.horizon = config.label.horizon;
+  o.history_frames = config.label.history_frames;
+  o.rows = config.network.image_rows;
+  o.cols = config.network.image_cols;
+  o.threads = config.train.threads;
+  o.val_block = config.train.val_block;
+  return o;
+}
+
+namespace {
+
+void check_options(const DatasetOptions& o) {
+  auto bad = [](const std::string& what) { throw Error("dataset options: " + what); };
+  if (o.horizon < 1) bad("horizon must be >= 1, got " + std::to_string(o.horizon));
+  if (o.history_frames < 1) bad("history_frames must be >= 1, got " + std::to_string(o.history_frames));
+  if (o.rows < 1 || o.cols < 1) {
+    bad("image size must be positive, got " + std::to_string(o.rows) + " x " + std::to_string(o.cols));
+  }
+  if (o.threads < 0) bad("threads must be >= 0, got " + std::to_string(o.threads));
+  if (!(o.val_block > 0) || !std::isfinite(o.val_block)) bad("val_block must be a finite number > 0");
+}
+
+// Counts the columns PREFIX0, PREFIX1, ... that exist without a gap.
+int count_indexed_columns(const io::CsvTable& table, const std::string& prefix) {
+  int n = 0;
+  while (table.has_column(prefix + std::to_string(n))) ++n;
+  return n;
+}
+
+SourceLocation cell(const io::CsvTable& table, std::size_t r, std::size_t c) {
+  return SourceLocation{table.path(), table.line(r), static_cast<int>(c + 1), table.header()[c]};
+}
+
+}  // namespace
+
+Dataset Dataset::load(const std::vector<std::string>& directories, const Config& config,
+                      const LoadProgress& progress) {
+  return load(directories, DatasetOptions::from_config(config), progress);
+}
+
+Dataset Dataset::load(const std::vector<std::string>& directories, const DatasetOptions& options,
+                      const LoadProgress& progress) {
+  check_options(options);
+  if (directories.empty()) throw Error("no dataset directory given");
+
+  Dataset d;
+  d.horizon_ = options.horizon;
+  d.history_frames_ = options.history_frames;
+  d.rows_ = options.rows;
+  d.cols_ = options.cols;
+  d.val_block_ = options.val_block;
+  const int H = options.horizon;
+  const int F = options.history_frames;
+
+  std::unordered_map<std::string, int> run_ids;
+  std::unordered_map<std::string, std::uint32_t> image_ids;  // normalised absolute path -> index
+  std::vector<SourceLocation> first_reference;                // per image: the cell that first names it
+  std::vector<std::string> image_text;                        // per image: the path as written
+
+  for (std::size_t s = 0; s < directories.size(); ++s) {
+    const std::string& dir = directories[s];
+    std::error_code ec;
+    if (!fs::is_directory(dir, ec)) throw Error({dir}, "dataset directory not found");
+    const fs::path dir_path(dir);
+    const std::string labels = (dir_path / "labels.csv").string();
+    if (!fs::exists(labels, ec)) {
+      throw Error({labels}, "missing labels.csv (expected a directory written by mepnav-label)");
+    }
+    const io::CsvTable table = io::CsvTable::read(labels);
+    if (table.rows() == 0) throw Error({labels}, "empty dataset: labels.csv has a header but no samples");
+
+    const std::size_t c_run = table.column("run");
+    const std::size_t c_segment = table.column("segment");
+    const std::size_t c_t = table.column("t");
+    const std::size_t c_tau = table.column("tau");
+    const int h = count_indexed_columns(table, "v_");
+    if (h == 0) table.column("v_0");  // throws "missing column"
+    if (h != H) {
+      throw Error({labels, 1},
+                  "horizon differs: labels.csv has " + std::to_string(h) + " action steps (v_0..v_" +
+                      std::to_string(h - 1) + ") but the configuration's label.horizon is " + std::to_string(H));
+    }
+    const int m = count_indexed_columns(table, "image_");
+    if (m == 0) table.column("image_0");
+    if (m != F) {
+      throw Error({labels, 1},
+                  "history differs: labels.csv has " + std::to_string(m) + " images per sample (image_0..image_" +
+                      std::to_string(m - 1) + ") but the configuration's label.history_frames is " +
+                      std::to_string(F));
+    }
+    std::vector<std::size_t> c_v(H), c_omega(H), c_image(F);
+    for (int k = 0; k < H; ++k) {
+      c_v[k] = table.column("v_" + std::to_string(k));
+      c_omega[k] = table.column("omega_" + std::to_string(k));
+    }
+    for (int f = 0; f < F; ++f) c_image[f] = table.column("image_" + std::to_string(f));
+
+    for (std::size_t r = 0; r < table.rows(); ++r) {
+      const std::string& run = table.text(r, c_run);
+      if (run.empty()) throw Error(cell(table, r, c_run), "empty run id");
+      const double segment = table.number(r, c_segment);
+      if (segment < 0 || segment != std::floor(segment) || segment > std::numeric_limits<int>::max()) {
+        throw Error(cell(table, r, c_segment),
+                    "expected a non-negative integer, got '" + table.text(r, c_segment) + "'");
+      }
+      const double t = table.number(r, c_t);
+      const double tau = table.number(r, c_tau);
+      if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
+
+      auto [run_it, new_run] = run_ids.emplace(run, static_cast<int>(d.run_names_.size()));
+      if (new_run) d.run_names_.push_back(run);
+      d.run_.push_back(run_it->second);
+      d.segment_.push_back(static_cast<int>(segment));
+      d.t_.push_back(t);
+      d.tau_.push_back(static_cast<float>(tau));
+      d.source_.push_back(static_cast<int>(s));
+      d.line_.push_back(table.line(r));
+      for (int k = 0; k < H; ++k) {
+        d.actions_.push_back(static_cast<float>(table.number(r, c_v[k])));
+        d.actions_.push_back(static_cast<float>(table.number(r, c_omega[k])));
+      }
+      for (int f = 0; f < F; ++f) {
+        const std::string& text = table.text(r, c_image[f]);
+        if (text.empty()) throw Error(cell(table, r, c_image[f]), "empty image path");
+        fs::path p(text);
+        if (p.is_relative()) p = dir_path / p;
+        // One key per file however it is spelled (a/./b.png, a/../a/b.png, relative or absolute).
+        const std::string key = fs::absolute(p, ec).lexically_normal().string();
+        auto [it, inserted] = image_ids.emplace(key, static_cast<std::uint32_t>(d.image_paths_.size()));
+        if (inserted) {
+          if (d.image_paths_.size() >= std::numeric_limits<std::uint32_t>::max()) {
+            throw Error(cell(table, r, c_image[f]), "too many distinct images");
+          }
+          d.image_paths_.push_back(key);
+          first_reference.push_back(cell(table, r, c_image[f]));
+          image_text.push_back(text);
+        }
+        d.image_.push_back(it->second);
+      }
+    }
+  }
+
+  // ---- decode every distinct image once, in parallel ----
+  // Each image has its own slot in pixels_, so the result does not depend on which thread decodes
+  // what. On failure the LOWEST failing index is reported: an index is skipped only if it is above a
+  // failure already seen, so every index below the final first_failed has been tried.
+  const std::size_t n = d.image_paths_.size();
+  const std::size_t bytes = d.frame_bytes();
+  d.pixels_.assign(n * bytes, 0);
+  std::vector<std::string> failure(n);
+  std::atomic<std::size_t> next{0}, done{0}, first_failed{n};
+  std::atomic<bool> abort{false};
+  unsigned threads = options.threads > 0 ? static_cast<unsigned>(options.threads) : std::thread::hardware_concurrency();
+  threads = std::max(1u, std::min<unsigned>(threads, static_cast<unsigned>(std::max<std::size_t>(n, 1))));
+
+  std::mutex mutex;
+  std::condition_variable finished_cv;
+  unsigned finished = 0;
+  auto worker = [&] {
+    while (!abort.load(std::memory_order_relaxed)) {
+      const std::size_t i = next.fetch_add(1);
+      if (i >= n) break;
+      if (i < first_failed.load()) {
+        std::string reason;
+        try {
+          const std::string& path = d.image_paths_[i];
+          std::error_code ec;
+          if (!fs::is_regular_file(path, ec)) {
+            reason = "file not found";
+          } else {
+            const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+            if (image.empty()) {
+              reason = "cannot decode image (not a PNG/JPEG OpenCV can read, or truncated)";
+            } else {
+              nn::preprocess_frame(image, d.rows_, d.cols_, d.pixels_.data() + i * bytes);
+            }
+          }
+        } catch (const Error& e) {
+          reason = e.message();
+        } catch (const std::exception& e) {
+          reason = e.what();
+        }
+        if (!reason.empty()) {
+          failure[i] = std::move(reason);
+          std::size_t current = first_failed.load();
+          while (i < current && !first_failed.compare_exchange_weak(current, i)) {
+          }
+        }
+      }
+      done.fetch_add(1);
+    }
+    std::lock_guard<std::mutex> lock(mutex);
+    ++finished;
+    finished_cv.notify_all();
+  };
+  std::vector<std::thread> pool;
+  pool.reserve(threads);
+  for (unsigned k = 0; k < threads; ++k) pool.emplace_back(worker);
+
+  std::exception_ptr progress_error;
+  {
+    std::unique_lock<std::mutex> lock(mutex);
+    while (finished < threads) {
+      finished_cv.wait_for(lock, std::chrono::milliseconds(200), [&] { return finished == threads; });
+      if (finished < threads && progress && !progress_error) {
+        lock.unlock();
+        try {
+          progress(done.load(), n);
+        } catch (...) {
+          progress_error = std::current_exception();
+          abort = true;
+        }
+        lock.lock();
+      }
+    }
+  }
+  for (auto& t : pool) t.join();
+  if (progress_error) std::rethrow_exception(progress_error);
+  if (first_failed.load() < n) {
+    const std::size_t i = first_failed.load();
+    std::string shown = "'" + image_text[i] + "'";
+    if (image_text[i] != d.image_paths_[i]) shown += " (" + d.image_paths_[i] + ")";
+    throw Error(first_reference[i], "image " + shown + ": " + failure[i]);
+  }
+  if (progress) progress(n, n);
+  return d;
+}
+
+double Dataset::mean_tau(const std::vector<std::size_t>& indices) const {
+  if (indices.empty()) return 0.0;
+  double sum = 0.0;
+  for (std::size_t i : indices) sum += tau_.at(i);
+  return sum / static_cast<double>(indices.size());
+}
+
+double Dataset::mse_of_constant(const std::vector<std::size_t>& indices, double value) const {
+  if (indices.empty()) return 0.0;
+  double sum = 0.0;
+  for (std::size_t i : indices) {
+    const double e = static_cast<double>(tau_.at(i)) - value;
+    sum += e * e;
+  }
+  return sum / static_cast<double>(indices.size());
+}
+
+Split Dataset::split(double val_fraction, std::uint64_t seed) const { return split(val_fraction, seed, val_block_); }
+
+Split Dataset::split(double val_fraction, std::uint64_t seed, double block_seconds) const {
+  if (!(val_fraction >= 0.0 && val_fraction < 1.0)) {
+    throw Error(SourceLocation{"", 0, 0, "train.val_fraction"}, "must be in [0, 1), got " + std::to_string(val_fraction));
+  }
+  if (!(block_seconds > 0.0) || !std::isfinite(block_seconds)) {
+    throw Error(SourceLocation{"", 0, 0, "train.val_block"}, "must be a finite number > 0");
+  }
+  // Group by (run, segment) in order of first appearance (std::map on the ids, which are assigned in
+  // file order), then sort each group by time.
+  std::map<std::pair<int, int>, std::vector<std::size_t>> groups;
+  for (std::size_t i = 0; i < size(); ++i) groups[{run_[i], segment_[i]}].push_back(i);
+  std::vector<std::vector<std::size_t>> blocks;
+  for (auto& [key, members] : groups) {
+    std::stable_sort(members.begin(), members.end(), [&](std::size_t a, std::size_t b) { return t_[a] < t_[b]; });
+    const double t_first = t_[members.front()];
+    long long current = -1;
+    for (std::size_t i : members) {
+      // The small epsilon keeps a sample at exactly t_first + j B (up to rounding) in block j.
+      const long long j = static_cast<long long>(std::floor((t_[i] - t_first) / block_seconds + 1e-9));
+      if (j != current) {
+        blocks.emplace_back();
+        current = j;
+      }
+      blocks.back().push_back(i);
+    }
+  }
+  // Fisher-Yates with mt19937_64 (whose output the standard fixes), not std::shuffle (whose algorithm
+  // it does not), so a seed means the same split everywhere.
+  std::vector<std::size_t> order(blocks.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::mt19937_64 rng(seed);
+  for (std::size_t k = order.size(); k > 1; --k) {
+    const std::size_t j = static_cast<std::size_t>(rng() % k);
+    std::swap(order[k - 1], order[j]);
+  }
+  const double target = std::round(val_fraction * static_cast<double>(size()));
+  std::vector<char> in_validation(blocks.size(), 0);
+  double count = 0.0;
+  for (std::size_t k : order) {
+    const double with = count + static_cast<double>(blocks[k].size());
+    if (std::abs(with - target) < std::abs(count - target)) {
+      in_validation[k] = 1;
+      count = with;
+    }
+  }
+  if (count == 0.0 && val_fraction > 0.0 && blocks.size() >= 2) in_validation[order.front()] = 1;
+
+  Split out;
+  out.blocks = blocks.size();
+  for (std::size_t k = 0; k < blocks.size(); ++k) {
+    auto& side = in_validation[k] ? out.validation : out.train;
+    side.insert(side.end(), blocks[k].begin(), blocks[k].end());
+    if (in_validation[k]) ++out.validation_blocks;
+  }
+  std::sort(out.train.begin(), out.train.end());
+  std::sort(out.validation.begin(), out.validation.end());
+  return out;
+}
+
+void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out) const {
+  if (count < 0) throw std::invalid_argument("Dataset::fill_batch: negative count");
+  const std::size_t B = static_cast<std::size_t>(count);
+  const std::size_t plane = static_cast<std::size_t>(rows_) * static_cast<std::size_t>(cols_);
+  const std::size_t per_sample_image = static_cast<std::size_t>(channels()) * plane;
+  const std::size_t per_sample_actions = 2 * static_cast<std::size_t>(horizon_);
+  out.size = count;
+  out.images.resize(B * per_sample_image);
+  out.actions.resize(B * per_sample_actions);
+  out.tau.resize(B);
+  for (std::size_t b = 0; b < B; ++b) {
+    const std::size_t i = indices[b];
+    if (i >= size()) throw std::out_of_range("Dataset::fill_batch: sample index " + std::to_string(i) + " >= size()");
+    // Frames are stacked along channels, so each frame is its own 3-channel slice of the sample.
+    for (int f = 0; f < history_frames_; ++f) {
+      const std::uint8_t* src = frame(i, f);
+      nn::frames_to_input(&src, 1, rows_, cols_, out.images.data() + b * per_sample_image + 3 * f * plane);
+    }
+    std::copy_n(actions(i), per_sample_actions, out.actions.data() + b * per_sample_actions);
+    out.tau[b] = tau_[i];
+  }
+}
+
+}  // namespace mepnav::train
