@@ -20,6 +20,8 @@
 
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/label/labeler.hpp"
+#include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/image_input.hpp"
 #include "synthetic_dataset.hpp"
 #include "test_support.hpp"
@@ -87,7 +89,7 @@ std::string load_error(const std::vector<std::string>& dirs, const DatasetOption
 
 // ---------------------------------------------------------------- loading
 
-TEST(Dataset, LoadsSyntheticDataset) {
+TEST(DatasetLoad, LoadsSyntheticDataset) {
   mepnav::test::TempDir dir;
   mepnav::test::SyntheticDatasetOptions so;
   so.runs = 2;
@@ -126,7 +128,56 @@ TEST(Dataset, LoadsSyntheticDataset) {
   EXPECT_TRUE(std::equal(expected.begin(), expected.end(), d.frame(7, 0)));
 }
 
-TEST(Dataset, ResizesToTheNetworkSize) {
+TEST(DatasetLoad, ReadsWhatTheLabelerWrites) {
+  // A 12 s run at 10 Hz with real PNGs in the run directory, labeled by ModelErrorLabeler and written
+  // by write_dataset (image paths relative to the dataset directory, "../run/images/..").
+  mepnav::test::TempDir temp;
+  mepnav::RunLog log;
+  log.dir = temp / "run";
+  fs::create_directories(log.dir / "images");
+  double x = 0, y = 0, yaw = 0;
+  for (int i = 0; i <= 120; ++i) {
+    const double t = 0.1 * i, v = 0.4 + 0.2 * std::sin(t), w = 0.5 * std::cos(0.5 * t);
+    log.commands.push_back(t, v, w);
+    const std::string name = "images/" + std::to_string(i) + ".png";
+    cv::imwrite((log.dir / name).string(), tiny_image(i));
+    log.images.push_back(t, name);
+    log.odometry.push_back(t, x, y, yaw);
+    x += 0.1 * 0.9 * v * std::cos(yaw);  // a robot slower than commanded: tau > 0
+    y += 0.1 * 0.9 * v * std::sin(yaw);
+    yaw += 0.1 * w;
+  }
+  mepnav::Config config;
+  config.label.horizon = 5;
+  config.planner.horizon = 5;
+  config.network.image_rows = 4;
+  config.network.image_cols = 6;
+  const mepnav::ModelErrorLabeler labeler(config.model, config.label);
+  const std::vector<mepnav::LabeledRun> runs{labeler.label(log, "run")};
+  mepnav::write_dataset(temp / "ds", runs, config);
+
+  const Dataset d = Dataset::load({(temp / "ds").string()}, config);
+  const auto& samples = runs[0].samples;
+  ASSERT_GT(samples.size(), 50u);
+  ASSERT_EQ(d.size(), samples.size());
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    EXPECT_FLOAT_EQ(d.tau(i), static_cast<float>(samples.tau[i]));
+    EXPECT_EQ(d.segment(i), samples.segment[i]);
+    EXPECT_DOUBLE_EQ(d.t(i), samples.t[i]);
+    for (int k = 0; k < 5; ++k) EXPECT_FLOAT_EQ(d.actions(i)[2 * k + 1], static_cast<float>(samples.omega[i * 5 + k]));
+    for (int f = 0; f < 2; ++f) {
+      const std::string file = runs[0].image_files[samples.images[i * 2 + f]];
+      EXPECT_EQ(fs::path(d.image_paths()[d.image_index(i, f)]), fs::absolute(log.dir / file).lexically_normal());
+    }
+  }
+  EXPECT_GT(d.mean_tau({0, 1, 2}), 0.0);
+  // Pixels: the current frame of sample 0 is image 10 (the first with a 1 s history), no resize.
+  std::vector<std::uint8_t> expected(3 * 4 * 6);
+  mepnav::nn::preprocess_frame(tiny_image(10), 4, 6, expected.data());
+  EXPECT_TRUE(std::equal(expected.begin(), expected.end(), d.frame(0, 0)));
+}
+
+TEST(DatasetLoad, ResizesToTheNetworkSize) {
   mepnav::test::TempDir dir;
   mepnav::test::SyntheticDatasetOptions so;
   so.runs = 1;
@@ -142,7 +193,7 @@ TEST(Dataset, ResizesToTheNetworkSize) {
   EXPECT_TRUE(std::equal(expected.begin(), expected.end(), d.frame(1, 1)));
 }
 
-TEST(Dataset, FromConfigAndSeveralDirectories) {
+TEST(DatasetLoad, FromConfigAndSeveralDirectories) {
   mepnav::test::TempDir a, b;
   mepnav::test::SyntheticDatasetOptions so;
   so.runs = 1;
@@ -165,7 +216,7 @@ TEST(Dataset, FromConfigAndSeveralDirectories) {
   EXPECT_EQ(d.image_count(), 6u + 5u);
 }
 
-TEST(Dataset, SameFileSpelledDifferentlyIsDecodedOnce) {
+TEST(DatasetLoad, SameFileSpelledDifferentlyIsDecodedOnce) {
   TinyDataset t;
   const std::string absolute = fs::absolute(t.dir / "a.png").string();
   t.write(header(2, 1) + t.good_row() + "r,0,1.1,0.5,0,0,0,0.1,0.2,0.3,0.4,./a.png\n" +
@@ -175,7 +226,7 @@ TEST(Dataset, SameFileSpelledDifferentlyIsDecodedOnce) {
   EXPECT_EQ(d.image_count(), 1u);
 }
 
-TEST(Dataset, ExtraColumnsAndColumnOrderAreFree) {
+TEST(DatasetLoad, ExtraColumnsAndColumnOrderAreFree) {
   TinyDataset t;
   t.write("image_0,extra,omega_1,v_1,omega_0,v_0,tau,t,segment,run\na.png,zzz,0.4,0.3,0.2,0.1,0.5,1.0,3,r\n");
   const Dataset d = Dataset::load({t.dir.path().string()}, small_options(2, 1, 4, 6));
@@ -510,7 +561,7 @@ TEST(DatasetBatch, ConcurrentFillsAgree) {
 
 // ---------------------------------------------------------------- determinism
 
-TEST(Dataset, ThreadCountDoesNotChangeTheResult) {
+TEST(DatasetLoad, ThreadCountDoesNotChangeTheResult) {
   mepnav::test::TempDir dir;
   mepnav::test::SyntheticDatasetOptions so;
   so.runs = 3;
