@@ -1,0 +1,238 @@
+// Navigator: every stop reason, the image-history selection, and avoidance of a region that a stub
+// predictor reports as high model error.
+#include <gtest/gtest.h>
+
+#include <opencv2/core.hpp>
+#include <stdexcept>
+
+#include "mepnav/error.hpp"
+#include "mepnav/model/dubins.hpp"
+#include "mepnav/plan/navigator.hpp"
+
+namespace mepnav {
+namespace {
+
+cv::Mat frame(int value = 100) { return cv::Mat(24, 32, CV_8UC3, cv::Scalar(value, value, value)); }
+
+/// Records what it is given; behaviour switchable per test.
+class StubPredictor : public ErrorPredictor {
+ public:
+  enum class Mode { kZero, kThrowOnHistory, kThrowOnPredict, kNaN };
+  explicit StubPredictor(Mode mode = Mode::kZero) : mode_(mode) {}
+  int horizon() const override { return 20; }
+  int history_frames() const override { return 2; }
+  void set_image_history(const std::vector<cv::Mat>& frames) override {
+    if (mode_ == Mode::kThrowOnHistory) throw std::runtime_error("camera branch exploded");
+    frames_seen = frames;
+  }
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf&, Eigen::ArrayXf& tau) override {
+    if (mode_ == Mode::kThrowOnPredict) throw std::runtime_error("sequence branch exploded");
+    tau.setConstant(v.rows(), mode_ == Mode::kNaN ? std::nanf("") : 0.0f);
+    ++predictions;
+  }
+  std::vector<cv::Mat> frames_seen;
+  int predictions = 0;
+
+ private:
+  Mode mode_;
+};
+
+Navigator make(StubPredictor::Mode mode, StubPredictor** raw = nullptr) {
+  auto p = std::make_unique<StubPredictor>(mode);
+  if (raw) *raw = p.get();
+  return Navigator(Config{}, std::move(p));
+}
+
+/// Pushes frames at 10 Hz over [t0, t1], each filled with its index so that tests can tell them apart.
+void push_frames(Navigator& nav, double t0, double t1) {
+  int k = 0;
+  for (double t = t0; t <= t1 + 1e-9; t += 0.1) nav.push_image(t, frame(k++ % 256));
+}
+
+TEST(Navigator, InvalidStateOrGoalStops) {
+  Navigator nav(Config{}, nullptr);
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(nav.command(0, {nan, 0, 0}, {5, 0}).status, NavStatus::kInvalidState);
+  EXPECT_EQ(nav.command(0, {0, inf, 0}, {5, 0}).status, NavStatus::kInvalidState);
+  EXPECT_EQ(nav.command(0, {0, 0, nan}, {5, 0}).status, NavStatus::kInvalidState);
+  EXPECT_EQ(nav.command(nan, {0, 0, 0}, {5, 0}).status, NavStatus::kInvalidState);
+  const NavCommand c = nav.command(0, {0, 0, 0}, {nan, 0});
+  EXPECT_EQ(c.status, NavStatus::kInvalidGoal);
+  EXPECT_EQ(c.v, 0.0);
+  EXPECT_EQ(c.omega, 0.0);
+  EXPECT_FALSE(c.message.empty());
+  EXPECT_EQ(to_string(c.status), "invalid_goal");
+}
+
+TEST(Navigator, GoalReachedStopsAndGoalOnlyNeedsNoImages) {
+  Config cfg;
+  cfg.navigator.goal_radius = 0.5;
+  Navigator nav(cfg, nullptr);
+  EXPECT_EQ(nav.command(0, {0, 0, 0}, {0.3, 0.3}).status, NavStatus::kGoalReached);
+  const NavCommand c = nav.command(0, {0, 0, 0}, {5, 0});
+  EXPECT_EQ(c.status, NavStatus::kOk) << c.message;
+  EXPECT_GT(c.v, 0.0);
+  EXPECT_TRUE(c.message.empty());
+}
+
+TEST(Navigator, MissingStaleAndIncompleteHistoriesStop) {
+  auto nav = make(StubPredictor::Mode::kZero);
+  EXPECT_EQ(nav.command(10, {0, 0, 0}, {5, 0}).status, NavStatus::kNoImages);
+  // Only the last 0.3 s: the newest is fresh but nothing near t - 1 s.
+  push_frames(nav, 9.7, 10.0);
+  const NavCommand incomplete = nav.command(10.0, {0, 0, 0}, {5, 0});
+  EXPECT_EQ(incomplete.status, NavStatus::kIncompleteHistory) << incomplete.message;
+  // A full second of frames: ok.
+  push_frames(nav, 8.8, 9.6);
+  const NavCommand ok = nav.command(10.0, {0, 0, 0}, {5, 0});
+  EXPECT_EQ(ok.status, NavStatus::kOk) << ok.message;
+  // 0.6 s later without a new frame: stale (max_image_age 0.5 s).
+  const NavCommand stale = nav.command(10.6, {0, 0, 0}, {5, 0});
+  EXPECT_EQ(stale.status, NavStatus::kStaleImages) << stale.message;
+  EXPECT_NE(stale.message.find("old"), std::string::npos);
+}
+
+TEST(Navigator, HistoryIsTheNearestFrameToEachHistoryTime) {
+  StubPredictor* stub = nullptr;
+  auto nav = make(StubPredictor::Mode::kZero, &stub);
+  // Frames at 0.0, 0.13, 0.26, ... (7.7 Hz), pushed out of order.
+  std::vector<double> times;
+  for (int k = 0; k <= 20; ++k) times.push_back(0.13 * k);
+  for (int k = 20; k >= 0; k -= 2) ASSERT_TRUE(nav.push_image(times[k], frame(k)));
+  for (int k = 1; k <= 20; k += 2) ASSERT_TRUE(nav.push_image(times[k], frame(k)));
+  const double t = 2.6;  // = times[20]
+  const NavCommand c = nav.command(t, {0, 0, 0}, {5, 0});
+  ASSERT_EQ(c.status, NavStatus::kOk) << c.message;
+  ASSERT_EQ(nav.history_times().size(), 2u);
+  EXPECT_DOUBLE_EQ(nav.history_times()[0], times[20]);
+  // t - 1 s = 1.6: nearest of 1.56 (k = 12) and 1.69 (k = 13) is 1.56.
+  EXPECT_DOUBLE_EQ(nav.history_times()[1], times[12]);
+  ASSERT_EQ(stub->frames_seen.size(), 2u);
+  EXPECT_EQ(stub->frames_seen[0].at<cv::Vec3b>(0, 0)[0], 20);
+  EXPECT_EQ(stub->frames_seen[1].at<cv::Vec3b>(0, 0)[0], 12);
+  EXPECT_EQ(stub->predictions, 1);
+}
+
+TEST(Navigator, RejectsBadImagesWithoutThrowing) {
+  auto nav = make(StubPredictor::Mode::kZero);
+  EXPECT_FALSE(nav.push_image(0.0, cv::Mat()));
+  EXPECT_FALSE(nav.push_image(std::nan(""), frame()));
+  EXPECT_FALSE(nav.push_image(0.0, cv::Mat(4, 4, CV_32FC3, cv::Scalar(0))));
+  EXPECT_FALSE(nav.push_image(0.0, cv::Mat(4, 4, CV_8UC2, cv::Scalar(0))));
+  EXPECT_TRUE(nav.push_image(0.0, frame()));
+  EXPECT_EQ(nav.rejected_images(), 4u);
+  EXPECT_EQ(nav.buffered_images(), 1u);
+}
+
+TEST(Navigator, OldFramesArePruned) {
+  auto nav = make(StubPredictor::Mode::kZero);
+  push_frames(nav, 0.0, 100.0);
+  // Keeps m n dt + 2 max_image_age = 1 + 1 = 2 s of frames at 10 Hz.
+  EXPECT_LE(nav.buffered_images(), 22u);
+  EXPECT_GE(nav.buffered_images(), 20u);
+}
+
+TEST(Navigator, PredictorAndPlannerFailuresStop) {
+  for (auto mode : {StubPredictor::Mode::kThrowOnHistory, StubPredictor::Mode::kThrowOnPredict}) {
+    auto nav = make(mode);
+    push_frames(nav, 0.0, 1.2);
+    const NavCommand c = nav.command(1.2, {0, 0, 0}, {5, 0});
+    EXPECT_EQ(c.status, NavStatus::kPredictorFailed);
+    EXPECT_NE(c.message.find("exploded"), std::string::npos) << c.message;
+    EXPECT_EQ(c.v, 0.0);
+  }
+  auto nav = make(StubPredictor::Mode::kNaN);
+  push_frames(nav, 0.0, 1.2);
+  const NavCommand c = nav.command(1.2, {0, 0, 0}, {5, 0});
+  EXPECT_EQ(c.status, NavStatus::kPlannerFailed);
+  EXPECT_NE(c.message.find("finite"), std::string::npos) << c.message;
+  // After a stop the next filter starts from the stop the robot executed.
+  EXPECT_TRUE(nav.planner().previous_action().isZero());
+}
+
+TEST(Navigator, RejectsAPredictorThatDisagreesWithTheConfig) {
+  Config cfg;
+  cfg.label.history_frames = 3;
+  EXPECT_THROW(Navigator(cfg, std::make_unique<StubPredictor>()), Error);
+}
+
+/// Reports a large model error (2 m) for every sequence whose canonical rollout from the current pose
+/// enters a disc, 0 otherwise: the stand-in for a network that has learned "that bush is trouble".
+class RegionPredictor : public ErrorPredictor {
+ public:
+  RegionPredictor(Eigen::Vector2d centre, double radius) : centre_(centre), radius_(radius) {}
+  int horizon() const override { return 20; }
+  int history_frames() const override { return 2; }
+  void set_image_history(const std::vector<cv::Mat>&) override {}
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) override {
+    model_.rollout_batch(Eigen::Vector3f(0, 0, float(pose_.z())), v, omega, x_, y_, yaw_);
+    const float cx = float(centre_.x() - pose_.x()), cy = float(centre_.y() - pose_.y()), r = float(radius_);
+    tau.setZero(v.rows());
+    for (Eigen::Index i = 0; i < v.rows(); ++i)
+      for (Eigen::Index t = 1; t < x_.cols(); ++t)
+        if ((x_(i, t) - cx) * (x_(i, t) - cx) + (y_(i, t) - cy) * (y_(i, t) - cy) < r * r) tau[i] = 2.0f;
+  }
+  Eigen::Vector3d pose_ = Eigen::Vector3d::Zero();
+
+ private:
+  Eigen::Vector2d centre_;
+  double radius_;
+  DubinsModelf model_{ModelOptions{}};
+  Eigen::ArrayXXf x_, y_, yaw_;
+};
+
+TEST(Navigator, AvoidsARegionOfHighPredictedErrorWhileTheGoalLiesBeyondIt) {
+  const Eigen::Vector2d centre(3.0, 0.0);
+  const double radius = 1.0;
+  auto owned = std::make_unique<RegionPredictor>(centre, radius);
+  RegionPredictor* predictor = owned.get();
+  Navigator nav(Config{}, std::move(owned));
+  const DubinsModeld robot{ModelOptions{}};
+
+  // One command from 0.6 m in front of the region, heading straight at it: the chosen (mean)
+  // trajectory must stay out of the disc, although going straight maximises goal progress.
+  Eigen::Vector3d x(1.4, 0.0, 0.0);
+  const Eigen::Vector2d goal(7.0, 0.0);
+  double t = 0;
+  push_frames(nav, t - 1.2, t);
+  predictor->pose_ = x;
+  for (int k = 0; k < 3; ++k) {  // a few iterations of the mean, robot held in place
+    const NavCommand c = nav.command(t, x, goal);
+    ASSERT_EQ(c.status, NavStatus::kOk) << c.message;
+  }
+  const auto& mx = nav.planner().mean_rollout_x();
+  const auto& my = nav.planner().mean_rollout_y();
+  for (Eigen::Index k = 0; k < mx.cols(); ++k)
+    EXPECT_GT(std::hypot(x.x() + mx(0, k) - centre.x(), x.y() + my(0, k) - centre.y()), radius) << "step " << k;
+
+  // The whole run, for several seeds: from the origin to a goal behind the region, never entering it.
+  for (std::uint64_t seed = 0; seed < 5; ++seed) {
+    Config cfg;
+    cfg.planner.seed = seed;
+    auto region = std::make_unique<RegionPredictor>(centre, radius);
+    RegionPredictor* p = region.get();
+    Navigator run(cfg, std::move(region));
+    t = 0;
+    push_frames(run, t - 1.2, t - 0.1);
+    x.setZero();
+    double closest = 1e9;
+    int steps = 0;
+    for (; steps < 400; ++steps) {
+      run.push_image(t, frame());
+      p->pose_ = x;
+      const NavCommand c = run.command(t, x, goal);
+      if (c.status == NavStatus::kGoalReached) break;
+      ASSERT_EQ(c.status, NavStatus::kOk) << to_string(c.status) << ": " << c.message << " at step " << steps;
+      x = robot.step(x, Eigen::Vector2d(c.v, c.omega));
+      t += 0.1;
+      closest = std::min(closest, (x.head<2>() - centre).norm());
+    }
+    EXPECT_LT(steps, 400) << "seed " << seed << ": goal not reached; ended at " << x.transpose();
+    EXPECT_GT(closest, radius) << "seed " << seed;
+    std::printf("seed %d: goal reached in %d steps, closest approach to the region's centre %.2f m (radius %.1f)\n",
+                int(seed), steps, closest, radius);
+  }
+}
+
+}  // namespace
+}  // namespace mepnav
