@@ -226,6 +226,23 @@ TEST(DatasetLoad, SameFileSpelledDifferentlyIsDecodedOnce) {
   EXPECT_EQ(d.image_count(), 1u);
 }
 
+TEST(DatasetLoad, GreyPngAndJpegAreRead) {
+  TinyDataset t;
+  cv::Mat grey(4, 6, CV_8UC1);
+  for (int i = 0; i < 24; ++i) grey.data[i] = static_cast<uchar>(9 * i);
+  cv::imwrite((t.dir / "g.png").string(), grey);
+  cv::imwrite((t.dir / "c.jpg").string(), cv::Mat(4, 6, CV_8UC3, cv::Scalar(20, 120, 220)));
+  t.write(header(2, 1) + "r,0,1.0,0.5,0,0,0,0,0,0,0,g.png\nr,0,1.1,0.5,0,0,0,0,0,0,0,c.jpg\n");
+  const Dataset d = Dataset::load({t.dir.path().string()}, small_options(2, 1, 4, 6));
+  for (int c = 0; c < 3; ++c) {
+    for (int i = 0; i < 24; ++i) ASSERT_EQ(d.frame(0, 0)[c * 24 + i], 9 * i);
+  }
+  // JPEG is lossy: a flat colour comes back within a few levels, in RGB order.
+  EXPECT_NEAR(d.frame(1, 0)[0], 220, 4);
+  EXPECT_NEAR(d.frame(1, 0)[24], 120, 4);
+  EXPECT_NEAR(d.frame(1, 0)[48], 20, 4);
+}
+
 TEST(DatasetLoad, ExtraColumnsAndColumnOrderAreFree) {
   TinyDataset t;
   t.write("image_0,extra,omega_1,v_1,omega_0,v_0,tau,t,segment,run\na.png,zzz,0.4,0.3,0.2,0.1,0.5,1.0,3,r\n");
@@ -288,6 +305,8 @@ TEST(DatasetErrors, BadFields) {
   EXPECT_CONTAINS(load_error({dir}, o), ":2:2: field 'segment': expected a non-negative integer, got '1.5'");
   t.write(header(2, 1) + "r,-1,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,a.png\n");
   EXPECT_CONTAINS(load_error({dir}, o), "field 'segment': expected a non-negative integer, got '-1'");
+  t.write(header(2, 1) + "r,0,1.0,0.5,0,0,0,1e300,0.2,0.3,0.4,a.png\n");
+  EXPECT_CONTAINS(load_error({dir}, o), ":2:8: field 'v_0': value 1e300 is outside the range of float");
   t.write(header(2, 1) + ",0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,a.png\n");
   EXPECT_CONTAINS(load_error({dir}, o), ":2:1: field 'run': empty run id");
   t.write(header(2, 1) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,\n");

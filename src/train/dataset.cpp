@@ -63,6 +63,16 @@ SourceLocation cell(const io::CsvTable& table, std::size_t r, std::size_t c) {
   return SourceLocation{table.path(), table.line(r), static_cast<int>(c + 1), table.header()[c]};
 }
 
+// The network trains in float: a value that is finite in double but not in float would turn into
+// an infinity in the batch.
+float as_float(const io::CsvTable& table, std::size_t r, std::size_t c) {
+  const double v = table.number(r, c);
+  if (!(std::abs(v) <= static_cast<double>(std::numeric_limits<float>::max()))) {
+    throw Error(cell(table, r, c), "value " + table.text(r, c) + " is outside the range of float");
+  }
+  return static_cast<float>(v);
+}
+
 }  // namespace
 
 Dataset Dataset::load(const std::vector<std::string>& directories, const Config& config,
@@ -136,7 +146,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
                     "expected a non-negative integer, got '" + table.text(r, c_segment) + "'");
       }
       const double t = table.number(r, c_t);
-      const double tau = table.number(r, c_tau);
+      const double tau = as_float(table, r, c_tau);
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
 
       auto [run_it, new_run] = run_ids.emplace(run, static_cast<int>(d.run_names_.size()));
@@ -148,8 +158,8 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
       d.source_.push_back(static_cast<int>(s));
       d.line_.push_back(table.line(r));
       for (int k = 0; k < H; ++k) {
-        d.actions_.push_back(static_cast<float>(table.number(r, c_v[k])));
-        d.actions_.push_back(static_cast<float>(table.number(r, c_omega[k])));
+        d.actions_.push_back(as_float(table, r, c_v[k]));
+        d.actions_.push_back(as_float(table, r, c_omega[k]));
       }
       for (int f = 0; f < F; ++f) {
         const std::string& text = table.text(r, c_image[f]);
@@ -157,7 +167,9 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
         fs::path p(text);
         if (p.is_relative()) p = dir_path / p;
         // One key per file however it is spelled (a/./b.png, a/../a/b.png, relative or absolute).
-        const std::string key = fs::absolute(p, ec).lexically_normal().string();
+        fs::path absolute = fs::absolute(p, ec);
+        if (ec) absolute = p;
+        const std::string key = absolute.lexically_normal().string();
         auto [it, inserted] = image_ids.emplace(key, static_cast<std::uint32_t>(d.image_paths_.size()));
         if (inserted) {
           if (d.image_paths_.size() >= std::numeric_limits<std::uint32_t>::max()) {
