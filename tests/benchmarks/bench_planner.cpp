@@ -1,0 +1,116 @@
+// Planner speed (issue 4, section 6). Run:
+//   bench_planner --benchmark_repetitions=5 --benchmark_report_aggregates_only=true --benchmark_format=json
+// Figures and the machine they were taken on: docs/performance.md, "## Planner".
+#include <benchmark/benchmark.h>
+
+#include <memory>
+#include <opencv2/core.hpp>
+
+#include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/plan/mppi.hpp"
+#include "mepnav/plan/navigator.hpp"
+#include "mepnav/plan/rewards.hpp"
+
+namespace {
+
+using namespace mepnav;
+
+/// Zero-cost predictor: tau = 0 for every sequence, so the step measures the planner's own work.
+class ZeroPredictor : public ErrorPredictor {
+ public:
+  int horizon() const override { return 20; }
+  int history_frames() const override { return 2; }
+  void set_image_history(const std::vector<cv::Mat>&) override {}
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf&, Eigen::ArrayXf& tau) override {
+    tau.setZero(v.rows());
+  }
+};
+
+void push_history(Navigator& nav) {
+  const cv::Mat image(96, 128, CV_8UC3, cv::Scalar(90, 120, 60));
+  for (int k = 0; k <= 12; ++k) nav.push_image(-1.2 + 0.1 * k, image);
+}
+
+// One full control step at the paper's settings (N = 128, H = 20, goal + traversability reward) through
+// Navigator::command with a zero-cost predictor: history selection, sampling, filtering, rollouts, both
+// reward terms (the traversability map included), weighting, the mean update.
+void BM_ControlStepPaperSettingsZeroCostPredictor(benchmark::State& state) {
+  Navigator nav(Config{}, std::make_unique<ZeroPredictor>());
+  push_history(nav);
+  const Eigen::Vector3d x(0, 0, 0);
+  const Eigen::Vector2d goal(10, 3);
+  for (auto _ : state) {
+    NavCommand c = nav.command(0.0, x, goal);
+    benchmark::DoNotOptimize(c.v);
+  }
+}
+BENCHMARK(BM_ControlStepPaperSettingsZeroCostPredictor)->Unit(benchmark::kMicrosecond);
+
+std::unique_ptr<ErrorPredictor> random_network(const Config& c) {
+  auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
+  net->initialize(7);
+  return std::make_unique<nn::ModelErrorPredictor>(net);
+}
+
+// The same step with the default network (randomly initialised: the cost does not depend on the values).
+void BM_ControlStepPaperSettingsDefaultNetwork(benchmark::State& state) {
+  const Config c;
+  Navigator nav(c, random_network(c));
+  push_history(nav);
+  const Eigen::Vector3d x(0, 0, 0);
+  const Eigen::Vector2d goal(10, 3);
+  for (auto _ : state) {
+    NavCommand c2 = nav.command(0.0, x, goal);
+    benchmark::DoNotOptimize(c2.v);
+  }
+}
+BENCHMARK(BM_ControlStepPaperSettingsDefaultNetwork)->Unit(benchmark::kMicrosecond);
+
+// The network's planning evaluation alone (image branch once + N = 128 sequences), to subtract.
+void BM_DefaultNetworkPlanningEvaluation(benchmark::State& state) {
+  const Config c;
+  auto predictor = random_network(c);
+  const cv::Mat image(96, 128, CV_8UC3, cv::Scalar(90, 120, 60));
+  const std::vector<cv::Mat> frames{image, image};
+  Eigen::ArrayXXf v = Eigen::ArrayXXf::Constant(128, 20, 0.5f), w = Eigen::ArrayXXf::Constant(128, 20, 0.1f);
+  Eigen::ArrayXf tau;
+  for (auto _ : state) {
+    predictor->set_image_history(frames);
+    predictor->predict(v, w, tau);
+    benchmark::DoNotOptimize(tau.data());
+  }
+}
+BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond);
+
+// The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
+void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
+  Config c;
+  c.planner.samples = 2000;
+  c.planner.horizon = 56;
+  c.label.horizon = 56;
+  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false),
+                                                     DubinsModelf(c.model), make_paper_reward(c, nullptr));
+  const Eigen::Vector3d x(0, 0, 0);
+  const Eigen::Vector2d goal(10, 3);
+  for (auto _ : state) {
+    Eigen::Vector2f u = planner.plan(x, goal);
+    benchmark::DoNotOptimize(u.data());
+  }
+}
+BENCHMARK(BM_PlannerGoalOnlyN2000H56)->Unit(benchmark::kMicrosecond);
+
+// Same planner at the paper's size, goal reward only (no Navigator).
+void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
+  const Config c;
+  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false),
+                                                     DubinsModelf(c.model), make_paper_reward(c, nullptr));
+  const Eigen::Vector3d x(0, 0, 0);
+  const Eigen::Vector2d goal(10, 3);
+  for (auto _ : state) {
+    Eigen::Vector2f u = planner.plan(x, goal);
+    benchmark::DoNotOptimize(u.data());
+  }
+}
+BENCHMARK(BM_PlannerGoalOnlyN128H20)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
