@@ -1,0 +1,149 @@
+// mepnav-sim: the terrain simulator (docs/simulator.md).
+//   mepnav-sim run    --world W --driver explore|navigate [--weights W] [--region NAME] --minutes M --out RUN_DIR [--seed S]
+//   mepnav-sim render --world W --pose x,y,yaw --out FRAME.png [--seed S]
+//   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
+// Each subcommand is one small function below, registered in main(); add new ones the same way.
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "cli_common.hpp"
+#include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
+#include "mepnav/io/atomic_file.hpp"
+#include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/sim/map.hpp"
+#include "mepnav/sim/renderer.hpp"
+#include "mepnav/sim/simulation.hpp"
+#include "mepnav/sim/world.hpp"
+
+namespace {
+
+using namespace mepnav;
+
+struct Common {
+  std::string world;
+  std::string config;
+  std::uint64_t seed = 0;
+};
+
+void add_common(CLI::App* sub, Common& c) {
+  sub->add_option("--world", c.world, "world file (YAML, docs/simulator.md)")->required();
+  sub->add_option("--config", c.config, "mepnav.yaml (model:, camera:, sim:, planner: ...); defaults if omitted");
+  sub->add_option("--seed", c.seed, "seed: same seed, same run")->default_val(0);
+}
+
+struct RunArgs {
+  Common common;
+  std::string driver = "explore";
+  std::string weights;
+  std::string region;
+  double minutes = 1.0;
+  std::string out;
+};
+
+void run_cmd(const RunArgs& a) {
+  const Config config = load_config_or_default(a.common.config);
+  const sim::World world = sim::World::load(a.common.world);
+  const sim::Rect region = sim::driver_region(world, a.region);
+  if (!(a.minutes > 0)) throw Error({"", 0, 0, "--minutes"}, "must be > 0");
+  std::unique_ptr<sim::Driver> driver;
+  if (a.driver == "explore") {
+    if (!a.weights.empty()) throw Error({"", 0, 0, "--weights"}, "the explore driver takes no weights");
+    driver = std::make_unique<sim::ExploreDriver>(world, region, config.model, a.common.seed);
+  } else if (a.driver == "navigate") {
+    std::unique_ptr<ErrorPredictor> predictor;
+    if (!a.weights.empty() && a.weights != "none") predictor = load_error_predictor(a.weights, config);
+    driver = std::make_unique<sim::NavigateDriver>(world, region, config, std::move(predictor), a.common.seed);
+  } else {
+    throw Error({"", 0, 0, "--driver"}, "expected explore or navigate, got '" + a.driver + "'");
+  }
+  sim::Simulation simulation(world, config, a.common.seed);
+  std::ostringstream notes;
+  notes << "weights: \"" << (a.weights.empty() ? "none" : a.weights) << "\"\n"
+        << "region: \"" << (a.region.empty() ? "bounds" : a.region) << "\"\n";
+  simulation.start_log(a.out, notes.str());
+  const auto summary = simulation.run(*driver, a.minutes, [&](const sim::RunSummary& s) {
+    std::cerr << "mepnav-sim: " << a.driver << " " << s.minutes << "/" << a.minutes << " min, goals " << s.goals_reached
+              << ", collisions " << s.collisions << ", resets " << s.resets << "\n";
+  });
+  simulation.finish_log(summary);
+  std::cout << summary.to_json() << std::endl;
+}
+
+struct RenderArgs {
+  Common common;
+  std::string pose;
+  std::string out;
+};
+
+void render_cmd(const RenderArgs& a) {
+  const Config config = load_config_or_default(a.common.config);
+  const sim::World world = sim::World::load(a.common.world);
+  double x, y, yaw;
+  char tail;
+  if (std::sscanf(a.pose.c_str(), "%lf,%lf,%lf%c", &x, &y, &yaw, &tail) != 3)
+    throw Error({"", 0, 0, "--pose"}, "expected x,y,yaw (metres, metres, radians), got '" + a.pose + "'");
+  sim::Renderer renderer(world, config.camera, sim::mix_seed(a.common.seed, 3), config.sim.view_range);
+  cv::Mat frame;
+  renderer.render(Eigen::Vector3d(x, y, yaw), frame);
+  io::write_image_atomically(a.out, frame);
+  std::cout << "{\"out\":\"" << a.out << "\",\"width\":" << frame.cols << ",\"height\":" << frame.rows << "}" << std::endl;
+}
+
+struct MapArgs {
+  Common common;
+  std::string out;
+  double scale = 20.0;
+};
+
+void map_cmd(const MapArgs& a) {
+  const sim::World world = sim::World::load(a.common.world);
+  if (!(a.scale > 0)) throw Error({"", 0, 0, "--scale"}, "must be > 0");
+  const cv::Mat map = sim::render_map(world, a.scale);
+  io::write_image_atomically(a.out, map);
+  std::cout << "{\"out\":\"" << a.out << "\",\"width\":" << map.cols << ",\"height\":" << map.rows
+            << ",\"obstacles\":" << world.obstacles().size() << ",\"patches\":" << world.patches().size() << "}" << std::endl;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"mepnav-sim: terrain simulator with an RGB camera; writes run logs (docs/simulator.md)", "mepnav-sim"};
+  app.require_subcommand(1);
+
+  RunArgs run;
+  auto* run_sub = app.add_subcommand("run", "drive a simulated robot and write one run log");
+  add_common(run_sub, run.common);
+  run_sub->add_option("--driver", run.driver, "explore (scripted random driving) or navigate (Navigator, random goals)")
+      ->check(CLI::IsMember({"explore", "navigate"}))->default_val("explore");
+  run_sub->add_option("--weights", run.weights, "navigate: weights.safetensors, or none for the goal reward alone");
+  run_sub->add_option("--region", run.region, "a region of the world to drive (and pick goals) in; default: the bounds");
+  run_sub->add_option("--minutes", run.minutes, "simulated minutes")->required();
+  run_sub->add_option("--out", run.out, "run directory to write")->required();
+
+  RenderArgs render;
+  auto* render_sub = app.add_subcommand("render", "render one camera frame");
+  add_common(render_sub, render.common);
+  render_sub->add_option("--pose", render.pose, "robot pose x,y,yaw (m, m, rad)")->required();
+  render_sub->add_option("--out", render.out, "image file (.png or .jpg)")->required();
+
+  MapArgs map;
+  auto* map_sub = app.add_subcommand("map", "draw the world from above with regions and waypoints");
+  map_sub->add_option("--world", map.common.world, "world file")->required();
+  map_sub->add_option("--out", map.out, "image file (.png)")->required();
+  map_sub->add_option("--scale", map.scale, "pixels per metre")->default_val(20.0);
+
+  return mepnav::cli::run(app, argc, argv, [&] {
+    if (run_sub->parsed()) run_cmd(run);
+    else if (render_sub->parsed()) render_cmd(render);
+    else if (map_sub->parsed()) map_cmd(map);
+  });
+}
