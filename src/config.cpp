@@ -64,11 +64,20 @@ template <class V> void visit(CameraOptions& o, V& v) {
   v("fx", o.fx); v("fy", o.fy); v("cx", o.cx); v("cy", o.cy); v("mount_height", o.mount_height);
   v("pitch_deg", o.pitch_deg); v("mount_forward", o.mount_forward);
 }
+template <class V> void visit(CalibrateOptions& o, V& v) {
+  v("loss", o.loss); v("loss_scale", o.loss_scale); v("min_windows", o.min_windows);
+  v("window_stride", o.window_stride); v("fit_gains", o.fit_gains); v("fit_delay", o.fit_delay);
+  v("fit_lag", o.fit_lag); v("speed_gain_bounds", o.speed_gain_bounds);
+  v("yaw_rate_gain_bounds", o.yaw_rate_gain_bounds); v("delay_bounds", o.delay_bounds);
+  v("lag_bounds", o.lag_bounds); v("min_speed", o.min_speed); v("min_turn_rate", o.min_turn_rate);
+  v("max_iterations", o.max_iterations); v("lag_history", o.lag_history);
+}
 template <class V> void visit(Config& c, V& v) {
   v.section("model", c.model); v.section("label", c.label); v.section("network", c.network);
   v.section("train", c.train); v.section("planner", c.planner); v.section("reward", c.reward);
   v.section("sim", c.sim);
   v.section("navigator", c.navigator); v.section("camera", c.camera);
+  v.section("calibrate", c.calibrate);
 }
 
 // ---- enums as words ----
@@ -78,7 +87,11 @@ const std::map<std::string, CommandInterpolation> kInterpolations{
 const std::map<std::string, TraversabilityForm> kForms{
     {"continuous", TraversabilityForm::kContinuous}, {"paper", TraversabilityForm::kPaper}};
 
+const std::map<std::string, RobustLoss> kLosses{
+    {"cauchy", RobustLoss::kCauchy}, {"huber", RobustLoss::kHuber}, {"none", RobustLoss::kNone}};
+
 const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
+const std::map<std::string, RobustLoss>& words(RobustLoss*) { return kLosses; }
 const std::map<std::string, CommandInterpolation>& words(CommandInterpolation*) { return kInterpolations; }
 const std::map<std::string, TraversabilityForm>& words(TraversabilityForm*) { return kForms; }
 
@@ -249,6 +262,30 @@ std::vector<ConfigProblem> check(const CameraOptions& o) {
   c.finite("mount_forward", o.mount_forward);
   return c.take();
 }
+std::vector<ConfigProblem> check(const CalibrateOptions& o) {
+  Checker c("calibrate");
+  c.in_range("loss_scale", o.loss_scale, 1e-6, 1e3);
+  c.in_range("min_windows", o.min_windows, 1, 1 << 30);
+  c.in_range("window_stride", o.window_stride, 1, 1 << 20);
+  auto bounds = [&](const char* key, const std::array<double, 2>& b, double lo, double hi) {
+    if (!(b[0] >= lo && b[1] <= hi && b[0] < b[1]))
+      c.add(key, "must be [lower, upper] with " + Checker::num(lo) + " <= lower < upper <= " + Checker::num(hi) +
+                     ", got [" + Checker::num(b[0]) + ", " + Checker::num(b[1]) + "]");
+  };
+  // The same ranges as model: accepts, so a fitted model always loads.
+  bounds("speed_gain_bounds", o.speed_gain_bounds, 0.01, 100.0);
+  bounds("yaw_rate_gain_bounds", o.yaw_rate_gain_bounds, 0.01, 100.0);
+  bounds("delay_bounds", o.delay_bounds, 0.0, 10.0);
+  // A fitted lag must stay > 0: the lag's discretisation exp(-dt / T) is undefined at T = 0.
+  bounds("lag_bounds", o.lag_bounds, 1e-6, 100.0);
+  c.non_negative("min_speed", o.min_speed);
+  c.finite("min_speed", o.min_speed);
+  c.non_negative("min_turn_rate", o.min_turn_rate);
+  c.finite("min_turn_rate", o.min_turn_rate);
+  c.in_range("max_iterations", o.max_iterations, 1, 100000);
+  c.in_range("lag_history", o.lag_history, 0, 100000);
+  return c.take();
+}
 std::vector<ConfigProblem> check(const Config& cfg) {
   std::vector<ConfigProblem> all;
   auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
@@ -259,6 +296,7 @@ std::vector<ConfigProblem> check(const Config& cfg) {
     all.emplace_back("sim.reset_gap", "must exceed label.max_gap (" + Checker::num(cfg.label.max_gap) + "), got " +
                                           Checker::num(cfg.sim.reset_gap));
   append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
+  append(check(cfg.calibrate));
   if (cfg.planner.horizon != cfg.label.horizon) {
     all.emplace_back("planner.horizon", "must equal label.horizon (" + std::to_string(cfg.label.horizon) +
                                             "), the horizon the network predicts over; got " +
@@ -275,6 +313,7 @@ void validate(const Config& c) {
 std::string to_string(ErrorNorm v) { return word(v); }
 std::string to_string(CommandInterpolation v) { return word(v); }
 std::string to_string(TraversabilityForm v) { return word(v); }
+std::string to_string(RobustLoss v) { return word(v); }
 
 // ---- YAML reading ----
 namespace {
@@ -411,6 +450,9 @@ class ConfigReader {
   void finish() const {
     for (const auto& kv : root_) {
       const std::string key = kv.first.Scalar();
+      // `fit:` is mepnav-calibrate's informational record (standard deviations, tau before and
+      // after) written next to `model:`; accepted so that model.yaml works as --config, never read.
+      if (key == "fit") continue;
       if (!sections_.count(key)) throw Error(at(file_, kv.first, key), "unknown section");
     }
   }

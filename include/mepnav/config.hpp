@@ -136,7 +136,31 @@ struct CameraOptions {
   double mount_forward = 0.0;  ///< m ahead of the robot's reference point
 };
 
-/// The whole of mepnav.yaml. Sections and keys not given keep their defaults.
+enum class RobustLoss { kCauchy, kHuber, kNone };
+
+/// `calibrate:` fitting the canonical model's gains, delay and lags to recorded runs with Ceres
+/// (docs/calibration.md). Windows are the labeler's (label.horizon steps of model.dt); the values in
+/// `model:` are the starting point and the values of the parameters that are not fitted.
+struct CalibrateOptions {
+  RobustLoss loss = RobustLoss::kCauchy;  ///< robust loss on each window's RMS pose error
+  double loss_scale = 0.1;    ///< m, RMS pose error of a window where the robust loss starts to flatten
+  int min_windows = 20;       ///< fewer usable windows than this is an error
+  int window_stride = 1;      ///< grid steps between window starts (1 = every grid step, as the labeler)
+  bool fit_gains = true;      ///< fit speed_gain and yaw_rate_gain (--fit gains)
+  bool fit_delay = true;      ///< fit delay (--fit delay)
+  bool fit_lag = false;       ///< fit lag_v and lag_omega (--fit lag)
+  std::array<double, 2> speed_gain_bounds{0.2, 5.0};     ///< [lower, upper]
+  std::array<double, 2> yaw_rate_gain_bounds{0.2, 5.0};  ///< [lower, upper]
+  std::array<double, 2> delay_bounds{0.0, 1.0};          ///< s, [lower, upper]
+  std::array<double, 2> lag_bounds{0.001, 2.0};          ///< s, [lower, upper] for both lags
+  double min_speed = 0.05;      ///< m/s, a window "moves" if its mean |commanded v| is at least this
+  double min_turn_rate = 0.05;  ///< rad/s, a window "turns" if its mean |commanded omega| is at least this
+  int max_iterations = 100;     ///< Ceres iterations
+  int lag_history = 30;         ///< grid steps of commands a lag filter runs over before each window
+};
+
+/// The whole of mepnav.yaml. Sections and keys not given keep their defaults. A top-level `fit:`
+/// section (written by mepnav-calibrate next to `model:`) is informational: accepted and ignored.
 struct Config {
   ModelOptions model;
   LabelOptions label;
@@ -147,6 +171,7 @@ struct Config {
   NavigatorOptions navigator;
   SimOptions sim;
   CameraOptions camera;
+  CalibrateOptions calibrate;
 };
 
 /// A problem with one key: ("label.horizon", "must be >= 1, got 0").
@@ -162,6 +187,7 @@ std::vector<ConfigProblem> check(const RewardOptions& o);
 std::vector<ConfigProblem> check(const NavigatorOptions& o);
 std::vector<ConfigProblem> check(const SimOptions& o);
 std::vector<ConfigProblem> check(const CameraOptions& o);
+std::vector<ConfigProblem> check(const CalibrateOptions& o);
 /// All sections plus the cross-section rules (planner.horizon == label.horizon, ...).
 std::vector<ConfigProblem> check(const Config& c);
 
@@ -182,5 +208,6 @@ std::string to_yaml(const Config& c);
 std::string to_string(ErrorNorm v);
 std::string to_string(CommandInterpolation v);
 std::string to_string(TraversabilityForm v);
+std::string to_string(RobustLoss v);
 
 }  // namespace mepnav

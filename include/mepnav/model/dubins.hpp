@@ -96,6 +96,26 @@ class DubinsModel {
     }
   }
 
+  /// The realized rates (after gains and lags) at the end of a command history u_{-W}..u_{-1} (rows
+  /// in time order), starting from the first row's steady state and following the same exact
+  /// first-order update as rollout(). Passed as rollout()'s initial_rates, the lag state of a window
+  /// continues from the commands before it instead of restarting at steady state (the calibration
+  /// does this, docs/calibration.md). Without lags this is just the gains times the last command.
+  Vector2 lagged_rates(const Controls& history) const {
+    using std::exp;
+    Vector2 r(Scalar(0), Scalar(0));
+    if (history.rows() == 0) return r;
+    r(0) = speed_gain * history(0, 0);
+    r(1) = yaw_rate_gain * history(0, 1);
+    const Scalar av = lag_v > Scalar(0) ? Scalar(Scalar(1) - exp(-dt / lag_v)) : Scalar(1);
+    const Scalar aw = lag_omega > Scalar(0) ? Scalar(Scalar(1) - exp(-dt / lag_omega)) : Scalar(1);
+    for (Eigen::Index t = 1; t < history.rows(); ++t) {
+      r(0) = r(0) + av * (speed_gain * history(t, 0) - r(0));
+      r(1) = r(1) + aw * (yaw_rate_gain * history(t, 1) - r(1));
+    }
+    return r;
+  }
+
   /// Batched rollout of N control sequences of H steps from one start state (the planner's shape).
   ///   v, omega:  (N, H) commands, element (i, t) = u_{i,t}
   ///   x, y, yaw: (N, H + 1) outputs, column 0 = x0 for every sample, column t + 1 = f(x_t, u_t)

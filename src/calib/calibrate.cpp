@@ -1,0 +1,616 @@
+#include "mepnav/calib/calibrate.hpp"
+
+#include <ceres/autodiff_cost_function.h>
+#include <ceres/covariance.h>
+#include <ceres/iteration_callback.h>
+#include <ceres/loss_function.h>
+#include <ceres/problem.h>
+#include <ceres/solver.h>
+#include <yaml-cpp/yaml.h>
+
+#include <array>
+#include <cstdio>
+#include <iostream>
+#include <limits>
+#include <memory>
+#include <numeric>
+#include <ostream>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+
+namespace mepnav::calib {
+
+namespace {
+
+// ---- stream checks and resampling ----
+
+void check_times(const std::vector<double>& t, const RunLog& run, const char* file, const char* what) {
+  const std::string path = (run.dir / file).string();
+  if (t.empty()) throw Error({path, 0, 0, "t"}, std::string("the ") + what + " stream is empty");
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    if (!std::isfinite(t[i])) throw Error({path, static_cast<int>(i + 2), 0, "t"}, "timestamp is not finite");
+    if (i > 0 && !(t[i] > t[i - 1]))
+      throw Error({path, static_cast<int>(i + 2), 0, "t"}, "timestamps must be strictly increasing");
+  }
+}
+
+void check_run(const RunLog& run) {
+  check_times(run.odometry.t, run, "odometry.csv", "odometry");
+  check_times(run.commands.t, run, "commands.csv", "command");
+  const auto& o = run.odometry;
+  const auto& c = run.commands;
+  if (o.x.size() != o.size() || o.y.size() != o.size() || o.yaw.size() != o.size())
+    throw Error({(run.dir / "odometry.csv").string()}, "odometry columns have different lengths");
+  if (c.v.size() != c.size() || c.omega.size() != c.size())
+    throw Error({(run.dir / "commands.csv").string()}, "command columns have different lengths");
+  for (std::size_t i = 0; i < o.size(); ++i) {
+    if (!std::isfinite(o.x[i]) || !std::isfinite(o.y[i]) || !std::isfinite(o.yaw[i]))
+      throw Error({(run.dir / "odometry.csv").string(), static_cast<int>(i + 2), 0, "x,y,yaw"}, "value is not finite");
+  }
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    if (!std::isfinite(c.v[i]) || !std::isfinite(c.omega[i]))
+      throw Error({(run.dir / "commands.csv").string(), static_cast<int>(i + 2), 0, "v,omega"}, "value is not finite");
+  }
+}
+
+/// The gaps (t[i], t[i+1]) longer than max_gap, as (start, end) pairs in time order.
+std::vector<std::pair<double, double>> find_gaps(const std::vector<double>& t, double max_gap) {
+  std::vector<std::pair<double, double>> gaps;
+  for (std::size_t i = 1; i < t.size(); ++i)
+    if (t[i] - t[i - 1] > max_gap) gaps.emplace_back(t[i - 1], t[i]);
+  return gaps;
+}
+
+/// True if some gap overlaps the open interval (a, b).
+bool crosses_gap(const std::vector<std::pair<double, double>>& gaps, double a, double b) {
+  auto it = std::upper_bound(gaps.begin(), gaps.end(), a,
+                             [](double value, const std::pair<double, double>& g) { return value < g.second; });
+  return it != gaps.end() && it->first < b;
+}
+
+/// Odometry at time s, linear, yaw unwrapped between the two neighbours and wrapped after (as the
+/// labeler resamples). s must lie inside the stream.
+Eigen::Vector3d resample_pose(const OdometryStream& o, double s) {
+  const auto& t = o.t;
+  if (s <= t.front()) return {o.x.front(), o.y.front(), wrap_angle_fast(o.yaw.front())};
+  if (s >= t.back()) return {o.x.back(), o.y.back(), wrap_angle_fast(o.yaw.back())};
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(t.begin(), t.end(), s) - t.begin()) - 1;
+  const double f = (s - t[i]) / (t[i + 1] - t[i]);
+  const double dyaw = wrap_angle_fast(o.yaw[i + 1] - o.yaw[i]);
+  return {o.x[i] + f * (o.x[i + 1] - o.x[i]), o.y[i] + f * (o.y[i + 1] - o.y[i]),
+          wrap_angle_fast(o.yaw[i] + f * dyaw)};
+}
+
+// ---- the cost of one window ----
+
+/// Residuals of one window: for j = 1..H, (x_j - xhat_j, y_j - yhat_j, w wrap(yaw_j - yawhat_j)) /
+/// sqrt(H), so that the squared norm of the block is the window's mean squared state error and the
+/// robust loss's scale reads as an RMS error in metres. Parameter blocks (one scalar each):
+/// k_v, k_omega, d, T_v, T_omega.
+struct WindowCost {
+  const CommandStream* commands;
+  const Window* window;
+  double dt;
+  int horizon;
+  double heading_weight;
+  int history;  ///< lag_history_steps
+
+  template <class T>
+  bool operator()(const T* kv, const T* kw, const T* d, const T* tv, const T* tw, T* r) const {
+    DubinsModel<T> m;
+    m.dt = T(dt);
+    m.speed_gain = kv[0];
+    m.yaw_rate_gain = kw[0];
+    m.lag_v = tv[0];
+    m.lag_omega = tw[0];
+    typename DubinsModel<T>::States states;
+    window_rollout<T>(m, d[0], *commands, *window, horizon, history, states);
+    const auto& real = window->realized;
+    const double scale = 1.0 / std::sqrt(static_cast<double>(horizon));
+    for (int j = 1; j <= horizon; ++j) {
+      T* rj = r + 3 * (j - 1);
+      rj[0] = (states(j, 0) - real(j, 0)) * scale;
+      rj[1] = (states(j, 1) - real(j, 1)) * scale;
+      rj[2] = wrap_angle(T(states(j, 2) - real(j, 2))) * (heading_weight * scale);
+    }
+    return true;
+  }
+};
+
+std::unique_ptr<ceres::LossFunction> make_loss(const CalibrateOptions& o) {
+  switch (o.loss) {
+    // Ceres' losses take the scale of the squared norm s: rho flattens past s = a^2 for a scale a.
+    case RobustLoss::kCauchy: return std::make_unique<ceres::CauchyLoss>(o.loss_scale);
+    case RobustLoss::kHuber: return std::make_unique<ceres::HuberLoss>(o.loss_scale);
+    case RobustLoss::kNone: return nullptr;
+  }
+  return nullptr;
+}
+
+/// 1/2 sum rho(s_w) in double, the cost Ceres minimises (used for the delay scan).
+double total_cost(const std::vector<RunLog>& runs, const std::vector<Window>& windows, const Config& config,
+                  const ceres::LossFunction* loss, const double p[5]) {
+  const int h = config.label.horizon;
+  std::vector<double> r(3 * h);
+  double cost = 0.0;
+  for (const Window& w : windows) {
+    WindowCost c{&runs[w.run].commands, &w, config.model.dt, h, config.label.heading_weight,
+                 lag_history_steps(config)};
+    c(&p[0], &p[1], &p[2], &p[3], &p[4], r.data());
+    double s = 0.0;
+    for (double v : r) s += v * v;
+    if (loss) {
+      double rho[3];
+      loss->Evaluate(s, rho);
+      s = rho[0];
+    }
+    cost += 0.5 * s;
+  }
+  return cost;
+}
+
+/// Prints Ceres' per-iteration summary (the same columns as minimizer_progress_to_stdout, which
+/// would write to stdout) to a stream of our choosing: progress belongs on stderr.
+class ProgressCallback : public ceres::IterationCallback {
+ public:
+  explicit ProgressCallback(std::ostream& out) : out_(out) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    if (s.iteration == 0)
+      out_ << "calibrate: iter      cost      cost_change  |gradient|   |step|    tr_ratio  tr_radius\n";
+    char line[200];
+    std::snprintf(line, sizeof line, "calibrate: %4d % 12.6e % 10.3e % 10.3e % 9.3e % 9.3e % 9.3e\n", s.iteration,
+                  s.cost, s.cost_change, s.gradient_max_norm, s.step_norm, s.relative_decrease,
+                  s.trust_region_radius);
+    out_ << line;
+    return ceres::SOLVER_CONTINUE;
+  }
+
+ private:
+  std::ostream& out_;
+};
+
+double clamp_to(double v, const std::array<double, 2>& b) { return std::min(std::max(v, b[0]), b[1]); }
+
+std::string num(double v) {
+  std::ostringstream s;
+  s.precision(4);
+  s << v;
+  return s.str();
+}
+
+}  // namespace
+
+// ---- windows ----
+
+int lag_history_steps(const Config& config) {
+  const bool lag = config.calibrate.fit_lag || config.model.lag_v > 0 || config.model.lag_omega > 0;
+  return lag ? config.calibrate.lag_history : 0;
+}
+
+std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& config, WindowDrops* drops_out) {
+  const double dt = config.model.dt;
+  const int h = config.label.horizon;
+  const auto& cal = config.calibrate;
+  const double d_lo = cal.fit_delay ? cal.delay_bounds[0] : config.model.delay;
+  const double d_hi = cal.fit_delay ? cal.delay_bounds[1] : config.model.delay;
+  const double eps = 1e-9;
+  WindowDrops drops;
+  std::vector<Window> windows;
+  for (std::size_t r = 0; r < runs.size(); ++r) {
+    const RunLog& run = runs[r];
+    check_run(run);
+    const auto& o = run.odometry;
+    const auto& c = run.commands;
+    const auto odom_gaps = find_gaps(o.t, config.label.max_gap);
+    const auto cmd_gaps = find_gaps(c.t, config.label.max_gap);
+    const double g0 = std::max(o.t.front(), c.t.front());
+    const double g_end = std::min(o.t.back(), c.t.back());
+    for (long k = 0;; k += cal.window_stride) {
+      const double t0 = g0 + static_cast<double>(k) * dt;
+      if (t0 > g_end + eps) break;
+      const double t_end = t0 + h * dt;                      // last realized state
+      const double c_lo = t0 - d_hi - lag_history_steps(config) * dt, c_hi = t0 + (h - 1) * dt - d_lo;  // delayed command span
+      if (t_end > o.t.back() + eps || c_hi > c.t.back() + eps) {
+        ++drops.past_end;
+      } else if (c_lo < c.t.front() - eps) {
+        ++drops.before_commands;
+      } else if (crosses_gap(odom_gaps, t0, t_end) || crosses_gap(cmd_gaps, c_lo, c_hi)) {
+        ++drops.gap;
+      } else {
+        Window w;
+        w.run = r;
+        w.t0 = t0;
+        w.realized.resize(h + 1, 3);
+        for (int j = 0; j <= h; ++j) w.realized.row(j) = resample_pose(o, t0 + j * dt).transpose();
+        windows.push_back(std::move(w));
+      }
+    }
+  }
+  if (drops_out) *drops_out = drops;
+  return windows;
+}
+
+double window_tau(const ModelOptions& model, const LabelOptions& label, const CommandStream& commands,
+                  const Window& window, int history) {
+  const DubinsModeld m(model);
+  const int h = label.horizon;
+  DubinsModeld::States states;
+  window_rollout<double>(m, model.delay, commands, window, h, history, states);
+  const double w = label.error_norm == ErrorNorm::kPose ? label.heading_weight : 0.0;
+  double tau = 0.0;
+  for (int j = 0; j <= h; ++j) {
+    const double dx = states(j, 0) - window.realized(j, 0);
+    const double dy = states(j, 1) - window.realized(j, 1);
+    const double dyaw = w * wrap_angle_fast(states(j, 2) - window.realized(j, 2));
+    tau = std::max(tau, std::sqrt(dx * dx + dy * dy + dyaw * dyaw));
+  }
+  return tau;
+}
+
+TauStats tau_stats(std::vector<double> v) {
+  TauStats s;
+  if (v.empty()) return s;
+  std::sort(v.begin(), v.end());
+  auto quantile = [&](double q) {
+    const double pos = q * static_cast<double>(v.size() - 1);
+    const std::size_t i = static_cast<std::size_t>(pos);
+    const double f = pos - static_cast<double>(i);
+    return i + 1 < v.size() ? v[i] + f * (v[i + 1] - v[i]) : v[i];
+  };
+  s.median = quantile(0.5);
+  s.p95 = quantile(0.95);
+  s.mean = std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  s.max = v.back();
+  return s;
+}
+
+// ---- the fit ----
+
+CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& config, std::ostream* progress) {
+  validate(config);
+  const auto& cal = config.calibrate;
+  const int h = config.label.horizon;
+  const double dt = config.model.dt;
+  const int history = lag_history_steps(config);
+  if (runs.empty()) throw Error("calibration needs at least one run");
+  if (!cal.fit_gains && !cal.fit_delay && !cal.fit_lag)
+    throw Error({"", 0, 0, "calibrate.fit"}, "nothing to fit: choose at least one of gains, delay, lag");
+
+  CalibrationResult result;
+  const std::vector<Window> windows = make_windows(runs, config, &result.drops);
+  result.windows = windows.size();
+  auto dropped_text = [&] {
+    return "dropped: " + std::to_string(result.drops.gap) + " crossing a gap > label.max_gap, " +
+           std::to_string(result.drops.before_commands) + " before the (delayed) command stream starts, " +
+           std::to_string(result.drops.past_end) + " past the end";
+  };
+  if (windows.size() < static_cast<std::size_t>(cal.min_windows)) {
+    throw Error({"", 0, 0, "calibrate.min_windows"},
+                "too few windows: " + std::to_string(windows.size()) + " usable windows of " + std::to_string(h) +
+                    " steps, need at least " + std::to_string(cal.min_windows) + " (" + dropped_text() + ")");
+  }
+
+  // Identifiability: a gain is only seen through motion on its own axis.
+  const double d_init = cal.fit_delay ? clamp_to(config.model.delay, cal.delay_bounds) : config.model.delay;
+  double total_v_change = 0.0, total_w_change = 0.0;
+  for (const Window& w : windows) {
+    const auto u = window_commands<double>(runs[w.run].commands, w.t0, h, dt, d_init);
+    if (u.col(0).cwiseAbs().mean() >= cal.min_speed) ++result.moving_windows;
+    if (u.col(1).cwiseAbs().mean() >= cal.min_turn_rate) ++result.turning_windows;
+    for (int j = 1; j < h; ++j) {
+      total_v_change += std::fabs(u(j, 0) - u(j - 1, 0));
+      total_w_change += std::fabs(u(j, 1) - u(j - 1, 1));
+    }
+  }
+  const std::size_t need = static_cast<std::size_t>(cal.min_windows);
+  if (cal.fit_gains && result.moving_windows < need) {
+    throw Error({"", 0, 0, "calibrate.fit_gains"},
+                "degenerate problem: the robot never moved (only " + std::to_string(result.moving_windows) + " of " +
+                    std::to_string(windows.size()) + " windows have mean |commanded v| >= calibrate.min_speed = " +
+                    num(cal.min_speed) + " m/s, need " + std::to_string(need) +
+                    "), so the speed gain cannot be fitted; record a run that drives, or fit without gains");
+  }
+  if (cal.fit_gains && result.turning_windows < need) {
+    throw Error({"", 0, 0, "calibrate.fit_gains"},
+                "degenerate problem: the robot never turned (only " + std::to_string(result.turning_windows) +
+                    " of " + std::to_string(windows.size()) +
+                    " windows have mean |commanded omega| >= calibrate.min_turn_rate = " + num(cal.min_turn_rate) +
+                    " rad/s, need " + std::to_string(need) +
+                    "), so the yaw-rate gain cannot be fitted; record a run with turns, or fit without gains");
+  }
+  if ((cal.fit_delay || cal.fit_lag) && result.moving_windows + result.turning_windows < need) {
+    throw Error({"", 0, 0, cal.fit_delay ? "calibrate.fit_delay" : "calibrate.fit_lag"},
+                "degenerate problem: the robot neither moved nor turned in enough windows (" +
+                    std::to_string(result.moving_windows + result.turning_windows) + ", need " +
+                    std::to_string(need) + "), so the delay and lags cannot be fitted");
+  }
+  if ((cal.fit_delay || cal.fit_lag) && total_v_change + total_w_change < 1e-9) {
+    throw Error({"", 0, 0, cal.fit_delay ? "calibrate.fit_delay" : "calibrate.fit_lag"},
+                "degenerate problem: the commands never change, so the delay and lags cannot be fitted");
+  }
+
+  // Parameters: one scalar block each, in the order of WindowCost.
+  double p[5] = {config.model.speed_gain, config.model.yaw_rate_gain, d_init, config.model.lag_v,
+                 config.model.lag_omega};
+  const std::array<double, 2>* bounds[5] = {&cal.speed_gain_bounds, &cal.yaw_rate_gain_bounds, &cal.delay_bounds,
+                                            &cal.lag_bounds, &cal.lag_bounds};
+  const bool fitted[5] = {cal.fit_gains, cal.fit_gains, cal.fit_delay, cal.fit_lag, cal.fit_lag};
+  if (cal.fit_gains) { p[0] = clamp_to(p[0], *bounds[0]); p[1] = clamp_to(p[1], *bounds[1]); }
+  if (cal.fit_lag) {
+    // A lag of 0 is the boundary of the model family (no lag); start inside it.
+    for (int i = 3; i < 5; ++i) p[i] = clamp_to(p[i] > 0 ? p[i] : 0.1, cal.lag_bounds);
+  }
+
+  const std::unique_ptr<ceres::LossFunction> loss = make_loss(cal);
+  // Starting points. The cost is not convex in the delay (commands repeat, and each grid sample
+  // crossing a command step is a kink), and a delay and a lag both make the robot answer late, so a
+  // local method started from one of them can settle with the other absorbing it. A coarse scan of
+  // the delay (steps of dt/5) for each lag of a geometric ladder gives one start per lag; the local
+  // fit runs from each and the lowest final cost wins (one start when no lag is fitted).
+  std::vector<std::array<double, 5>> starts;
+  {
+    std::vector<double> delays{p[2]}, lags{p[3]};
+    if (cal.fit_delay) {
+      delays.clear();
+      for (int i = 0;; ++i) {
+        const double d = cal.delay_bounds[0] + i * dt / 5.0;
+        if (d > cal.delay_bounds[1] + 1e-12) break;
+        delays.push_back(d);
+      }
+    }
+    if (cal.fit_lag) {
+      lags.clear();
+      for (double l = cal.lag_bounds[0]; l <= cal.lag_bounds[1] * 1.0001; l = std::max(2 * l, dt / 4)) lags.push_back(l);
+    }
+    for (double l : lags) {
+      double best = std::numeric_limits<double>::infinity();
+      std::array<double, 5> best_q{};
+      for (double d : delays) {
+        std::array<double, 5> q{p[0], p[1], d, cal.fit_lag ? l : p[3], cal.fit_lag ? l : p[4]};
+        const double c = (delays.size() > 1) ? total_cost(runs, windows, config, loss.get(), q.data()) : 0.0;
+        if (c < best) { best = c; best_q = q; }
+      }
+      starts.push_back(best_q);
+    }
+  }
+
+  ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  options.max_num_iterations = cal.max_iterations;
+  options.num_threads = 1;  // same result on any machine
+  options.function_tolerance = 1e-10;
+  options.gradient_tolerance = 1e-12;
+  options.parameter_tolerance = 1e-10;
+  options.logging_type = ceres::SILENT;
+  options.minimizer_progress_to_stdout = false;  // it writes to stdout; our callback writes to `progress`
+  ProgressCallback callback(progress ? *progress : std::cerr);
+  if (progress) options.callbacks.push_back(&callback);
+
+  // One Problem per start; the winner's Problem is kept for the covariance. The parameter storage
+  // must outlive its Problem and stay at a fixed address.
+  std::vector<std::array<double, 5>> storage(starts.size());
+  std::unique_ptr<ceres::Problem> problem;
+  ceres::Solver::Summary summary;
+  double* q = nullptr;
+  int free_parameters = 0;
+  for (std::size_t s_i = 0; s_i < starts.size(); ++s_i) {
+    storage[s_i] = starts[s_i];
+    double* x = storage[s_i].data();
+    ceres::Problem::Options problem_options;
+    problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+    auto candidate = std::make_unique<ceres::Problem>(problem_options);
+    for (const Window& w : windows) {
+      auto* cost = new ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1>(
+          new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
+      candidate->AddResidualBlock(cost, loss.get(), &x[0], &x[1], &x[2], &x[3], &x[4]);
+    }
+    free_parameters = 0;
+    for (int i = 0; i < 5; ++i) {
+      if (fitted[i]) {
+        candidate->SetParameterLowerBound(&x[i], 0, (*bounds[i])[0]);
+        candidate->SetParameterUpperBound(&x[i], 0, (*bounds[i])[1]);
+        ++free_parameters;
+      } else {
+        candidate->SetParameterBlockConstant(&x[i]);
+      }
+    }
+    if (progress && starts.size() > 1) {
+      *progress << "calibrate: start " << (s_i + 1) << " of " << starts.size() << ": delay " << x[2] << " s, lags "
+                << x[3] << " s\n";
+    }
+    ceres::Solver::Summary candidate_summary;
+    ceres::Solve(options, candidate.get(), &candidate_summary);
+    if (!candidate_summary.IsSolutionUsable() || candidate_summary.termination_type == ceres::FAILURE) {
+      throw Error("calibration solver failed: " + candidate_summary.message);
+    }
+    if (!problem || candidate_summary.final_cost < summary.final_cost) {
+      problem = std::move(candidate);
+      summary = candidate_summary;
+      q = x;
+    }
+  }
+  std::copy(q, q + 5, p);
+  result.solver_report = summary.BriefReport();
+  result.iterations = static_cast<int>(summary.iterations.size()) - 1;
+  result.initial_cost = summary.initial_cost;
+  result.final_cost = summary.final_cost;
+
+  // Covariance of the free parameters: (J^T J)^-1 at the solution, scaled by the residual variance
+  // estimated from the fit (Ceres assumes unit-variance residuals).
+  const std::size_t m = 3 * static_cast<std::size_t>(h) * windows.size();
+  result.residual_sigma = m > static_cast<std::size_t>(free_parameters)
+                              ? std::sqrt(2.0 * summary.final_cost / static_cast<double>(m - free_parameters))
+                              : 0.0;
+  // A parameter on a bound is not at a stationary point of the cost (and a lag at its lower bound
+  // has a vanishing derivative), so it is left out of the covariance and reported as at_bound.
+  bool on_bound[5] = {false, false, false, false, false};
+  for (int i = 0; i < 5; ++i) {
+    if (!fitted[i]) continue;
+    const double span = (*bounds[i])[1] - (*bounds[i])[0];
+    on_bound[i] = std::fabs(p[i] - (*bounds[i])[0]) < 1e-6 * span || std::fabs(p[i] - (*bounds[i])[1]) < 1e-6 * span;
+  }
+  ceres::Covariance::Options cov_options;
+  cov_options.algorithm_type = ceres::DENSE_SVD;
+  cov_options.null_space_rank = 0;  // rank deficient -> Compute fails -> degenerate
+  cov_options.num_threads = 1;
+  ceres::Covariance covariance(cov_options);
+  std::vector<std::pair<const double*, const double*>> blocks;
+  for (int i = 0; i < 5; ++i) {
+    if (fitted[i] && on_bound[i]) problem->SetParameterBlockConstant(&q[i]);
+    if (fitted[i] && !on_bound[i]) blocks.emplace_back(&q[i], &q[i]);
+  }
+  if (!blocks.empty() && !covariance.Compute(blocks, problem.get())) {
+    std::ostringstream values;
+    const char* names[5] = {"speed_gain", "yaw_rate_gain", "delay", "lag_v", "lag_omega"};
+    for (int i = 0; i < 5; ++i) if (fitted[i]) values << " " << names[i] << " = " << num(p[i]);
+    throw Error("degenerate problem: the covariance of the fitted parameters cannot be computed (the Jacobian is "
+                "rank deficient at" + values.str() + ": these runs do not determine every fitted parameter; "
+                "fit fewer with --fit)");
+  }
+  ParameterEstimate* estimates[5] = {&result.speed_gain, &result.yaw_rate_gain, &result.delay, &result.lag_v,
+                                     &result.lag_omega};
+  for (int i = 0; i < 5; ++i) {
+    ParameterEstimate& e = *estimates[i];
+    e.value = p[i];
+    e.fitted = fitted[i];
+    if (!fitted[i]) continue;
+    e.at_bound = on_bound[i];
+    if (on_bound[i]) {
+      e.std_dev = std::numeric_limits<double>::quiet_NaN();
+      continue;
+    }
+    double var = 0.0;
+    covariance.GetCovarianceBlock(&q[i], &q[i], &var);
+    e.std_dev = std::sqrt(std::max(var, 0.0)) * result.residual_sigma;
+  }
+
+  result.model = config.model;
+  result.model.speed_gain = p[0];
+  result.model.yaw_rate_gain = p[1];
+  result.model.delay = p[2];
+  result.model.lag_v = p[3];
+  result.model.lag_omega = p[4];
+
+  std::vector<double> before, after;
+  before.reserve(windows.size());
+  after.reserve(windows.size());
+  for (const Window& w : windows) {
+    before.push_back(window_tau(config.model, config.label, runs[w.run].commands, w, history));
+    after.push_back(window_tau(result.model, config.label, runs[w.run].commands, w, history));
+  }
+  result.tau_before = tau_stats(std::move(before));
+  result.tau_after = tau_stats(std::move(after));
+  return result;
+}
+
+// ---- CLI helpers ----
+
+void parse_fit_list(const std::string& list, CalibrateOptions& o) {
+  o.fit_gains = o.fit_delay = o.fit_lag = false;
+  std::stringstream in(list);
+  std::string word;
+  bool any = false;
+  while (std::getline(in, word, ',')) {
+    word.erase(0, word.find_first_not_of(" \t"));
+    word.erase(word.find_last_not_of(" \t") + 1);
+    if (word == "gains") o.fit_gains = true;
+    else if (word == "delay") o.fit_delay = true;
+    else if (word == "lag") o.fit_lag = true;
+    else throw Error({"", 0, 0, "--fit"}, "unknown parameter group '" + word + "' (expected gains, delay, lag)");
+    any = true;
+  }
+  if (!any) throw Error({"", 0, 0, "--fit"}, "empty list (expected a subset of gains,delay,lag)");
+}
+
+std::string calibration_yaml(const CalibrationResult& r, const Config& config, const std::vector<std::string>& runs) {
+  YAML::Emitter out;
+  out << YAML::Precision(10);
+  out << YAML::BeginMap;
+  out << YAML::Key << "model" << YAML::Value << YAML::BeginMap;
+  out << YAML::Key << "dt" << YAML::Value << r.model.dt;
+  out << YAML::Key << "v_max" << YAML::Value << r.model.v_max;
+  out << YAML::Key << "omega_max" << YAML::Value << r.model.omega_max;
+  out << YAML::Key << "speed_gain" << YAML::Value << r.model.speed_gain;
+  out << YAML::Key << "yaw_rate_gain" << YAML::Value << r.model.yaw_rate_gain;
+  out << YAML::Key << "delay" << YAML::Value << r.model.delay;
+  out << YAML::Key << "lag_v" << YAML::Value << r.model.lag_v;
+  out << YAML::Key << "lag_omega" << YAML::Value << r.model.lag_omega;
+  out << YAML::EndMap;
+
+  out << YAML::Key << "fit" << YAML::Value << YAML::BeginMap;
+  out << YAML::Key << "note" << YAML::Value
+      << "informational (mepnav-calibrate); ignored when this file is read as --config";
+  const std::pair<const char*, const ParameterEstimate*> params[] = {
+      {"speed_gain", &r.speed_gain}, {"yaw_rate_gain", &r.yaw_rate_gain}, {"delay", &r.delay},
+      {"lag_v", &r.lag_v}, {"lag_omega", &r.lag_omega}};
+  out << YAML::Key << "fitted" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (const auto& [name, e] : params) if (e->fitted) out << name;
+  out << YAML::EndSeq;
+  out << YAML::Key << "std_dev" << YAML::Value << YAML::BeginMap;
+  for (const auto& [name, e] : params) if (e->fitted) out << YAML::Key << name << YAML::Value << e->std_dev;
+  out << YAML::EndMap;
+  out << YAML::Key << "at_bound" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (const auto& [name, e] : params) if (e->fitted && e->at_bound) out << name;
+  out << YAML::EndSeq;
+  auto stats = [&](const char* key, const TauStats& s) {
+    out << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginMap;
+    out << YAML::Key << "median" << YAML::Value << s.median << YAML::Key << "p95" << YAML::Value << s.p95;
+    out << YAML::Key << "mean" << YAML::Value << s.mean << YAML::Key << "max" << YAML::Value << s.max;
+    out << YAML::EndMap;
+  };
+  stats("tau_before", r.tau_before);
+  stats("tau_after", r.tau_after);
+  out << YAML::Key << "tau_norm" << YAML::Value << to_string(config.label.error_norm);
+  out << YAML::Key << "heading_weight" << YAML::Value << config.label.heading_weight;
+  out << YAML::Key << "horizon" << YAML::Value << config.label.horizon;
+  out << YAML::Key << "windows" << YAML::Value << r.windows;
+  out << YAML::Key << "moving_windows" << YAML::Value << r.moving_windows;
+  out << YAML::Key << "turning_windows" << YAML::Value << r.turning_windows;
+  out << YAML::Key << "dropped" << YAML::Value << YAML::Flow << YAML::BeginMap;
+  out << YAML::Key << "gap" << YAML::Value << r.drops.gap;
+  out << YAML::Key << "before_commands" << YAML::Value << r.drops.before_commands;
+  out << YAML::Key << "past_end" << YAML::Value << r.drops.past_end;
+  out << YAML::EndMap;
+  out << YAML::Key << "loss" << YAML::Value << to_string(config.calibrate.loss);
+  out << YAML::Key << "loss_scale" << YAML::Value << config.calibrate.loss_scale;
+  out << YAML::Key << "residual_sigma" << YAML::Value << r.residual_sigma;
+  out << YAML::Key << "iterations" << YAML::Value << r.iterations;
+  out << YAML::Key << "solver" << YAML::Value << r.solver_report;
+  out << YAML::Key << "runs" << YAML::Value << YAML::BeginSeq;
+  for (const auto& run : runs) out << run;
+  out << YAML::EndSeq;
+  out << YAML::EndMap;
+  out << YAML::EndMap;
+  return std::string(out.c_str()) + "\n";
+}
+
+std::string format_report(const CalibrationResult& r) {
+  std::ostringstream s;
+  char line[256];
+  const std::pair<const char*, const ParameterEstimate*> params[] = {
+      {"speed_gain", &r.speed_gain}, {"yaw_rate_gain", &r.yaw_rate_gain}, {"delay", &r.delay},
+      {"lag_v", &r.lag_v}, {"lag_omega", &r.lag_omega}};
+  for (const auto& [name, e] : params) {
+    if (e->fitted) {
+      std::snprintf(line, sizeof line, "%-14s %.6g +- %.2g%s\n", name, e->value, e->std_dev,
+                    e->at_bound ? "  (at a bound)" : "");
+    } else {
+      std::snprintf(line, sizeof line, "%-14s %.6g (fixed)\n", name, e->value);
+    }
+    s << line;
+  }
+  std::snprintf(line, sizeof line, "tau before     median %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_before.median,
+                r.tau_before.p95, r.tau_before.mean, r.tau_before.max);
+  s << line;
+  std::snprintf(line, sizeof line, "tau after      median %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_after.median,
+                r.tau_after.p95, r.tau_after.mean, r.tau_after.max);
+  s << line;
+  s << "windows        " << r.windows << " used (" << r.moving_windows << " moving, " << r.turning_windows
+    << " turning); dropped " << r.drops.gap << " gap, " << r.drops.before_commands << " before commands, "
+    << r.drops.past_end << " past end\n";
+  s << "solver         " << r.solver_report << "\n";
+  return s.str();
+}
+
+}  // namespace mepnav::calib
