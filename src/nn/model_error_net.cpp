@@ -305,11 +305,15 @@ nlohmann::json network_json(const NetworkOptions& n) {
                         {"leaky_slope", n.leaky_slope}};
 }
 
+// Shortest of 15 or 17 significant digits that reads back to the same double.
 std::string format_number(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
+  for (int precision : {15, 17}) {
+    std::ostringstream s;
+    s.precision(precision);
+    s << v;
+    if (precision == 17 || std::stod(s.str()) == v) return s.str();
+  }
+  return {};
 }
 
 constexpr const char* kFormat = "mepnav.model_error_net";

@@ -1,0 +1,297 @@
+// ModelErrorNet: whole-network gradient check (double, tiny config), planning path == per-sample path,
+// save/load round trip, the ErrorPredictor adapter.
+#include <gtest/gtest.h>
+
+#include <opencv2/core.hpp>
+#include <random>
+
+#include "mepnav/error.hpp"
+#include "mepnav/nn/image_input.hpp"
+#include "mepnav/nn/model_error_net.hpp"
+#include "nn_test_config.hpp"
+#include "test_support.hpp"
+
+namespace {
+
+using namespace mepnav;
+using namespace mepnav::nn;
+
+template <class Scalar>
+std::vector<Scalar> random_values(std::mt19937_64& rng, std::size_t n, double lo, double hi) {
+  std::uniform_real_distribution<double> u(lo, hi);
+  std::vector<Scalar> v(n);
+  for (auto& x : v) x = static_cast<Scalar>(u(rng));
+  return v;
+}
+
+TEST(ModelErrorNet, ParameterNamesAndShapesArePyTorchs) {
+  ModelErrorNet<float> net(NetworkShape::from_config(Config{}));
+  auto shape = [&](const std::string& n) {
+    const auto* p = net.layout().find(n);
+    EXPECT_NE(p, nullptr) << n;
+    return p ? p->shape : std::vector<std::int64_t>{};
+  };
+  using S = std::vector<std::int64_t>;
+  EXPECT_EQ(shape("conv1.weight"), (S{32, 6, 5, 5}));
+  EXPECT_EQ(shape("conv2.weight"), (S{64, 32, 3, 3}));
+  EXPECT_EQ(shape("conv3.weight"), (S{64, 64, 3, 3}));
+  EXPECT_EQ(shape("conv3.bias"), (S{64}));
+  EXPECT_EQ(shape("fc1.weight"), (S{256, 64 * 10 * 14}));  // 96x128 -> 46x62 -> 22x30 -> 10x14
+  EXPECT_EQ(shape("fc2.weight"), (S{128, 256}));
+  EXPECT_EQ(shape("init1.weight"), (S{128, 128}));
+  EXPECT_EQ(shape("init2.weight"), (S{128, 128}));
+  EXPECT_EQ(shape("act1.weight"), (S{16, 2}));
+  EXPECT_EQ(shape("act2.weight"), (S{16, 16}));
+  EXPECT_EQ(shape("lstm.weight_ih_l0"), (S{256, 16}));
+  EXPECT_EQ(shape("lstm.weight_hh_l0"), (S{256, 64}));
+  EXPECT_EQ(shape("lstm.bias_ih_l0"), (S{256}));
+  EXPECT_EQ(shape("lstm.bias_hh_l0"), (S{256}));
+  EXPECT_EQ(shape("head1.weight"), (S{64, 1280}));
+  EXPECT_EQ(shape("head2.weight"), (S{32, 64}));
+  EXPECT_EQ(shape("head3.weight"), (S{1, 32}));
+  EXPECT_EQ(shape("head3.bias"), (S{1}));
+  EXPECT_EQ(net.layout().entries().size(), 28u);
+}
+
+TEST(ModelErrorNet, InitializationIsSeededAndBounded) {
+  const auto shape = NetworkShape::from_config(test::tiny_network_config());
+  ModelErrorNet<float> a(shape), b(shape), c(shape);
+  a.initialize(5);
+  b.initialize(5);
+  c.initialize(6);
+  EXPECT_EQ(a.parameters(), b.parameters());
+  EXPECT_NE(a.parameters(), c.parameters());
+  for (const auto& p : a.layout().entries()) {
+    const float* w = a.parameters().data() + p.offset;
+    const double he = std::sqrt(6.0 / p.fan_in);
+    double max_abs = 0;
+    for (std::size_t i = 0; i < p.size; ++i) max_abs = std::max(max_abs, std::abs(double(w[i])));
+    EXPECT_LE(max_abs, he + 1e-6) << p.name;
+    if (p.name.find("bias") != std::string::npos) EXPECT_EQ(max_abs, 0.0) << p.name;
+    else EXPECT_GT(max_abs, 0.0) << p.name;
+  }
+}
+
+TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) {
+  const Config cfg = test::tiny_network_config();
+  const auto shape = NetworkShape::from_config(cfg);
+  ModelErrorNet<double> net(shape);
+  std::mt19937_64 rng(11);
+  // Random parameters everywhere (including biases) so that no gradient is trivially zero.
+  net.parameters() = random_values<double>(rng, net.layout().size(), -0.5, 0.5);
+  const int B = 2, T = net.horizon();
+  auto images = random_values<double>(rng, net.image_size() * B, -1, 1);
+  std::vector<double> actions(static_cast<std::size_t>(B) * T * 2);
+  for (std::size_t i = 0; i < actions.size(); ++i)
+    actions[i] = (i % 2 == 0) ? std::uniform_real_distribution<double>(0, 0.8)(rng)
+                              : std::uniform_real_distribution<double>(-1, 1)(rng);
+  const std::vector<double> w{0.7, -1.3};  // loss = w . tau
+  ModelErrorNet<double>::Workspace ws;
+  auto loss = [&] {
+    std::vector<double> tau(B);
+    net.forward(images.data(), actions.data(), B, ws, tau.data());
+    return w[0] * tau[0] + w[1] * tau[1];
+  };
+  loss();
+  std::vector<double> grad(net.layout().size(), 0.0);
+  net.backward(images.data(), w.data(), ws, grad.data(), true);
+  const Eigen::MatrixXd d_image = ws.d_image;
+  const Eigen::MatrixXd d_act = ws.d_act_in;
+
+  auto numeric = [&](std::vector<double>& x) {
+    std::vector<double> g(x.size());
+    const double h = 1e-6;
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const double s = x[i];
+      x[i] = s + h;
+      const double lp = loss();
+      x[i] = s - h;
+      const double lm = loss();
+      x[i] = s;
+      g[i] = (lp - lm) / (2 * h);
+    }
+    return g;
+  };
+  auto rel = [](const std::vector<double>& a, const std::vector<double>& b) {
+    double d = 0, na = 0, nb = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      d += (a[i] - b[i]) * (a[i] - b[i]);
+      na += a[i] * a[i];
+      nb += b[i] * b[i];
+    }
+    return std::sqrt(d) / std::max({std::sqrt(na), std::sqrt(nb), 1e-12});
+  };
+  const auto g_params = numeric(net.parameters());
+  EXPECT_LT(rel(grad, g_params), 1e-6);
+  // Per tensor too, so that a small tensor's error is not hidden by fc1's large gradient.
+  for (const auto& p : net.layout().entries()) {
+    std::vector<double> a(grad.begin() + p.offset, grad.begin() + p.offset + p.size);
+    std::vector<double> n(g_params.begin() + p.offset, g_params.begin() + p.offset + p.size);
+    EXPECT_LT(rel(a, n), 1e-6) << p.name;
+  }
+  const auto g_images = numeric(images);
+  std::vector<double> a_images(d_image.data(), d_image.data() + d_image.size());
+  EXPECT_LT(rel(a_images, g_images), 1e-6);
+  // d_act_in is w.r.t. the normalised actions (2, T*B) time-major; raw = normalised * (1 / scale).
+  const auto g_actions = numeric(actions);
+  std::vector<double> a_actions(actions.size());
+  for (int b = 0; b < B; ++b)
+    for (int t = 0; t < T; ++t) {
+      a_actions[(b * T + t) * 2] = d_act(0, t * B + b) / shape.v_max;
+      a_actions[(b * T + t) * 2 + 1] = d_act(1, t * B + b) / shape.omega_max;
+    }
+  EXPECT_LT(rel(a_actions, g_actions), 1e-6);
+}
+
+void check_planning_equals_per_sample(const Config& cfg, int N, int per_sample_checks) {
+  ModelErrorNet<float> net(NetworkShape::from_config(cfg));
+  net.initialize(3);
+  std::mt19937_64 rng(12);
+  // Small random biases so that every path carries signal.
+  for (const auto& p : net.layout().entries())
+    if (p.name.find("bias") != std::string::npos)
+      for (std::size_t i = 0; i < p.size; ++i) net.parameters()[p.offset + i] = std::uniform_real_distribution<float>(-0.1f, 0.1f)(rng);
+  const int T = net.horizon();
+  const auto image = random_values<float>(rng, net.image_size(), -1, 1);
+  Eigen::ArrayXXf v(N, T), omega(N, T);
+  for (int i = 0; i < N; ++i)
+    for (int t = 0; t < T; ++t) {
+      v(i, t) = std::uniform_real_distribution<float>(0, 0.8f)(rng);
+      omega(i, t) = std::uniform_real_distribution<float>(-1, 1)(rng);
+    }
+  ModelErrorNet<float>::Workspace plan_ws;
+  net.encode_image(image.data(), plan_ws);
+  std::vector<float> tau(N);
+  net.predict_sequences(v, omega, plan_ws, tau.data());
+  // Twice in a row (warm workspace) gives the same numbers.
+  std::vector<float> tau2(N);
+  net.predict_sequences(v, omega, plan_ws, tau2.data());
+  EXPECT_EQ(tau, tau2);
+
+  ModelErrorNet<float>::Workspace ws;
+  double max_abs = 0, max_diff = 0;
+  for (int i = 0; i < per_sample_checks; ++i) {
+    const int k = (i * 37) % N;
+    std::vector<float> actions(T * 2);
+    for (int t = 0; t < T; ++t) {
+      actions[t * 2] = v(k, t);
+      actions[t * 2 + 1] = omega(k, t);
+    }
+    float one = 0;
+    net.forward(image.data(), actions.data(), 1, ws, &one);
+    max_diff = std::max(max_diff, std::abs(double(one) - tau[k]));
+    max_abs = std::max(max_abs, std::abs(double(one)));
+  }
+  EXPECT_GT(max_abs, 1e-4);  // the outputs are not trivially zero
+  EXPECT_LT(max_diff, 1e-5 * std::max(1.0, max_abs));
+  // Different sequences give different predictions (the action branch is live).
+  EXPECT_NE(tau[0], tau[1]);
+}
+
+TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathTiny) {
+  check_planning_equals_per_sample(test::tiny_network_config(), 9, 9);
+}
+
+TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathDefaultNetwork) {
+  check_planning_equals_per_sample(Config{}, 128, 6);
+}
+
+TEST(ModelErrorNet, SaveLoadRoundTrip) {
+  test::TempDir dir;
+  const Config cfg = test::tiny_network_config();
+  ModelErrorNet<float> a(NetworkShape::from_config(cfg));
+  a.initialize(9);
+  const std::string path = (dir / "w.safetensors").string();
+  save_weights(a, path, {{"training", "{\"epochs\": 1}"}});
+  ModelErrorNet<float> b(NetworkShape::from_config(cfg));
+  const auto meta = load_weights(b, path);
+  EXPECT_EQ(a.parameters(), b.parameters());
+  EXPECT_EQ(meta.at("format"), "mepnav.model_error_net");
+  EXPECT_EQ(meta.at("horizon"), "4");
+  EXPECT_EQ(meta.at("training"), "{\"epochs\": 1}");
+
+  // Horizon, history, v_max, omega_max and network options are checked against the configuration.
+  auto expect_error = [&](Config c, const std::string& needle) {
+    try {
+      ModelErrorNet<float> n(NetworkShape::from_config(c));
+      load_weights(n, path);
+      FAIL() << "no error, expected: " << needle;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+    }
+  };
+  Config c = cfg;
+  c.label.horizon = 5;
+  expect_error(c, "label.horizon is 5");
+  c = cfg;
+  c.label.history_frames = 3;
+  expect_error(c, "label.history_frames is 3");
+  c = cfg;
+  c.model.v_max = 1.2;
+  expect_error(c, "model.v_max is 1.2");
+  c = cfg;
+  c.model.omega_max = 0.5;
+  expect_error(c, "model.omega_max");
+  c = cfg;
+  c.network.leaky_slope = 0.2;
+  expect_error(c, "network.leaky_slope");
+  c = cfg;
+  c.network.image_fc = 9;
+  expect_error(c, "network.image_fc");
+}
+
+TEST(ModelErrorPredictor, MatchesForwardOnPreprocessedImages) {
+  test::TempDir dir;
+  const Config cfg = test::tiny_network_config();
+  ModelErrorNet<float> net(NetworkShape::from_config(cfg));
+  net.initialize(4);
+  const std::string path = (dir / "w.safetensors").string();
+  save_weights(net, path);
+  auto predictor = load_error_predictor(path, cfg);
+  EXPECT_EQ(predictor->horizon(), 4);
+  EXPECT_EQ(predictor->history_frames(), 2);
+
+  cv::Mat current(30, 40, CV_8UC3), previous(30, 40, CV_8UC3);
+  cv::randu(current, 0, 255);
+  cv::randu(previous, 0, 255);
+  predictor->set_image_history({current, previous});
+  const int N = 3, T = 4;
+  Eigen::ArrayXXf v(N, T), omega(N, T);
+  v.setConstant(0.4f);
+  omega.setConstant(0.2f);
+  v(1, 2) = 0.8f;
+  omega(2, 0) = -1.0f;
+  Eigen::ArrayXf tau;
+  predictor->predict(v, omega, tau);
+  ASSERT_EQ(tau.size(), N);
+
+  const int rows = cfg.network.image_rows, cols = cfg.network.image_cols;
+  std::vector<std::uint8_t> f0(3 * rows * cols), f1(3 * rows * cols);
+  preprocess_frame(current, rows, cols, f0.data());
+  preprocess_frame(previous, rows, cols, f1.data());
+  const std::uint8_t* frames[] = {f0.data(), f1.data()};
+  std::vector<float> input(net.image_size());
+  frames_to_input(frames, 2, rows, cols, input.data());
+  ModelErrorNet<float>::Workspace ws;
+  for (int i = 0; i < N; ++i) {
+    std::vector<float> a(T * 2);
+    for (int t = 0; t < T; ++t) {
+      a[t * 2] = v(i, t);
+      a[t * 2 + 1] = omega(i, t);
+    }
+    float one = 0;
+    net.forward(input.data(), a.data(), 1, ws, &one);
+    EXPECT_NEAR(tau[i], one, 1e-5);
+  }
+  // The image matters: swapping current and previous changes the prediction.
+  predictor->set_image_history({previous, current});
+  Eigen::ArrayXf tau_swapped;
+  predictor->predict(v, omega, tau_swapped);
+  EXPECT_GT((tau - tau_swapped).abs().maxCoeff(), 0.0f);
+
+  EXPECT_THROW(predictor->set_image_history({current}), Error);
+  EXPECT_THROW(load_error_predictor((dir / "missing.safetensors").string(), cfg), Error);
+}
+
+}  // namespace

@@ -1,0 +1,216 @@
+// Central-difference gradient checks in double for every layer (issue 3 section 6), with respect to
+// parameters and inputs; relative error (norm of the difference over the larger norm) below 1e-6.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "mepnav/nn/layers.hpp"
+
+namespace mepnav::nn {
+// Explicit instantiation: every member of every layer compiles in float and in double.
+template struct Linear<float>;
+template struct Linear<double>;
+template struct Conv2d<float>;
+template struct Conv2d<double>;
+template struct Lstm<float>;
+template struct Lstm<double>;
+}  // namespace mepnav::nn
+
+namespace {
+
+using namespace mepnav::nn;
+using Vec = Eigen::VectorXd;
+using Mat = Eigen::MatrixXd;
+
+constexpr double kStep = 1e-6;
+constexpr double kTolerance = 1e-6;
+
+Vec random_vector(std::mt19937_64& rng, Eigen::Index n, double scale = 1.0) {
+  std::uniform_real_distribution<double> u(-scale, scale);
+  Vec v(n);
+  for (Eigen::Index i = 0; i < n; ++i) v[i] = u(rng);
+  return v;
+}
+
+/// Central differences of loss() with respect to every entry of x (modified in place, restored).
+template <class F>
+Vec numeric_gradient(F&& loss, double* x, Eigen::Index n) {
+  Vec g(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double saved = x[i];
+    x[i] = saved + kStep;
+    const double lp = loss();
+    x[i] = saved - kStep;
+    const double lm = loss();
+    x[i] = saved;
+    g[i] = (lp - lm) / (2 * kStep);
+  }
+  return g;
+}
+
+double relative_error(const Vec& analytic, const Vec& numeric) {
+  const double scale = std::max({analytic.norm(), numeric.norm(), 1e-12});
+  return (analytic - numeric).norm() / scale;
+}
+
+TEST(Linear, GradientsMatchCentralDifferences) {
+  std::mt19937_64 rng(1);
+  ParameterLayout layout;
+  Linear<double> lin(layout, "fc", 5, 4);
+  ASSERT_EQ(layout.size(), 5u * 4 + 4);
+  ASSERT_EQ(layout.entries()[0].name, "fc.weight");
+  ASSERT_EQ(layout.entries()[0].shape, (std::vector<std::int64_t>{4, 5}));
+  Vec p = random_vector(rng, static_cast<Eigen::Index>(layout.size()));
+  Mat x = random_vector(rng, 15).reshaped(5, 3);
+  const Mat w = random_vector(rng, 12).reshaped(4, 3);  // loss = sum(w .* y)
+  auto loss = [&] {
+    Mat y(4, 3);
+    lin.forward(p.data(), x, y);
+    return (w.array() * y.array()).sum();
+  };
+  Vec grad = Vec::Zero(p.size());
+  lin.accumulate_gradients(x, w, grad.data());
+  Mat dx(5, 3);
+  lin.input_gradient(p.data(), w, dx);
+  EXPECT_LT(relative_error(grad, numeric_gradient(loss, p.data(), p.size())), kTolerance);
+  EXPECT_LT(relative_error(dx.reshaped(), numeric_gradient(loss, x.data(), x.size())), kTolerance);
+  // The weight is [out, in] row-major: y_0 = sum_j W[0, j] x_j + b_0.
+  Mat y(4, 3);
+  lin.forward(p.data(), x, y);
+  double y00 = p[20];
+  for (int j = 0; j < 5; ++j) y00 += p[j] * x(j, 0);
+  EXPECT_NEAR(y(0, 0), y00, 1e-12);
+}
+
+TEST(Activations, ReluAndLeakyReluGradients) {
+  std::mt19937_64 rng(2);
+  Vec x = random_vector(rng, 40);
+  const Vec w = random_vector(rng, 40);
+  for (double slope : {0.0, 0.01, 0.2}) {
+    auto act = [&](Vec v) {
+      if (slope == 0.0) relu_inplace(v.data(), static_cast<std::size_t>(v.size()));
+      else leaky_relu_inplace(v.data(), static_cast<std::size_t>(v.size()), slope);
+      return v;
+    };
+    auto loss = [&] { return w.dot(act(x)); };
+    const Vec y = act(x);
+    Vec dx = w;
+    if (slope == 0.0) relu_backward_inplace(y.data(), dx.data(), static_cast<std::size_t>(dx.size()));
+    else leaky_relu_backward_inplace(y.data(), dx.data(), static_cast<std::size_t>(dx.size()), slope);
+    EXPECT_LT(relative_error(dx, numeric_gradient(loss, x.data(), x.size())), kTolerance) << "slope " << slope;
+    for (Eigen::Index i = 0; i < x.size(); ++i)
+      EXPECT_DOUBLE_EQ(y[i], x[i] > 0 ? x[i] : slope * x[i]);
+  }
+}
+
+TEST(Mse, ValueAndGradient) {
+  std::mt19937_64 rng(3);
+  Vec pred = random_vector(rng, 7);
+  const Vec target = random_vector(rng, 7);
+  Vec d(7);
+  const double l = mse_loss(pred.data(), target.data(), 7, d.data());
+  EXPECT_NEAR(l, (pred - target).squaredNorm() / 7, 1e-14);
+  auto loss = [&] { return mse_loss<double>(pred.data(), target.data(), 7); };
+  EXPECT_LT(relative_error(d, numeric_gradient(loss, pred.data(), pred.size())), kTolerance);
+}
+
+void check_conv(int in_ch, int out_ch, int k, int s, int rows, int cols, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  ParameterLayout layout;
+  Conv2d<double> conv(layout, "conv", in_ch, out_ch, k, s, rows, cols);
+  ASSERT_EQ(conv.out_rows, (rows - k) / s + 1);
+  ASSERT_EQ(layout.entries()[0].shape, (std::vector<std::int64_t>{out_ch, in_ch, k, k}));
+  Vec p = random_vector(rng, static_cast<Eigen::Index>(layout.size()));
+  Vec x = random_vector(rng, static_cast<Eigen::Index>(conv.input_size()));
+  const Vec w = random_vector(rng, static_cast<Eigen::Index>(conv.output_size()));
+  Vec cols_ws(static_cast<Eigen::Index>(conv.columns_size())), dcols(static_cast<Eigen::Index>(conv.columns_size()));
+  auto loss = [&] {
+    Vec y(static_cast<Eigen::Index>(conv.output_size()));
+    conv.forward(p.data(), x.data(), y.data(), cols_ws.data());
+    return w.dot(y);
+  };
+  Vec grad = Vec::Zero(p.size()), dx(x.size());
+  conv.backward(p.data(), x.data(), w.data(), grad.data(), dx.data(), cols_ws.data(), dcols.data());
+  EXPECT_LT(relative_error(grad, numeric_gradient(loss, p.data(), p.size())), kTolerance);
+  EXPECT_LT(relative_error(dx, numeric_gradient(loss, x.data(), x.size())), kTolerance);
+
+  // Against the definition (PyTorch's cross-correlation), one output element.
+  Vec y(static_cast<Eigen::Index>(conv.output_size()));
+  conv.forward(p.data(), x.data(), y.data(), cols_ws.data());
+  const int o = out_ch - 1, oy = conv.out_rows - 1, ox = conv.out_cols / 2;
+  double ref = p[static_cast<Eigen::Index>(conv.bias) + o];
+  for (int c = 0; c < in_ch; ++c)
+    for (int i = 0; i < k; ++i)
+      for (int j = 0; j < k; ++j)
+        ref += p[((o * in_ch + c) * k + i) * k + j] * x[(c * rows + oy * s + i) * cols + ox * s + j];
+  EXPECT_NEAR(y[(o * conv.out_rows + oy) * conv.out_cols + ox], ref, 1e-12);
+}
+
+TEST(Conv2d, GradientsStride2) { check_conv(2, 3, 3, 2, 7, 9, 4); }
+TEST(Conv2d, GradientsStride1Kernel5) { check_conv(3, 2, 5, 1, 8, 6, 5); }
+TEST(Conv2d, GradientsStride3UnevenFit) { check_conv(1, 4, 2, 3, 9, 10, 6); }
+
+TEST(Lstm, GradientsMatchCentralDifferences) {
+  std::mt19937_64 rng(7);
+  const int I = 3, H = 4, T = 5, N = 2;
+  ParameterLayout layout;
+  Lstm<double> lstm(layout, "lstm", I, H);
+  ASSERT_EQ(layout.find("lstm.weight_ih_l0")->shape, (std::vector<std::int64_t>{4 * H, I}));
+  ASSERT_EQ(layout.find("lstm.weight_hh_l0")->shape, (std::vector<std::int64_t>{4 * H, H}));
+  Vec p = random_vector(rng, static_cast<Eigen::Index>(layout.size()), 0.8);
+  Mat x = random_vector(rng, I * T * N).reshaped(I, T * N);
+  Mat h0 = random_vector(rng, H * N).reshaped(H, N), c0 = random_vector(rng, H * N).reshaped(H, N);
+  const Mat w = random_vector(rng, H * T * N).reshaped(H, T * N);
+  Mat hs(H, (T + 1) * N), cs(H, (T + 1) * N), gates(4 * H, T * N);
+  auto run = [&] {
+    hs.leftCols(N) = h0;
+    cs.leftCols(N) = c0;
+    lstm.forward(p.data(), x, T, N, hs, cs, gates);
+  };
+  auto loss = [&] {
+    run();
+    return (w.array() * hs.rightCols(T * N).array()).sum();
+  };
+  run();
+  Vec grad = Vec::Zero(p.size());
+  Mat dgates(4 * H, T * N), dh_run(H, N), dc_run(H, N), dx(I, T * N), dh0(H, N), dc0(H, N);
+  lstm.backward(p.data(), x, T, N, hs, cs, gates, w, grad.data(), dgates, dh_run, dc_run, &dx, dh0, dc0);
+  EXPECT_LT(relative_error(grad, numeric_gradient(loss, p.data(), p.size())), kTolerance);
+  EXPECT_LT(relative_error(dx.reshaped(), numeric_gradient(loss, x.data(), x.size())), kTolerance);
+  EXPECT_LT(relative_error(dh0.reshaped(), numeric_gradient(loss, h0.data(), h0.size())), kTolerance);
+  EXPECT_LT(relative_error(dc0.reshaped(), numeric_gradient(loss, c0.data(), c0.size())), kTolerance);
+
+  // One step by PyTorch's equations, gate order i, f, g, o.
+  run();
+  auto sig = [](double v) { return 1 / (1 + std::exp(-v)); };
+  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Wih(p.data(), 4 * H, I);
+  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Whh(
+      p.data() + lstm.weight_hh, 4 * H, H);
+  const Vec pre = Wih * x.col(1) + Whh * h0.col(1) + p.segment(static_cast<Eigen::Index>(lstm.bias_ih), 4 * H) +
+                  p.segment(static_cast<Eigen::Index>(lstm.bias_hh), 4 * H);
+  for (int j = 0; j < H; ++j) {
+    const double c = sig(pre[H + j]) * c0(j, 1) + sig(pre[j]) * std::tanh(pre[2 * H + j]);
+    EXPECT_NEAR(cs(j, N + 1), c, 1e-12);
+    EXPECT_NEAR(hs(j, N + 1), sig(pre[3 * H + j]) * std::tanh(c), 1e-12);
+  }
+}
+
+TEST(Lstm, FloatMatchesDouble) {
+  std::mt19937_64 rng(8);
+  const int I = 16, H = 8, T = 3, N = 5;
+  ParameterLayout layout;
+  Lstm<double> ld(layout, "lstm", I, H);
+  ParameterLayout layout_f;
+  Lstm<float> lf(layout_f, "lstm", I, H);
+  Vec p = random_vector(rng, static_cast<Eigen::Index>(layout.size()), 0.5);
+  Eigen::VectorXf pf = p.cast<float>();
+  Mat x = random_vector(rng, I * T * N).reshaped(I, T * N);
+  Eigen::MatrixXf xf = x.cast<float>();
+  Mat hs = Mat::Zero(H, (T + 1) * N), cs = Mat::Zero(H, (T + 1) * N), g(4 * H, T * N);
+  Eigen::MatrixXf hsf = Eigen::MatrixXf::Zero(H, (T + 1) * N), csf = hsf, gf(4 * H, T * N);
+  ld.forward(p.data(), x, T, N, hs, cs, g);
+  lf.forward(pf.data(), xf, T, N, hsf, csf, gf);
+  EXPECT_LT((hsf.cast<double>() - hs).cwiseAbs().maxCoeff(), 1e-5);
+}
+
+}  // namespace
