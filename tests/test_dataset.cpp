@@ -20,6 +20,7 @@
 
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/io/csv.hpp"
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/image_input.hpp"
@@ -175,6 +176,37 @@ TEST(DatasetLoad, ReadsWhatTheLabelerWrites) {
   std::vector<std::uint8_t> expected(3 * 4 * 6);
   mepnav::nn::preprocess_frame(tiny_image(10), 4, 6, expected.data());
   EXPECT_TRUE(std::equal(expected.begin(), expected.end(), d.frame(0, 0)));
+}
+
+TEST(DatasetLoad, LoadsTheShippedExampleRunLabeledByTheCli) {
+  const fs::path run = mepnav::test::source_dir() / "examples/data/example_run";
+  const fs::path tool = mepnav::test::tools_dir() / "mepnav-label";
+  if (!fs::exists(run / "images.csv") || !fs::exists(tool)) GTEST_SKIP() << "example run or mepnav-label missing";
+  mepnav::test::TempDir temp;
+  std::string output;
+  ASSERT_EQ(mepnav::test::run_command(tool.string() + " --log " + run.string() + " --out " + (temp / "ds").string(),
+                                      &output),
+            0)
+      << output;
+  const mepnav::Config config;  // the defaults the CLI used: H = 20, two frames, 96 x 128
+  const Dataset d = Dataset::load({(temp / "ds").string()}, config);
+  const mepnav::io::CsvTable labels = mepnav::io::CsvTable::read((temp / "ds/labels.csv").string());
+  ASSERT_GT(d.size(), 0u);
+  EXPECT_EQ(d.size(), labels.rows());
+  EXPECT_EQ(d.horizon(), 20);
+  EXPECT_LE(d.image_count(), d.size() + 10);  // shared between samples, not 2 per sample
+  for (std::size_t i = 0; i < d.size(); ++i) {
+    ASSERT_TRUE(std::isfinite(d.tau(i)) && d.tau(i) >= 0.0f);
+  }
+  const auto s = d.split(0.1, 0);
+  EXPECT_EQ(s.train.size() + s.validation.size(), d.size());
+  Batch batch;
+  std::vector<std::size_t> all(d.size());
+  for (std::size_t i = 0; i < all.size(); ++i) all[i] = i;
+  d.fill_batch(all.data(), static_cast<int>(all.size()), batch);
+  EXPECT_EQ(batch.images.size(), d.size() * 6 * 96 * 128);
+  EXPECT_GE(*std::min_element(batch.images.begin(), batch.images.end()), -1.0f);
+  EXPECT_LE(*std::max_element(batch.images.begin(), batch.images.end()), 1.0f);
 }
 
 TEST(DatasetLoad, ResizesToTheNetworkSize) {
