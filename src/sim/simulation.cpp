@@ -85,6 +85,7 @@ void Simulation::finish_log(const RunSummary& summary) {
   namespace fs = std::filesystem;
   if (!logging_) throw Error("Simulation::finish_log without start_log");
   YAML::Emitter y;
+  y.SetDoublePrecision(12);
   y << YAML::BeginMap;
   y << YAML::Key << "source" << YAML::Value << "mepnav-sim";
   y << YAML::Key << "world" << YAML::Value << world_.source();
@@ -155,10 +156,11 @@ StepEvents Simulation::step(Driver& driver) {
   // 4. motion
   const StepEvents ev = robot_.step(u(0), u(1));
   ++steps_;
-  // Integer step count keeps the clock exact over long runs.
-  t_ += config_.model.dt;
+  // The clock is steps * dt + the reset gaps, not a running sum, so that it does not drift.
+  t_ = static_cast<double>(steps_) * config_.model.dt + gaps_;
   if (ev.reset) {
-    t_ += so.reset_gap;
+    gaps_ += so.reset_gap;
+    t_ = static_cast<double>(steps_) * config_.model.dt + gaps_;
     next_image_t_ = t_;
     driver.on_reset(*this);
   }

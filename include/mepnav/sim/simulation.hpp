@@ -115,6 +115,7 @@ class Simulation {
   Renderer renderer_;
   Rng odometry_rng_;
   double t_ = 0;
+  double gaps_ = 0;  // total reset gaps so far
   double next_image_t_ = 0;
   Eigen::Vector3d odometry_{0, 0, 0};
   cv::Mat image_;

@@ -1,0 +1,124 @@
+// Running and scoring a waypoint course (paper, "Experiments": the five-waypoint course through
+// grassland, most of it in an area training never saw; issue 7 section 1.3-1.4).
+//
+// Scoring rules (CourseScorer), checked once per control step on the TRUE (realized) position:
+//   - the waypoints are visited in order: only the current one counts; passing within the reach
+//     radius of a later waypoint before its turn does not count (nor later);
+//   - success = every waypoint reached, in order, within the time limit and without being stuck;
+//   - stuck = the simulator's stuck reset fired (the paper's "human reset") or, for trajectories
+//     without resets, the robot moved less than stuck_distance in the last stuck_time seconds while
+//     waypoints remain; stuck ends the course as a failure;
+//   - time limit: time_limit_s after the first update ends the course as a failure.
+// Collisions (new contacts with rigid obstacles) are counted but do not end the course: the paper
+// counts them separately from success.
+//
+// Methods (run_course):
+//   learned   : the Navigator with the network (paper Eq. 6: goal + traversability);
+//   goal-only : the Navigator without a predictor (goal reward only);
+//   geometric : goal reward + ObstaclePenaltyReward built from the TRUE world, where everything taller
+//               than geometric_height (0.3 m) is an obstacle: rigid obstacles and tall grass alike, the
+//               way a geometric (height) map sees them.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <deque>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core/mat.hpp>
+
+#include "mepnav/config.hpp"
+#include "mepnav/nn/error_predictor.hpp"
+#include "mepnav/plan/rewards.hpp"
+#include "mepnav/sim/world.hpp"
+
+namespace mepnav::sim {
+
+/// The result of one course attempt (DIR/course.json).
+struct CourseResult {
+  std::string method;          ///< learned | goal-only | geometric
+  bool success = false;        ///< all waypoints in order within the time limit, not stuck
+  int waypoints_reached = 0;   ///< in order
+  int waypoints_total = 0;
+  int collisions = 0;          ///< new contacts with rigid obstacles
+  int resets = 0;              ///< stuck resets (the first one ends the course)
+  double time_s = 0;           ///< from the start to the end of the attempt (success, failure or limit)
+  double path_length_m = 0;    ///< realized path length
+  std::string end_reason;      ///< "completed", "stuck", "time_limit"
+  std::uint64_t seed = 0;
+  /// One JSON object with the fields above.
+  std::string to_json() const;
+};
+
+struct CourseOptions {
+  double reach_radius = 1.0;    ///< m, a waypoint is reached within this distance (true position)
+  double time_limit_s = 600.0;  ///< s, the attempt fails after this long
+  double stuck_time = 20.0;     ///< s, scorer's own stuck test: moved less than stuck_distance ...
+  double stuck_distance = 0.3;  ///< m, ... in the last stuck_time seconds
+  double geometric_height = 0.3;  ///< m, geometric baseline: taller than this is an obstacle
+  double geometric_cell = 0.5;    ///< m, grid on which tall terrain patches become penalty circles
+  double geometric_penalty = -10.0;  ///< added to a sample whose rollout touches an obstacle
+  double picture_every_s = 20.0;  ///< s, a camera frame with the plan overlaid this often (0 = none)
+};
+
+/// Pure scoring of a trajectory against a course (the rules in the file comment).
+class CourseScorer {
+ public:
+  /// waypoints in the world frame, in order.
+  CourseScorer(std::vector<Eigen::Vector2d> waypoints, const CourseOptions& options);
+
+  /// One control step: time (s), true position, whether the simulator reset the robot in this step,
+  /// whether a new collision began, and the distance moved in this step (m). Returns true when the
+  /// course has ended (then further updates are ignored).
+  bool update(double t, const Eigen::Vector2d& position, bool reset, bool new_collision, double step_distance);
+
+  bool finished() const { return finished_; }
+  /// The waypoint being driven to (the last one once finished successfully).
+  const Eigen::Vector2d& current_waypoint() const;
+  int next_index() const { return next_; }
+  const CourseResult& result() const { return result_; }
+  CourseResult& result() { return result_; }
+
+ private:
+  std::vector<Eigen::Vector2d> waypoints_;
+  CourseOptions options_;
+  CourseResult result_;
+  int next_ = 0;
+  bool started_ = false, finished_ = false;
+  double t0_ = 0;
+  std::deque<std::pair<double, Eigen::Vector2d>> recent_;  // positions within the stuck window
+};
+
+/// The penalty circles of the geometric baseline: every rigid obstacle (inflated by nothing: the
+/// reward adds the robot radius) plus one circle per cell of `cell` metres whose terrain is taller
+/// than `height` (circle radius = half the cell diagonal).
+std::vector<Circle> geometric_obstacles(const World& world, double height, double cell);
+
+/// What run_course needs besides the world.
+struct CourseRequest {
+  std::string method = "learned";  ///< learned | goal-only | geometric
+  std::string weights;             ///< learned: weights.safetensors (required); others: ignored
+  std::filesystem::path out;       ///< output directory: course.json, run/ (run log), course.png, plan_*.png
+  std::uint64_t seed = 0;
+  CourseOptions options;
+  /// Optional progress (called about every simulated 10 s) with the scorer's result so far.
+  std::function<void(const CourseResult&, double t)> progress;
+};
+
+/// Drives the course once from the world's start and writes into request.out:
+///   course.json  (CourseResult), run/ (the run log, labelable like any other),
+///   course.png   (top-down: world, regions, waypoints, trajectory), plan_NNN.png (camera frames with
+///   sampled (red) and chosen (blue) trajectories). Throws mepnav::Error for an unknown method, a
+///   learned method without weights, a world without waypoints.
+CourseResult run_course(const World& world, const Config& config, const CourseRequest& request);
+
+/// Draws a top-down picture of the world with its regions and waypoints and the given trajectories
+/// (world points; one colour each, BGR), like the paper's Fig. 7.
+cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen::Vector2d>>& paths,
+                        const std::vector<cv::Scalar>& colors, double scale = 12.0);
+
+}  // namespace mepnav::sim

@@ -1,0 +1,240 @@
+#include "mepnav/sim/course.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+#include "mepnav/io/atomic_file.hpp"
+#include "mepnav/log/run_log.hpp"
+#include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/plan/navigator.hpp"
+#include "mepnav/plan/overlay.hpp"
+#include "mepnav/sim/map.hpp"
+#include "mepnav/sim/simulation.hpp"
+
+namespace mepnav::sim {
+
+std::string CourseResult::to_json() const {
+  std::ostringstream s;
+  s << "{\"method\":\"" << method << "\",\"success\":" << (success ? "true" : "false")
+    << ",\"waypoints_reached\":" << waypoints_reached << ",\"waypoints_total\":" << waypoints_total
+    << ",\"collisions\":" << collisions << ",\"resets\":" << resets
+    << ",\"time_s\":" << format_double(std::round(time_s * 100) / 100)
+    << ",\"path_length_m\":" << format_double(std::round(path_length_m * 100) / 100) << ",\"end_reason\":\""
+    << end_reason << "\",\"seed\":" << seed << "}";
+  return s.str();
+}
+
+// ---------------------------------------------------------------------------------------------
+CourseScorer::CourseScorer(std::vector<Eigen::Vector2d> waypoints, const CourseOptions& options)
+    : waypoints_(std::move(waypoints)), options_(options) {
+  result_.waypoints_total = static_cast<int>(waypoints_.size());
+  if (waypoints_.empty()) throw Error("CourseScorer: the course has no waypoints");
+}
+
+const Eigen::Vector2d& CourseScorer::current_waypoint() const {
+  return waypoints_[static_cast<std::size_t>(std::min<int>(next_, static_cast<int>(waypoints_.size()) - 1))];
+}
+
+bool CourseScorer::update(double t, const Eigen::Vector2d& p, bool reset, bool new_collision, double step_distance) {
+  if (finished_) return true;
+  if (!started_) {
+    started_ = true;
+    t0_ = t;
+  }
+  result_.time_s = t - t0_;
+  if (std::isfinite(step_distance) && step_distance > 0) result_.path_length_m += step_distance;
+  if (new_collision) ++result_.collisions;
+  // Order matters: only the current waypoint can be reached (a later one passed early does not count).
+  if ((p - waypoints_[static_cast<std::size_t>(next_)]).norm() <= options_.reach_radius) {
+    ++next_;
+    result_.waypoints_reached = next_;
+    recent_.clear();
+    if (next_ == static_cast<int>(waypoints_.size())) {
+      result_.success = !reset;
+      result_.end_reason = reset ? "stuck" : "completed";
+      if (reset) ++result_.resets;
+      finished_ = true;
+      return true;
+    }
+  }
+  if (reset) {
+    ++result_.resets;
+    result_.end_reason = "stuck";
+    finished_ = true;
+    return true;
+  }
+  // The scorer's own stuck test (scripted trajectories, or a robot that creeps without a reset).
+  recent_.emplace_back(t, p);
+  while (!recent_.empty() && recent_.front().first < t - options_.stuck_time - 1e-9) recent_.pop_front();
+  if (t - t0_ >= options_.stuck_time - 1e-9 && !recent_.empty() && recent_.front().first <= t - options_.stuck_time + 0.5) {
+    double moved = 0;
+    for (const auto& [tt, q] : recent_) moved = std::max(moved, (q - recent_.front().second).norm());
+    if (moved < options_.stuck_distance) {
+      result_.end_reason = "stuck";
+      finished_ = true;
+      return true;
+    }
+  }
+  if (result_.time_s >= options_.time_limit_s) {
+    result_.end_reason = "time_limit";
+    finished_ = true;
+    return true;
+  }
+  return false;
+}
+
+// ---------------------------------------------------------------------------------------------
+std::vector<Circle> geometric_obstacles(const World& world, double height, double cell) {
+  std::vector<Circle> out;
+  for (const auto& o : world.obstacles()) out.push_back({o.center.x(), o.center.y(), o.radius});
+  const auto& types = world.types();
+  const Rect& b = world.bounds();
+  const double r = 0.5 * std::sqrt(2.0) * cell;
+  for (double y = b.ymin + 0.5 * cell; y < b.ymax; y += cell)
+    for (double x = b.xmin + 0.5 * cell; x < b.xmax; x += cell) {
+      const int type = world.terrain_at(x, y);
+      if (!types[static_cast<std::size_t>(type)].rigid && types[static_cast<std::size_t>(type)].height > height)
+        out.push_back({x, y, r});
+    }
+  return out;
+}
+
+cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen::Vector2d>>& paths,
+                        const std::vector<cv::Scalar>& colors, double scale) {
+  MapFrame frame;
+  cv::Mat map = render_map(world, scale, &frame);
+  for (std::size_t i = 0; i < paths.size(); ++i)
+    draw_path(map, frame, paths[i], i < colors.size() ? colors[i] : cv::Scalar(255, 0, 0), 2);
+  return map;
+}
+
+namespace {
+
+// Drives the Navigator to the scorer's current waypoint; for the geometric baseline it keeps the
+// penalty term's circles culled to those the rollouts can reach (the planner tests every circle for
+// every sample and step, so the whole map would cost N H |circles| per step).
+class CourseDriver : public Driver {
+ public:
+  CourseDriver(const Config& config, std::unique_ptr<ErrorPredictor> predictor, const CourseScorer& scorer)
+      : navigator_(config, std::move(predictor)), scorer_(scorer) {}
+  std::string name() const override { return "course"; }
+  void on_image(double t, const cv::Mat& bgr) override { navigator_.push_image(t, bgr); }
+  Eigen::Vector2d command(Simulation& sim) override {
+    const Eigen::Vector3d x = sim.odometry();
+    if (penalty_) {
+      const double reach = sim.config().model.v_max * sim.config().planner.horizon * sim.config().model.dt + 2.0;
+      near_.clear();
+      for (const Circle& c : all_circles_)
+        if (std::hypot(c.x - x(0), c.y - x(1)) < reach + c.radius) near_.push_back(c);
+      penalty_->set_circles(near_);
+    }
+    last_ = navigator_.command(sim.time(), x, scorer_.current_waypoint());
+    planned_ = last_.ok();
+    if (!last_.ok()) ++stops_;
+    return Eigen::Vector2d(last_.v, last_.omega);
+  }
+  void on_reset(Simulation&) override { navigator_.reset(); }
+  void add_penalty(std::vector<Circle> circles, double robot_radius, double penalty) {
+    all_circles_ = std::move(circles);
+    penalty_ = navigator_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, robot_radius, float(penalty));
+  }
+  Navigator& navigator() { return navigator_; }
+  bool planned() const { return planned_; }
+  int stops() const { return stops_; }
+
+ private:
+  Navigator navigator_;
+  const CourseScorer& scorer_;
+  ObstaclePenaltyReward* penalty_ = nullptr;
+  std::vector<Circle> all_circles_, near_;
+  NavCommand last_;
+  bool planned_ = false;
+  int stops_ = 0;
+};
+
+}  // namespace
+
+CourseResult run_course(const World& world, const Config& config, const CourseRequest& request) {
+  namespace fs = std::filesystem;
+  const std::string& method = request.method;
+  if (method != "learned" && method != "goal-only" && method != "geometric")
+    throw Error({"", 0, 0, "--method"}, "expected learned, goal-only or geometric, got '" + method + "'");
+  if (world.waypoints().empty()) throw Error({world.source(), 0, 0, "waypoints"}, "the world has no course (no waypoints)");
+  std::unique_ptr<ErrorPredictor> predictor;
+  if (method == "learned") {
+    if (request.weights.empty() || request.weights == "none")
+      throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
+    predictor = load_error_predictor(request.weights, config);
+  }
+  fs::create_directories(request.out);
+  CourseScorer scorer(world.waypoints(), request.options);
+  scorer.result().method = method;
+  scorer.result().seed = request.seed;
+  CourseDriver driver(config, std::move(predictor), scorer);
+  if (method == "geometric") {
+    const double robot_radius = 0.5 * std::hypot(config.sim.robot_length, config.sim.robot_width);
+    driver.add_penalty(geometric_obstacles(world, request.options.geometric_height, request.options.geometric_cell),
+                       robot_radius, request.options.geometric_penalty);
+  }
+  Simulation sim(world, config, request.seed);
+  std::ostringstream notes;
+  notes << "course_method: \"" << method << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
+  sim.start_log(request.out / "run", notes.str());
+
+  std::vector<Eigen::Vector2d> path{sim.pose().head<2>()};
+  double next_picture = 0, next_progress = 10.0;
+  int pictures = 0;
+  std::size_t steps = 0;
+  while (!scorer.finished()) {
+    const double d0 = sim.robot().distance_travelled();
+    const double t_plan = sim.time();
+    const Eigen::Vector3d odo_before = sim.odometry();
+    const StepEvents ev = sim.step(driver);
+    ++steps;
+    (void)odo_before;
+    scorer.update(sim.time(), sim.pose().head<2>(), ev.reset, ev.new_collision, sim.robot().distance_travelled() - d0);
+    path.push_back(sim.pose().head<2>());
+    if (request.options.picture_every_s > 0 && t_plan >= next_picture && driver.planned()) {
+      const cv::Mat pic = draw_plan_picture(sim.last_image(), sim.renderer().camera(), driver.navigator().planner(),
+                                            sim.odometry(), scorer.current_waypoint(), 240);
+      char name[32];
+      std::snprintf(name, sizeof name, "plan_%03d.png", pictures++);
+      io::write_image_atomically(request.out / name, pic);
+      next_picture = t_plan + request.options.picture_every_s;
+    }
+    if (request.progress && sim.time() >= next_progress) {
+      request.progress(scorer.result(), sim.time());
+      next_progress += 10.0;
+    }
+  }
+  RunSummary summary;
+  summary.driver = "course-" + method;
+  summary.minutes = sim.time() / 60.0;
+  summary.collisions = sim.robot().collisions();
+  summary.resets = sim.robot().resets();
+  summary.boundary_contacts = sim.robot().boundary_contacts();
+  summary.goals_reached = scorer.result().waypoints_reached;
+  summary.goals_given = scorer.result().waypoints_total;
+  summary.planner_stops = driver.stops();
+  summary.steps = steps;
+  summary.distance_m = sim.robot().distance_travelled();
+  sim.finish_log(summary);
+
+  const CourseResult result = scorer.result();
+  const cv::Mat map = draw_course_map(world, {path}, {cv::Scalar(200, 40, 0)});
+  io::write_image_atomically(request.out / "course.png", map);
+  // The trajectory as CSV too (t is not needed for plots; one row per control step).
+  std::ostringstream csv;
+  csv << "x,y\n";
+  for (const auto& p : path) csv << format_double(p.x()) << "," << format_double(p.y()) << "\n";
+  io::write_file_atomically(request.out / "trajectory.csv", csv.str());
+  io::write_file_atomically(request.out / "course.json", result.to_json() + "\n");
+  return result;
+}
+
+}  // namespace mepnav::sim
