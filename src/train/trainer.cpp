@@ -1,0 +1,435 @@
+// Trainer: see include/mepnav/train/trainer.hpp and docs/training.md ("Trainer").
+#include "mepnav/train/trainer.hpp"
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <filesystem>
+#include <iomanip>
+#include <limits>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <ostream>
+#include <random>
+#include <sstream>
+#include <thread>
+
+#include "mepnav/error.hpp"
+#include "mepnav/io/atomic_file.hpp"
+#include "mepnav/nn/adam.hpp"
+#include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/nn/safetensors.hpp"
+
+namespace mepnav::train {
+
+namespace {
+
+using Net = nn::ModelErrorNet<float>;
+using Clock = std::chrono::steady_clock;
+
+struct Worker {
+  Net::Workspace ws;
+  Batch batch;
+  std::vector<float> pred, dtau;
+};
+
+/// Runs fn(chunk, worker) for every chunk on up to workers.size() threads. Which thread runs which
+/// chunk does not matter: every chunk writes only its own outputs.
+template <class F>
+void parallel_chunks(int chunks, std::vector<Worker>& workers, F&& fn) {
+  const int threads = std::min<int>(static_cast<int>(workers.size()), chunks);
+  std::atomic<int> next{0};
+  std::exception_ptr error;
+  std::mutex mutex;
+  auto body = [&](int w) {
+    try {
+      for (int c; (c = next.fetch_add(1)) < chunks;) fn(c, workers[static_cast<std::size_t>(w)]);
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mutex);
+      if (!error) error = std::current_exception();
+      next = chunks;
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int w = 1; w < threads; ++w) pool.emplace_back(body, w);
+  body(0);
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+}
+
+/// Mean squared error of the network over `indices` (fixed chunks, reduced in order).
+double evaluate(const Net& net, const Dataset& data, const std::vector<std::size_t>& indices,
+                std::vector<Worker>& workers) {
+  if (indices.empty()) return 0.0;
+  const int n = static_cast<int>(indices.size());
+  const int chunks = (n + Trainer::kChunk - 1) / Trainer::kChunk;
+  std::vector<double> sse(static_cast<std::size_t>(chunks), 0.0);
+  parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+    const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
+    data.fill_batch(indices.data() + start, count, w.batch);
+    w.pred.resize(static_cast<std::size_t>(count));
+    net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
+    double s = 0;
+    for (int i = 0; i < count; ++i) {
+      const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
+      s += d * d;
+    }
+    sse[static_cast<std::size_t>(c)] = s;
+  });
+  double total = 0;
+  for (double s : sse) total += s;
+  return total / n;
+}
+
+std::string format_duration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const long s = std::lround(seconds);
+  std::ostringstream o;
+  if (s >= 3600) o << s / 3600 << "h" << std::setw(2) << std::setfill('0') << (s % 3600) / 60 << "m";
+  else if (s >= 60) o << s / 60 << "m" << std::setw(2) << std::setfill('0') << s % 60 << "s";
+  else o << s << "s";
+  return o.str();
+}
+
+void write_log_csv(const std::filesystem::path& path, const std::vector<EpochRecord>& log) {
+  io::write_file_atomically(path, [&](std::ostream& o) {
+    o << "epoch,train_loss,validation_loss,seconds\n" << std::setprecision(9);
+    for (const auto& r : log) o << r.epoch << "," << r.train_loss << "," << r.validation_loss << "," << r.seconds << "\n";
+  });
+}
+
+/// A plain loss-curve plot: train (blue) and validation (red) MSE against epoch, linear axes.
+void write_loss_curve(const std::filesystem::path& path, const std::vector<EpochRecord>& log, int best_epoch) {
+  const int W = 640, H = 400, left = 70, right = 20, top = 30, bottom = 50;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  double ymax = 0;
+  for (const auto& r : log) ymax = std::max({ymax, r.train_loss, r.validation_loss});
+  if (!(ymax > 0) || !std::isfinite(ymax)) ymax = 1;
+  ymax *= 1.05;
+  const int epochs = std::max(2, log.empty() ? 2 : log.back().epoch);
+  auto px = [&](double epoch) { return left + static_cast<int>((epoch - 1) / (epochs - 1) * (W - left - right)); };
+  auto py = [&](double y) { return H - bottom - static_cast<int>(std::min(y, ymax) / ymax * (H - top - bottom)); };
+  const cv::Scalar black(0, 0, 0), grey(200, 200, 200), blue(200, 80, 0), red(0, 0, 220);
+  for (int k = 0; k <= 4; ++k) {
+    const double y = ymax * k / 4;
+    cv::line(img, {left, py(y)}, {W - right, py(y)}, grey, 1);
+    std::ostringstream s;
+    s << std::setprecision(3) << y;
+    cv::putText(img, s.str(), {5, py(y) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  }
+  cv::line(img, {left, H - bottom}, {W - right, H - bottom}, black, 1);
+  cv::line(img, {left, top}, {left, H - bottom}, black, 1);
+  const int step = std::max(1, epochs / 10);
+  for (int e = 1; e <= epochs; e += step)
+    cv::putText(img, std::to_string(e), {px(e) - 4, H - bottom + 16}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  cv::putText(img, "epoch", {W / 2 - 20, H - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
+  cv::putText(img, "MSE (m^2): train (blue), validation (red)", {left, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1,
+              cv::LINE_AA);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    const cv::Point t(px(log[i].epoch), py(log[i].train_loss)), v(px(log[i].epoch), py(log[i].validation_loss));
+    cv::circle(img, t, 3, blue, cv::FILLED, cv::LINE_AA);
+    cv::circle(img, v, 3, red, cv::FILLED, cv::LINE_AA);
+    if (i > 0) {
+      cv::line(img, {px(log[i - 1].epoch), py(log[i - 1].train_loss)}, t, blue, 2, cv::LINE_AA);
+      cv::line(img, {px(log[i - 1].epoch), py(log[i - 1].validation_loss)}, v, red, 2, cv::LINE_AA);
+    }
+    if (log[i].epoch == best_epoch) cv::circle(img, v, 7, red, 1, cv::LINE_AA);
+  }
+  io::write_image_atomically(path, img);
+}
+
+constexpr const char* kCheckpointFormat = "mepnav.trainer_checkpoint";
+
+/// Everything that, with the weights and Adam moments, determines the rest of a run.
+struct RunState {
+  int epochs_done = 0;
+  bool finished = false, plateau_stop = false;
+  int best_epoch = 0;
+  double best_val = std::numeric_limits<double>::infinity();
+  double prev_val = std::numeric_limits<double>::quiet_NaN();
+  int plateau = 0;
+  std::vector<EpochRecord> log;
+};
+
+nlohmann::json run_identity(const Config& c, std::size_t samples) {
+  return {{"seed", c.train.seed},   {"lr", c.train.lr},         {"batch", c.train.batch},
+          {"epochs", c.train.epochs}, {"patience", c.train.patience}, {"min_delta", c.train.min_delta},
+          {"val_fraction", c.train.val_fraction}, {"samples", samples}};
+}
+
+void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
+                      const std::mt19937_64& rng, const RunState& st, const nlohmann::json& identity) {
+  nn::SafetensorsFile f;
+  f.has_metadata = true;
+  f.metadata = nn::weights_metadata(net.shape());
+  f.metadata["format"] = kCheckpointFormat;
+  nn::add_parameters(net, f, "weights.");
+  nlohmann::json steps = nlohmann::json::object();
+  for (const auto& p : net.layout().entries()) {
+    nn::SafetensorsTensor b;
+    b.shape = p.shape;
+    b.data.assign(best.begin() + static_cast<std::ptrdiff_t>(p.offset),
+                  best.begin() + static_cast<std::ptrdiff_t>(p.offset + p.size));
+    f.tensors["best." + p.name] = std::move(b);
+    auto it = adam.state().find(p.name);
+    if (it == adam.state().end()) continue;
+    f.tensors["adam.m." + p.name] = {p.shape, it->second.m};
+    f.tensors["adam.v." + p.name] = {p.shape, it->second.v};
+    steps[p.name] = it->second.step;
+  }
+  std::ostringstream rng_text;
+  rng_text << rng;
+  nlohmann::json log = nlohmann::json::array();
+  for (const auto& r : st.log) log.push_back({r.epoch, r.train_loss, r.validation_loss, r.seconds});
+  nlohmann::json state{{"epochs_done", st.epochs_done},
+                       {"finished", st.finished},
+                       {"plateau_stop", st.plateau_stop},
+                       {"best_epoch", st.best_epoch},
+                       {"best_val", std::isfinite(st.best_val) ? nlohmann::json(st.best_val) : nlohmann::json()},
+                       {"prev_val", std::isfinite(st.prev_val) ? nlohmann::json(st.prev_val) : nlohmann::json()},
+                       {"plateau", st.plateau},
+                       {"log", log},
+                       {"adam_steps", steps},
+                       {"rng", rng_text.str()},
+                       {"run", identity}};
+  f.metadata["trainer_state"] = state.dump();
+  nn::write_safetensors(path, f);
+}
+
+void read_checkpoint(const std::string& path, Net& net, std::vector<float>& best, nn::Adam& adam,
+                     std::mt19937_64& rng, RunState& st, const nlohmann::json& identity) {
+  if (!std::filesystem::exists(path))
+    throw Error(SourceLocation{path, 0, 0, ""}, "--resume: no checkpoint to resume from (it is written after every epoch)");
+  const nn::SafetensorsFile f = nn::read_safetensors(path);
+  auto meta = [&](const std::string& key) -> const std::string& {
+    auto it = f.metadata.find(key);
+    if (it == f.metadata.end()) throw Error(SourceLocation{path, 0, 0, "__metadata__." + key}, "missing: not a mepnav trainer checkpoint");
+    return it->second;
+  };
+  if (meta("format") != kCheckpointFormat)
+    throw Error(SourceLocation{path, 0, 0, "__metadata__.format"}, "not a mepnav trainer checkpoint");
+  for (const auto& [key, value] : nn::weights_metadata(net.shape())) {
+    if (key == "format") continue;
+    if (meta(key) != value)
+      throw Error(SourceLocation{path, 0, 0, "__metadata__." + key},
+                  "the checkpoint was written for " + key + " = " + meta(key) + " but the configuration gives " + value);
+  }
+  nlohmann::json state;
+  try {
+    state = nlohmann::json::parse(meta("trainer_state"));
+    if (state.at("run") != identity)
+      throw Error(SourceLocation{path, 0, 0, "__metadata__.trainer_state"},
+                  "the checkpoint belongs to another run: " + state.at("run").dump() + ", now " + identity.dump() +
+                      " (an exact resume needs the same train: settings and data)");
+    nn::assign_parameters(net, path, f, "weights.");
+    best.resize(net.parameters().size());
+    for (const auto& p : net.layout().entries()) {
+      auto b = f.tensors.find("best." + p.name);
+      if (b == f.tensors.end() || b->second.data.size() != p.size)
+        throw Error(SourceLocation{path, 0, 0, "best." + p.name}, "missing or wrong size");
+      std::copy(b->second.data.begin(), b->second.data.end(), best.begin() + static_cast<std::ptrdiff_t>(p.offset));
+      if (!state.at("adam_steps").contains(p.name)) continue;
+      auto m = f.tensors.find("adam.m." + p.name), v = f.tensors.find("adam.v." + p.name);
+      if (m == f.tensors.end() || v == f.tensors.end() || m->second.data.size() != p.size || v->second.data.size() != p.size)
+        throw Error(SourceLocation{path, 0, 0, "adam.m." + p.name}, "missing or wrong size");
+      auto& s = adam.state()[p.name];
+      s.m = m->second.data;
+      s.v = v->second.data;
+      s.step = state.at("adam_steps").at(p.name).get<std::int64_t>();
+    }
+    std::istringstream rng_text(state.at("rng").get<std::string>());
+    rng_text >> rng;
+    if (!rng_text) throw Error(SourceLocation{path, 0, 0, "__metadata__.trainer_state"}, "bad random generator state");
+    st.epochs_done = state.at("epochs_done").get<int>();
+    st.finished = state.at("finished").get<bool>();
+    st.plateau_stop = state.at("plateau_stop").get<bool>();
+    st.best_epoch = state.at("best_epoch").get<int>();
+    st.best_val = state.at("best_val").is_null() ? std::numeric_limits<double>::infinity() : state.at("best_val").get<double>();
+    st.prev_val = state.at("prev_val").is_null() ? std::numeric_limits<double>::quiet_NaN() : state.at("prev_val").get<double>();
+    st.plateau = state.at("plateau").get<int>();
+    st.log.clear();
+    for (const auto& r : state.at("log"))
+      st.log.push_back({r.at(0).get<int>(), r.at(1).get<double>(), r.at(2).get<double>(), r.at(3).get<double>()});
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(SourceLocation{path, 0, 0, "__metadata__.trainer_state"}, std::string("malformed: ") + e.what());
+  }
+}
+
+}  // namespace
+
+Trainer::Trainer(Config config) : config_(std::move(config)) { validate(config_); }
+
+std::string Trainer::checkpoint_path(const std::string& out) { return out + ".checkpoint"; }
+
+TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) const {
+  const TrainOptions& tr = config_.train;
+  const nn::NetworkShape shape = nn::NetworkShape::from_config(config_);
+  if (request.out.empty()) throw Error("no output weights path given");
+  if (data.size() == 0) throw Error("empty dataset: no samples to train on");
+  if (data.horizon() != shape.horizon)
+    throw Error("horizon differs: the dataset has " + std::to_string(data.horizon()) +
+                " action steps per sample but the configuration's label.horizon is " + std::to_string(shape.horizon));
+  if (data.history_frames() != shape.history_frames)
+    throw Error("history differs: the dataset has " + std::to_string(data.history_frames()) +
+                " images per sample but the configuration's label.history_frames is " +
+                std::to_string(shape.history_frames));
+  if (data.rows() != shape.network.image_rows || data.cols() != shape.network.image_cols)
+    throw Error("image size differs: the dataset was loaded at " + std::to_string(data.rows()) + " x " +
+                std::to_string(data.cols()) + " but network.image_rows x image_cols is " +
+                std::to_string(shape.network.image_rows) + " x " + std::to_string(shape.network.image_cols));
+
+  const Split split = data.split(tr.val_fraction, tr.seed);
+  if (split.train.empty())
+    throw Error("the training split is empty (" + std::to_string(data.size()) + " samples, train.val_fraction " +
+                std::to_string(tr.val_fraction) + ")");
+
+  Net net(shape);
+  nn::Adam adam(nn::AdamOptions{tr.lr});
+  std::mt19937_64 rng(tr.seed ^ 0x6a09e667f3bcc908ull);  // shuffling; the initialisation uses the seed itself
+  RunState st;
+  std::vector<float> best;
+  const nlohmann::json identity = run_identity(config_, data.size());
+  const std::string checkpoint = checkpoint_path(request.out);
+  if (request.resume) {
+    read_checkpoint(checkpoint, net, best, adam, rng, st, identity);
+  } else if (!request.init.empty()) {
+    nn::load_weights(net, request.init);
+  } else {
+    net.initialize(tr.seed);
+  }
+  if (best.empty()) best = net.parameters();
+
+  TrainResult result;
+  result.train_samples = split.train.size();
+  result.validation_samples = split.validation.size();
+  result.constant_mean_validation_mse =
+      data.mse_of_constant(split.validation.empty() ? split.train : split.validation, data.mean_tau(split.train));
+  result.threads = tr.threads > 0 ? tr.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+
+  std::vector<Worker> workers(static_cast<std::size_t>(result.threads));
+  const int batch = tr.batch;
+  const int max_chunks = (batch + kChunk - 1) / kChunk;
+  const std::size_t P = net.layout().size();
+  std::vector<Eigen::VectorXf> grads(static_cast<std::size_t>(max_chunks), Eigen::VectorXf::Zero(static_cast<Eigen::Index>(P)));
+  std::vector<double> chunk_sse(static_cast<std::size_t>(max_chunks));
+  Eigen::VectorXf total(static_cast<Eigen::Index>(P));
+  const std::filesystem::path out_dir = std::filesystem::absolute(request.out).parent_path();
+  std::ostream* log = request.progress;
+  if (log)
+    *log << "mepnav-train: " << data.size() << " samples (" << split.train.size() << " train, " << split.validation.size()
+         << " validation), " << P << " parameters, " << result.threads << " thread(s)"
+         << (request.resume ? ", resuming after epoch " + std::to_string(st.epochs_done) : "") << "\n";
+
+  const std::size_t n = split.train.size();
+  const int batches = static_cast<int>((n + batch - 1) / batch);
+  std::vector<std::size_t> order;
+  auto epoch_rate_start = Clock::now();
+  std::size_t samples_seen = 0;
+  while (!st.finished) {
+    const int epoch = st.epochs_done + 1;
+    const auto t0 = Clock::now();
+    order = split.train;
+    for (std::size_t i = order.size(); i-- > 1;) std::swap(order[i], order[static_cast<std::size_t>(rng() % (i + 1))]);
+    double loss_sum = 0;
+    auto last_report = Clock::now();
+    for (int bi = 0; bi < batches; ++bi) {
+      const std::size_t* idx = order.data() + static_cast<std::size_t>(bi) * batch;
+      const int B = static_cast<int>(std::min<std::size_t>(batch, n - static_cast<std::size_t>(bi) * batch));
+      const int chunks = (B + kChunk - 1) / kChunk;
+      parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+        const int start = c * kChunk, count = std::min(kChunk, B - start);
+        data.fill_batch(idx + start, count, w.batch);
+        w.pred.resize(static_cast<std::size_t>(count));
+        w.dtau.resize(static_cast<std::size_t>(count));
+        net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
+        double s = 0;
+        for (int i = 0; i < count; ++i) {
+          const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
+          s += d * d;
+          w.dtau[static_cast<std::size_t>(i)] = static_cast<float>(2.0 * d / B);  // d(batch MSE)/d pred
+        }
+        chunk_sse[static_cast<std::size_t>(c)] = s;
+        auto& g = grads[static_cast<std::size_t>(c)];
+        g.setZero();
+        net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
+      });
+      // Fixed-order reduction: the result does not depend on which thread computed which chunk.
+      total = grads[0];
+      double sse = chunk_sse[0];
+      for (int c = 1; c < chunks; ++c) {
+        total += grads[static_cast<std::size_t>(c)];
+        sse += chunk_sse[static_cast<std::size_t>(c)];
+      }
+      adam.step(net.layout(), net.parameters().data(), total.data());
+      loss_sum += sse / B;
+      samples_seen += static_cast<std::size_t>(B);
+      const auto now = Clock::now();
+      if (log && (std::chrono::duration<double>(now - last_report).count() >= 1.0 || bi + 1 == batches)) {
+        last_report = now;
+        const double elapsed = std::chrono::duration<double>(now - epoch_rate_start).count();
+        const double rate = elapsed > 0 ? samples_seen / elapsed : 0;
+        const double remaining = static_cast<double>(n - std::min(n, static_cast<std::size_t>(bi + 1) * batch)) +
+                                 static_cast<double>(tr.epochs - epoch) * n;
+        *log << "epoch " << epoch << "/" << tr.epochs << " batch " << bi + 1 << "/" << batches << " loss "
+             << std::setprecision(5) << sse / B << " " << std::setprecision(4) << rate << " samples/s ETA "
+             << format_duration(rate > 0 ? remaining / rate : -1) << " (if all epochs run)\n";
+      }
+    }
+    EpochRecord rec;
+    rec.epoch = epoch;
+    rec.train_loss = loss_sum / batches;
+    rec.validation_loss = split.validation.empty() ? rec.train_loss : evaluate(net, data, split.validation, workers);
+    rec.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    st.log.push_back(rec);
+    if (rec.validation_loss < st.best_val) {
+      st.best_val = rec.validation_loss;
+      st.best_epoch = epoch;
+      best = net.parameters();
+    }
+    // Plateau rule (paper: stop when the validation loss no longer changes): |delta| < min_delta for
+    // `patience` consecutive epochs.
+    if (std::isfinite(st.prev_val) && std::abs(rec.validation_loss - st.prev_val) < tr.min_delta) ++st.plateau;
+    else st.plateau = 0;
+    st.prev_val = rec.validation_loss;
+    st.epochs_done = epoch;
+    st.plateau_stop = st.plateau >= tr.patience;
+    st.finished = st.plateau_stop || epoch >= tr.epochs;
+    write_checkpoint(checkpoint, net, best, adam, rng, st, identity);
+    write_log_csv(out_dir / "train_log.csv", st.log);
+    write_loss_curve(out_dir / "loss_curve.png", st.log, st.best_epoch);
+    if (log)
+      *log << "epoch " << epoch << " done: train MSE " << std::setprecision(5) << rec.train_loss << ", validation MSE "
+           << rec.validation_loss << " (constant-mean " << result.constant_mean_validation_mse << "), "
+           << std::setprecision(3) << rec.seconds << " s" << (st.plateau_stop ? ", plateau: stopping" : "") << "\n";
+    if (request.after_epoch && !request.after_epoch(rec)) {
+      result.interrupted = true;
+      break;
+    }
+  }
+
+  result.log = st.log;
+  result.best_epoch = st.best_epoch;
+  result.best_validation_loss = st.best_val;
+  result.plateau_stop = st.plateau_stop;
+  if (!result.interrupted) {
+    std::copy(best.begin(), best.end(), net.parameters().begin());
+    nlohmann::json info{{"epochs_run", st.epochs_done},
+                        {"best_epoch", st.best_epoch},
+                        {"best_validation_mse", st.best_val},
+                        {"constant_mean_validation_mse", result.constant_mean_validation_mse},
+                        {"train_samples", result.train_samples},
+                        {"validation_samples", result.validation_samples},
+                        {"plateau_stop", st.plateau_stop},
+                        {"init", request.init},
+                        {"run", identity}};
+    nn::save_weights(net, request.out, {{"training", info.dump()}});
+  }
+  return result;
+}
+
+}  // namespace mepnav::train
