@@ -3,6 +3,8 @@
 // Figures and the machine they were taken on: docs/performance.md, "## Planner".
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+
 #include <memory>
 #include <opencv2/core.hpp>
 
@@ -14,6 +16,9 @@
 namespace {
 
 using namespace mepnav;
+
+// Repetitions report the minimum too: on a shared machine it is the least disturbed figure.
+double min_of(const std::vector<double>& v) { return v.empty() ? 0.0 : *std::min_element(v.begin(), v.end()); }
 
 /// Zero-cost predictor: tau = 0 for every sequence, so the step measures the planner's own work.
 class ZeroPredictor : public ErrorPredictor {
@@ -44,7 +49,7 @@ void BM_ControlStepPaperSettingsZeroCostPredictor(benchmark::State& state) {
     benchmark::DoNotOptimize(c.v);
   }
 }
-BENCHMARK(BM_ControlStepPaperSettingsZeroCostPredictor)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_ControlStepPaperSettingsZeroCostPredictor)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 std::unique_ptr<ErrorPredictor> random_network(const Config& c) {
   auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
@@ -64,7 +69,7 @@ void BM_ControlStepPaperSettingsDefaultNetwork(benchmark::State& state) {
     benchmark::DoNotOptimize(c2.v);
   }
 }
-BENCHMARK(BM_ControlStepPaperSettingsDefaultNetwork)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_ControlStepPaperSettingsDefaultNetwork)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 // The network's planning evaluation alone (image branch once + N = 128 sequences), to subtract.
 void BM_DefaultNetworkPlanningEvaluation(benchmark::State& state) {
@@ -80,7 +85,7 @@ void BM_DefaultNetworkPlanningEvaluation(benchmark::State& state) {
     benchmark::DoNotOptimize(tau.data());
   }
 }
-BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 // The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
 void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
@@ -97,7 +102,7 @@ void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
     benchmark::DoNotOptimize(u.data());
   }
 }
-BENCHMARK(BM_PlannerGoalOnlyN2000H56)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PlannerGoalOnlyN2000H56)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 // Same planner at the paper's size, goal reward only (no Navigator).
 void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
@@ -111,6 +116,6 @@ void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
     benchmark::DoNotOptimize(u.data());
   }
 }
-BENCHMARK(BM_PlannerGoalOnlyN128H20)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PlannerGoalOnlyN128H20)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 }  // namespace
