@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "mepnav/error.hpp"
+#include "mepnav/io/csv.hpp"
 #include "mepnav/nn/image_input.hpp"
 
 namespace mepnav::nn {
@@ -448,6 +449,26 @@ std::map<std::string, std::string> load_weights(ModelErrorNet<float>& net, const
   const SafetensorsFile f = read_safetensors(path);
   assign_parameters(net, path, f);
   return f.metadata;
+}
+
+void read_action_sequences(const std::string& path, int horizon, Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega) {
+  const io::CsvTable table = io::CsvTable::read(path);
+  const std::string extra = "v_" + std::to_string(horizon);
+  if (table.has_column(extra))
+    throw Error(SourceLocation{path, 1, static_cast<int>(table.column(extra)) + 1, extra},
+                "the sequences are longer than the network's horizon " + std::to_string(horizon) +
+                    " (label.horizon)");
+  const auto rows = static_cast<Eigen::Index>(table.rows());
+  v.resize(rows, horizon);
+  omega.resize(rows, horizon);
+  for (int t = 0; t < horizon; ++t) {
+    const std::size_t cv = table.column("v_" + std::to_string(t));
+    const std::size_t cw = table.column("omega_" + std::to_string(t));
+    for (Eigen::Index r = 0; r < rows; ++r) {
+      v(r, t) = static_cast<float>(table.number(static_cast<std::size_t>(r), cv));
+      omega(r, t) = static_cast<float>(table.number(static_cast<std::size_t>(r), cw));
+    }
+  }
 }
 
 // ---------------------------------------------------------------------------------------------------

@@ -160,6 +160,12 @@ void assign_parameters(ModelErrorNet<float>& net, const std::string& file, const
 /// The parameters as safetensors tensors named prefix + NAME.
 void add_parameters(const ModelErrorNet<float>& net, SafetensorsFile& contents, const std::string& prefix = "");
 
+/// Reads action sequences for prediction: a CSV with one sequence per row and the header
+/// v_0,omega_0,...,v_{H-1},omega_{H-1} (m/s, rad/s; columns found by name, other columns ignored).
+/// Fills v, omega as (rows, H) column-major. Throws mepnav::Error naming file, line and column for a
+/// missing column, a bad number, or a v_H column (a sequence longer than the network's horizon).
+void read_action_sequences(const std::string& path, int horizon, Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega);
+
 // ---------------------------------------------------------------------------------------------------
 /// mepnav::ErrorPredictor backed by ModelErrorNet<float> (the planner's view of the network).
 class ModelErrorPredictor : public ErrorPredictor {
