@@ -314,6 +314,58 @@ TEST(Labeler, RejectsBadOptions) {
   }
 }
 
+TEST(Labeler, GapBetweenTwoGridTimesStillSplits) {
+  // max_gap below dt: all streams at 20 Hz, the commands miss 2.05 s, so the 0.1 s hole between
+  // grid times 2.0 and 2.1 contains no grid time but is still a gap.
+  RunLog log;
+  for (int i = 0; i <= 100; ++i) {
+    const double t = 0.05 * i;
+    log.odometry.push_back(t, 0, 0, 0);
+    log.images.push_back(t, "i.png");
+    if (i != 41) log.commands.push_back(t, 0.5, 0.0);
+  }
+  LabelOptions label;
+  label.max_gap = 0.08;
+  const ResampledRun g = resample_run(log, ModelOptions{}, label);
+  EXPECT_EQ(g.segments, 2);
+  EXPECT_EQ(g.segment[20], 0);  // t = 2.0, the row before the hole
+  EXPECT_EQ(g.segment[21], 1);  // t = 2.1, the row after it
+  EXPECT_EQ(std::count(g.segment.begin(), g.segment.end(), -1), 0);
+}
+
+TEST(Labeler, RunShorterThanTheWindowGivesNoSamplesAndStillWritesTheDataset) {
+  test::TempDir temp;
+  Synthetic synthetic;
+  synthetic.duration = 2.5;  // 26 grid times < 10 + 20 + 1
+  Config config;
+  const ModelErrorLabeler labeler(config.model, config.label);
+  std::vector<LabeledRun> runs{labeler.label(synthetic.make(), "short")};
+  EXPECT_EQ(runs[0].samples.size(), 0u);
+  EXPECT_EQ(runs[0].dropped.total(), 26u);
+  write_dataset(temp / "ds", runs, config);
+  EXPECT_EQ(io::CsvTable::read((temp / "ds/labels.csv").string()).rows(), 0u);
+  std::ifstream in(temp / "ds/summary.json");
+  const nlohmann::json summary = nlohmann::json::parse(in);
+  EXPECT_TRUE(summary["tau"].is_null());
+  EXPECT_EQ(summary["samples"].get<int>(), 0);
+}
+
+TEST(Labeler, InvalidInMemoryLogIsAnError) {
+  Synthetic synthetic;
+  RunLog log = synthetic.make();
+  log.odometry.t[5] = log.odometry.t[4];
+  try {
+    ModelErrorLabeler(ModelOptions{}, LabelOptions{}).label(log);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_STREQ(e.what(), "synthetic/odometry.csv:7:1: field 't': duplicate timestamp 0.4; timestamps must be "
+                           "strictly increasing");
+  }
+  log = synthetic.make();
+  log.commands.v[3] = std::nan("");
+  EXPECT_THROW(ModelErrorLabeler(ModelOptions{}, LabelOptions{}).label(log), Error);
+}
+
 TEST(TauStats, Percentiles) {
   const TauStats s = tau_stats({4.0, 1.0, 3.0, 2.0, 5.0});
   EXPECT_EQ(s.count, 5u);
