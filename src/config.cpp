@@ -38,7 +38,7 @@ template <class V> void visit(NetworkOptions& o, V& v) {
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
   v("min_delta", o.min_delta); v("val_fraction", o.val_fraction);
-  v("val_block", o.val_block); v("seed", o.seed); v("threads", o.threads);
+  v("val_block", o.val_block); v("image_cache", o.image_cache); v("seed", o.seed); v("threads", o.threads);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("horizon", o.horizon); v("noise_std", o.noise_std); v("smoothing", o.smoothing);

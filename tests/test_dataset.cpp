@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -41,6 +42,7 @@ DatasetOptions small_options(int horizon = 5, int frames = 2, int rows = 24, int
   o.rows = rows;
   o.cols = cols;
   o.threads = 2;
+  o.cache = false;  // the cache has its own tests; elsewhere every load must decode
   return o;
 }
 
@@ -608,6 +610,122 @@ TEST(DatasetBatch, ConcurrentFillsAgree) {
     EXPECT_EQ(b.actions, reference.actions);
     EXPECT_EQ(b.tau, reference.tau);
   }
+}
+
+// ---------------------------------------------------------------- on-disk cache
+
+struct CachedDataset {
+  mepnav::test::TempDir temp;
+  fs::path dir = temp / "ds";
+  mepnav::test::SyntheticDatasetOptions so;
+  CachedDataset() {
+    so.runs = 2;
+    so.samples_per_run = 20;
+    mepnav::test::write_synthetic_dataset(dir, so);
+  }
+  static DatasetOptions options(int threads = 2, int rows = 24, int cols = 32) {
+    auto o = small_options(5, 2, rows, cols);
+    o.cache = true;
+    o.threads = threads;
+    return o;
+  }
+};
+
+void expect_same_pixels(const Dataset& a, const Dataset& b) {
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_EQ(a.image_count(), b.image_count());
+  const std::size_t bytes = 3 * static_cast<std::size_t>(a.rows()) * a.cols();
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    for (int f = 0; f < a.history_frames(); ++f) {
+      ASSERT_TRUE(std::equal(a.frame(i, f), a.frame(i, f) + bytes, b.frame(i, f))) << "sample " << i;
+    }
+  }
+}
+
+TEST(DatasetCache, SecondLoadReadsTheCacheAndGivesTheSamePixels) {
+  CachedDataset c;
+  const Dataset fresh = Dataset::load({c.dir.string()}, small_options());  // cache off: decodes
+  EXPECT_FALSE(fs::exists(c.dir / "image_cache_24x32.bin"));
+  EXPECT_EQ(fresh.load_report().decoded, fresh.image_count());
+
+  const Dataset first = Dataset::load({c.dir.string()}, CachedDataset::options(1));
+  EXPECT_EQ(first.load_report().cache_hits, 0u);
+  EXPECT_EQ(first.load_report().decoded, first.image_count());
+  EXPECT_EQ(first.load_report().cache_files_written, 1u);
+  EXPECT_TRUE(first.load_report().warnings.empty());
+  ASSERT_TRUE(fs::exists(c.dir / "image_cache_24x32.bin"));
+  EXPECT_EQ(fs::file_size(c.dir / "image_cache_24x32.bin") > first.image_count() * 3 * 24 * 32, true);
+
+  std::size_t last_done = 0;
+  const Dataset second = Dataset::load({c.dir.string()}, CachedDataset::options(2),
+                                       [&](std::size_t done, std::size_t) { last_done = done; });
+  EXPECT_EQ(second.load_report().cache_hits, second.image_count());
+  EXPECT_EQ(second.load_report().decoded, 0u);
+  EXPECT_EQ(second.load_report().cache_files_written, 0u);
+  EXPECT_EQ(last_done, second.image_count());
+  expect_same_pixels(fresh, first);
+  expect_same_pixels(fresh, second);
+
+  // Another network size is another cache file.
+  const Dataset small = Dataset::load({c.dir.string()}, CachedDataset::options(2, 12, 16));
+  EXPECT_EQ(small.load_report().cache_hits, 0u);
+  EXPECT_TRUE(fs::exists(c.dir / "image_cache_12x16.bin"));
+}
+
+TEST(DatasetCache, ChangedImageIsDecodedAgain) {
+  CachedDataset c;
+  const Dataset first = Dataset::load({c.dir.string()}, CachedDataset::options());
+  const std::string changed = first.image_paths()[first.image_index(4, 0)];
+  cv::imwrite(changed, cv::Mat(24, 32, CV_8UC3, cv::Scalar(1, 2, 3)));
+  fs::last_write_time(changed, fs::last_write_time(changed) + std::chrono::seconds(2));
+  const Dataset second = Dataset::load({c.dir.string()}, CachedDataset::options());
+  EXPECT_EQ(second.load_report().cache_hits, second.image_count() - 1);
+  EXPECT_EQ(second.load_report().decoded, 1u);
+  EXPECT_EQ(second.load_report().cache_files_written, 1u);
+  EXPECT_EQ(second.frame(4, 0)[0], 3);  // R of the new flat image
+  EXPECT_EQ(second.frame(4, 0)[2 * 24 * 32], 1);
+  const Dataset third = Dataset::load({c.dir.string()}, CachedDataset::options());
+  EXPECT_EQ(third.load_report().cache_hits, third.image_count());
+  expect_same_pixels(second, third);
+}
+
+TEST(DatasetCache, MovedDatasetKeepsItsCache) {
+  CachedDataset c;
+  Dataset::load({c.dir.string()}, CachedDataset::options());
+  fs::rename(c.dir, c.temp / "moved");
+  const Dataset moved = Dataset::load({(c.temp / "moved").string()}, CachedDataset::options());
+  EXPECT_EQ(moved.load_report().cache_hits, moved.image_count());
+}
+
+TEST(DatasetCache, BadCacheFilesAreReportedAndReplaced) {
+  CachedDataset c;
+  const fs::path file = c.dir / "image_cache_24x32.bin";
+  const Dataset reference = Dataset::load({c.dir.string()}, small_options());
+
+  write_text(file, "garbage");
+  const Dataset a = Dataset::load({c.dir.string()}, CachedDataset::options());
+  ASSERT_EQ(a.load_report().warnings.size(), 1u);
+  EXPECT_CONTAINS(a.load_report().warnings[0], "image_cache_24x32.bin: not an image cache; ignored");
+  EXPECT_EQ(a.load_report().decoded, a.image_count());
+  EXPECT_EQ(a.load_report().cache_files_written, 1u);
+  expect_same_pixels(reference, a);
+
+  fs::resize_file(file, fs::file_size(file) - 100);
+  const Dataset b = Dataset::load({c.dir.string()}, CachedDataset::options());
+  ASSERT_EQ(b.load_report().warnings.size(), 1u);
+  EXPECT_CONTAINS(b.load_report().warnings[0], "truncated; ignored");
+  expect_same_pixels(reference, b);
+  EXPECT_EQ(Dataset::load({c.dir.string()}, CachedDataset::options()).load_report().cache_hits, b.image_count());
+
+  // A cache that cannot be written (a directory in its place) is a warning, not an error.
+  fs::remove(file);
+  fs::create_directories(file / "x");
+  const Dataset d = Dataset::load({c.dir.string()}, CachedDataset::options());
+  EXPECT_EQ(d.load_report().cache_files_written, 0u);
+  bool write_warning = false;
+  for (const auto& w : d.load_report().warnings) write_warning |= w.find("cannot write the image cache") != std::string::npos;
+  EXPECT_TRUE(write_warning);
+  expect_same_pixels(reference, d);
 }
 
 // ---------------------------------------------------------------- determinism

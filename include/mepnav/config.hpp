@@ -68,6 +68,7 @@ struct TrainOptions {
   double min_delta = 1e-4;
   double val_fraction = 0.1;
   double val_block = 10.0;  ///< s, length of the contiguous time blocks of the train/validation split
+  bool image_cache = true;  ///< keep decoded images in <dataset>/image_cache_RxC.bin between runs
   std::uint64_t seed = 0;
   int threads = 0;          ///< 0 = all cores
 };

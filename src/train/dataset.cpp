@@ -10,6 +10,7 @@
 #include <condition_variable>
 #include <exception>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <mutex>
@@ -21,6 +22,7 @@
 
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/csv.hpp"
 #include "mepnav/nn/image_input.hpp"
 
@@ -36,6 +38,7 @@ DatasetOptions DatasetOptions::from_config(const Config& config) {
   o.cols = config.network.image_cols;
   o.threads = config.train.threads;
   o.val_block = config.train.val_block;
+  o.cache = config.train.image_cache;
   return o;
 }
 
@@ -73,6 +76,156 @@ float as_float(const io::CsvTable& table, std::size_t r, std::size_t c) {
   return static_cast<float>(v);
 }
 
+// ---- on-disk image cache (docs/training.md, "Image cache") ----
+//
+// DIR/image_cache_<rows>x<cols>.bin holds the preprocessed images that DIR's labels.csv names first:
+//   "MEPNAVIC" | u32 version | u32 rows | u32 cols | u64 count                        (header)
+//   count x { u32 length | path (length bytes, relative to DIR) | u64 size | i64 mtime }  (index)
+//   count x 3 * rows * cols bytes, in index order                                    (pixels)
+// in the machine's byte order (little-endian on every machine we build for). An entry is used only if
+// the image file's size and modification time (ns) still match; kCacheVersion changes whenever
+// preprocess_frame's output would change, so a cache never gives different pixels from a decode.
+constexpr char kCacheMagic[8] = {'M', 'E', 'P', 'N', 'A', 'V', 'I', 'C'};
+constexpr std::uint32_t kCacheVersion = 1;
+
+struct FileStamp {
+  bool ok = false;
+  std::uint64_t size = 0;
+  std::int64_t mtime = 0;
+};
+
+FileStamp stamp_of(const std::string& path) {
+  FileStamp st;
+  std::error_code ec;
+  const auto size = fs::file_size(path, ec);
+  if (ec) return st;
+  const auto time = fs::last_write_time(path, ec);
+  if (ec) return st;
+  st.ok = true;
+  st.size = static_cast<std::uint64_t>(size);
+  st.mtime = static_cast<std::int64_t>(
+      std::chrono::duration_cast<std::chrono::nanoseconds>(time.time_since_epoch()).count());
+  return st;
+}
+
+fs::path cache_path(const std::string& dir, int rows, int cols) {
+  return fs::path(dir) / ("image_cache_" + std::to_string(rows) + "x" + std::to_string(cols) + ".bin");
+}
+
+// The image's path as stored in DIR's cache: relative to DIR, so that moving a dataset together with
+// its runs keeps the cache valid.
+std::string cache_key(const std::string& dir, const std::string& absolute_image) {
+  std::error_code ec;
+  fs::path base = fs::absolute(dir, ec).lexically_normal();
+  if (!base.has_filename()) base = base.parent_path();  // "ds/" -> "ds"
+  const fs::path rel = fs::path(absolute_image).lexically_relative(base);
+  return rel.empty() ? absolute_image : rel.string();
+}
+
+template <class T> bool read_pod(std::istream& in, T& value) {
+  return static_cast<bool>(in.read(reinterpret_cast<char*>(&value), sizeof value));
+}
+template <class T> void write_pod(std::ostream& out, const T& value) {
+  out.write(reinterpret_cast<const char*>(&value), sizeof value);
+}
+
+// Copies every still-valid cached image of `members` into pixels and marks it in `have`. Returns true
+// when the cache holds exactly the members, all valid (nothing to rewrite).
+bool read_cache(const std::string& dir, int rows, int cols, const std::vector<std::size_t>& members,
+                const std::vector<std::string>& paths, const std::vector<FileStamp>& stamps, std::uint8_t* pixels,
+                std::vector<char>& have, LoadReport& report) {
+  const fs::path file = cache_path(dir, rows, cols);
+  std::error_code ec;
+  if (!fs::exists(file, ec)) return false;
+  std::ifstream in(file, std::ios::binary);
+  auto ignored = [&](const std::string& why) {
+    report.warnings.push_back(file.string() + ": " + why + "; ignored, the images are decoded again");
+    return false;
+  };
+  if (!in) return ignored("cannot open");
+  char magic[8];
+  std::uint32_t version = 0, cache_rows = 0, cache_cols = 0;
+  std::uint64_t count = 0;
+  if (!in.read(magic, 8) || !std::equal(magic, magic + 8, kCacheMagic) || !read_pod(in, version) ||
+      !read_pod(in, cache_rows) || !read_pod(in, cache_cols) || !read_pod(in, count)) {
+    return ignored("not an image cache");
+  }
+  if (version != kCacheVersion) return ignored("cache version " + std::to_string(version) + ", expected " +
+                                               std::to_string(kCacheVersion));
+  if (cache_rows != static_cast<std::uint32_t>(rows) || cache_cols != static_cast<std::uint32_t>(cols)) {
+    return ignored("wrong image size");
+  }
+  const std::uint64_t file_size = fs::file_size(file, ec);
+  const std::size_t bytes = 3 * static_cast<std::size_t>(rows) * static_cast<std::size_t>(cols);
+  if (ec || count > file_size / bytes) return ignored("truncated");
+  struct Entry {
+    std::uint64_t size;
+    std::int64_t mtime;
+    std::uint64_t slot;
+  };
+  std::unordered_map<std::string, Entry> index;
+  index.reserve(static_cast<std::size_t>(count));
+  for (std::uint64_t k = 0; k < count; ++k) {
+    std::uint32_t length = 0;
+    Entry e{0, 0, k};
+    if (!read_pod(in, length) || length > 65536) return ignored("corrupt index");
+    std::string key(length, '\0');
+    if (!in.read(key.data(), length) || !read_pod(in, e.size) || !read_pod(in, e.mtime)) return ignored("corrupt index");
+    index.emplace(std::move(key), e);
+  }
+  const std::uint64_t data_start = static_cast<std::uint64_t>(in.tellg());
+  if (file_size != data_start + count * bytes) return ignored("truncated");
+  std::size_t hits = 0;
+  for (std::size_t i : members) {
+    if (!stamps[i].ok) continue;
+    const auto it = index.find(cache_key(dir, paths[i]));
+    if (it == index.end() || it->second.size != stamps[i].size || it->second.mtime != stamps[i].mtime) continue;
+    in.seekg(static_cast<std::streamoff>(data_start + it->second.slot * bytes));
+    if (!in.read(reinterpret_cast<char*>(pixels + i * bytes), static_cast<std::streamsize>(bytes))) {
+      return ignored("read error");  // the images marked so far are complete; the rest are decoded
+    }
+    have[i] = 1;
+    ++hits;
+  }
+  report.cache_hits += hits;
+  return hits == members.size() && count == members.size();
+}
+
+bool write_cache(const std::string& dir, int rows, int cols, const std::vector<std::size_t>& members,
+                 const std::vector<std::string>& paths, const std::vector<FileStamp>& stamps,
+                 const std::uint8_t* pixels, LoadReport& report) {
+  const fs::path file = cache_path(dir, rows, cols);
+  const std::size_t bytes = 3 * static_cast<std::size_t>(rows) * static_cast<std::size_t>(cols);
+  std::vector<std::size_t> kept;
+  for (std::size_t i : members) if (stamps[i].ok) kept.push_back(i);
+  try {
+    io::write_file_atomically(
+        file,
+        [&](std::ostream& out) {
+          out.write(kCacheMagic, 8);
+          write_pod(out, kCacheVersion);
+          write_pod(out, static_cast<std::uint32_t>(rows));
+          write_pod(out, static_cast<std::uint32_t>(cols));
+          write_pod(out, static_cast<std::uint64_t>(kept.size()));
+          for (std::size_t i : kept) {
+            const std::string key = cache_key(dir, paths[i]);
+            write_pod(out, static_cast<std::uint32_t>(key.size()));
+            out.write(key.data(), static_cast<std::streamsize>(key.size()));
+            write_pod(out, stamps[i].size);
+            write_pod(out, stamps[i].mtime);
+          }
+          for (std::size_t i : kept) {
+            out.write(reinterpret_cast<const char*>(pixels + i * bytes), static_cast<std::streamsize>(bytes));
+          }
+        },
+        true);
+  } catch (const Error& e) {
+    report.warnings.push_back(std::string("cannot write the image cache: ") + e.what());
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 Dataset Dataset::load(const std::vector<std::string>& directories, const Config& config,
@@ -97,6 +250,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
   std::unordered_map<std::string, int> run_ids;
   std::unordered_map<std::string, std::uint32_t> image_ids;  // normalised absolute path -> index
   std::vector<SourceLocation> first_reference;                // per image: the cell that first names it
+  std::vector<int> image_source;                              // per image: the directory that first names it
   std::vector<std::string> image_text;                        // per image: the path as written
 
   for (std::size_t s = 0; s < directories.size(); ++s) {
@@ -177,6 +331,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
           }
           d.image_paths_.push_back(key);
           first_reference.push_back(cell(table, r, c_image[f]));
+          image_source.push_back(static_cast<int>(s));
           image_text.push_back(text);
         }
         d.image_.push_back(it->second);
@@ -190,9 +345,30 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
   // failure already seen, so every index below the final first_failed has been tried.
   const std::size_t n = d.image_paths_.size();
   const std::size_t bytes = d.frame_bytes();
-  d.pixels_.assign(n * bytes, 0);
+  try {
+    d.pixels_.assign(n * bytes, 0);
+  } catch (const std::bad_alloc&) {
+    throw Error("not enough memory for the image cache: " + std::to_string(n) + " images of 3 x " +
+                std::to_string(d.rows_) + " x " + std::to_string(d.cols_) + " bytes = " +
+                std::to_string(static_cast<double>(n * bytes) / 1e9) + " GB");
+  }
+  d.report_.images = n;
+
+  // ---- the on-disk cache: take what is still valid ----
+  std::vector<std::vector<std::size_t>> members(directories.size());  // images of each directory
+  for (std::size_t i = 0; i < n; ++i) members[static_cast<std::size_t>(image_source[i])].push_back(i);
+  std::vector<FileStamp> stamps(n);
+  std::vector<char> have(n, 0);
+  std::vector<char> cache_complete(directories.size(), 0);
+  if (options.cache) {
+    for (std::size_t i = 0; i < n; ++i) stamps[i] = stamp_of(d.image_paths_[i]);
+    for (std::size_t s = 0; s < directories.size(); ++s) {
+      cache_complete[s] = read_cache(directories[s], d.rows_, d.cols_, members[s], d.image_paths_, stamps,
+                                     d.pixels_.data(), have, d.report_);
+    }
+  }
   std::vector<std::string> failure(n);
-  std::atomic<std::size_t> next{0}, done{0}, first_failed{n};
+  std::atomic<std::size_t> next{0}, done{d.report_.cache_hits}, first_failed{n};
   std::atomic<bool> abort{false};
   unsigned threads = options.threads > 0 ? static_cast<unsigned>(options.threads) : std::thread::hardware_concurrency();
   threads = std::max(1u, std::min<unsigned>(threads, static_cast<unsigned>(std::max<std::size_t>(n, 1))));
@@ -204,7 +380,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     while (!abort.load(std::memory_order_relaxed)) {
       const std::size_t i = next.fetch_add(1);
       if (i >= n) break;
-      if (i < first_failed.load()) {
+      if (!have[i] && i < first_failed.load()) {
         std::string reason;
         try {
           const std::string& path = d.image_paths_[i];
@@ -265,6 +441,17 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     std::string shown = "'" + image_text[i] + "'";
     if (image_text[i] != d.image_paths_[i]) shown += " (" + d.image_paths_[i] + ")";
     throw Error(first_reference[i], "image " + shown + ": " + failure[i]);
+  }
+  d.report_.decoded = n - d.report_.cache_hits;
+
+  if (options.cache) {
+    for (std::size_t s = 0; s < directories.size(); ++s) {
+      if (cache_complete[s] || members[s].empty()) continue;
+      if (write_cache(directories[s], d.rows_, d.cols_, members[s], d.image_paths_, stamps, d.pixels_.data(),
+                      d.report_)) {
+        ++d.report_.cache_files_written;
+      }
+    }
   }
   if (progress) progress(n, n);
   return d;

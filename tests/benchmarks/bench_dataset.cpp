@@ -48,6 +48,7 @@ mepnav::train::DatasetOptions options(int threads) {
   o.rows = 96;
   o.cols = 128;
   o.threads = threads;
+  o.cache = false;
   return o;
 }
 
@@ -63,6 +64,22 @@ void BM_DatasetLoad(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(f.images * state.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_DatasetLoad)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same dataset read back from its on-disk cache (written once before timing).
+void BM_DatasetLoadCached(benchmark::State& state) {
+  Fixture& f = fixture();
+  auto o = options(1);
+  o.cache = true;
+  mepnav::train::Dataset::load({f.dir.string()}, o);  // writes the cache
+  for (auto _ : state) {
+    auto d = mepnav::train::Dataset::load({f.dir.string()}, o);
+    if (d.load_report().cache_hits != f.images) state.SkipWithError("cache not used");
+    benchmark::DoNotOptimize(d.frame(0, 0));
+  }
+  state.counters["images/s"] =
+      benchmark::Counter(static_cast<double>(f.images * state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_DatasetLoadCached)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // fill_batch of 32 samples at 6 x 96 x 128, H = 20, one thread.
 void BM_FillBatch(benchmark::State& state) {

@@ -4,7 +4,9 @@
 // the next H commanded actions and the model error tau, paper Eq. 1) plus the images it names. Dataset
 // reads one or more such directories, validates every field, decodes and resizes every distinct image
 // once (many samples share images: sample k's older frame is sample k-n's current one) and keeps it as
-// uint8 planar RGB, and hands out batches in the network's float layout.
+// uint8 planar RGB, and hands out batches in the network's float layout. With DatasetOptions::cache
+// the preprocessed images are also kept on disk, one file per dataset directory, so the next
+// training run (the on-policy loop retrains on the same data) skips decoding what has not changed.
 #pragma once
 
 #include <cstddef>
@@ -27,6 +29,9 @@ struct DatasetOptions {
   int cols = 128;            ///< network.image_cols
   int threads = 0;           ///< decoding threads (train.threads); 0 = std::thread::hardware_concurrency()
   double val_block = 10.0;   ///< s, split block length (train.val_block)
+  /// train.image_cache: read and write each directory's on-disk cache of preprocessed images,
+  /// DIR/image_cache_<rows>x<cols>.bin (docs/training.md, "Image cache").
+  bool cache = true;
 
   static DatasetOptions from_config(const Config& config);
 };
@@ -34,6 +39,16 @@ struct DatasetOptions {
 /// Progress of the image decoding: called on the loading thread (never concurrently) about every
 /// 0.2 s and once at the end with done == total. Anything it throws propagates out of load().
 using LoadProgress = std::function<void(std::size_t done, std::size_t total)>;
+
+/// What load() did about images. Problems with the on-disk cache never fail a load (the images are
+/// decoded instead); they are listed in `warnings` for the caller to print.
+struct LoadReport {
+  std::size_t images = 0;      ///< distinct image files
+  std::size_t cache_hits = 0;  ///< taken from an on-disk cache
+  std::size_t decoded = 0;     ///< decoded and resized now
+  std::size_t cache_files_written = 0;
+  std::vector<std::string> warnings;  ///< e.g. "ds/image_cache_96x128.bin: cannot write: ..."
+};
 
 /// One mini-batch in the network's layout. The network codes against exactly this layout.
 struct Batch {
@@ -80,6 +95,8 @@ class Dataset {
   /// Distinct image files decoded (and held in memory: image_count() * 3 * rows * cols bytes).
   std::size_t image_count() const { return image_paths_.size(); }
   const std::vector<std::string>& image_paths() const { return image_paths_; }
+  /// Cache hits, decodes and cache warnings of the load() that made this dataset.
+  const LoadReport& load_report() const { return report_; }
 
   float tau(std::size_t i) const { return tau_[i]; }
   const std::string& run(std::size_t i) const { return run_names_[run_[i]]; }
@@ -135,6 +152,7 @@ class Dataset {
   std::vector<std::uint32_t> image_;  // size() x history_frames, indices into image_paths_
   std::vector<std::string> image_paths_;
   std::vector<std::uint8_t> pixels_;  // image_count() x 3 x rows x cols
+  LoadReport report_;
 };
 
 }  // namespace mepnav::train
