@@ -5,6 +5,7 @@
 
 #include <ceres/jet.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <sstream>
@@ -12,6 +13,8 @@
 #include "mepnav/calib/calibrate.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/label/labeler.hpp"
+#include "mepnav/log/twist_import.hpp"
 #include "mepnav/model/angles.hpp"
 #include "test_support.hpp"
 
@@ -203,6 +206,40 @@ TEST(Calibrate, WindowTauIsZeroForTheTrueModelWithoutNoise) {
   EXPECT_GT(worst_default, 0.05);
 }
 
+TEST(Calibrate, WindowTauIsTheLabelersTau) {
+  // The same run through the labeler and through the calibration windows gives the same tau at
+  // the same grid times, for a model with gains and a delay. Commands start 1 s early so that both
+  // grids start at the first odometry time.
+  Truth truth;
+  SimOptions sim;
+  sim.duration = 20.0;
+  RunLog run = simulate(3, truth, sim);
+  RunLog shifted = run;
+  shifted.commands = CommandStream{};
+  for (std::size_t i = 0; i < run.commands.size(); ++i)
+    shifted.commands.push_back(run.commands.t[i] - 1.0, run.commands.v[i], run.commands.omega[i]);
+  for (std::size_t i = 0; i < run.odometry.size(); ++i) shifted.images.push_back(run.odometry.t[i], "none.png");
+  Config config = default_config();
+  config.model.speed_gain = 0.95;
+  config.model.yaw_rate_gain = 1.1;
+  config.model.delay = 0.13;
+  const ModelErrorLabeler labeler(config.model, config.label);
+  const LabeledRun labeled = labeler.label(shifted, "sim");
+  ASSERT_GT(labeled.samples.size(), 100u);
+  config.calibrate.fit_delay = false;  // windows for exactly model.delay
+  const auto windows = calib::make_windows({shifted}, config);
+  std::size_t compared = 0;
+  for (std::size_t s = 0; s < labeled.samples.size(); ++s) {
+    for (const auto& w : windows) {
+      if (std::fabs(w.t0 - labeled.samples.t[s]) > 1e-9) continue;
+      EXPECT_NEAR(calib::window_tau(config.model, config.label, shifted.commands, w), labeled.samples.tau[s], 1e-9)
+          << "t = " << w.t0;
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 100u);
+}
+
 void expect_recovered(const CalibrationResult& r, const Truth& truth) {
   EXPECT_NEAR(r.speed_gain.value, truth.speed_gain, 0.02 * truth.speed_gain);
   EXPECT_NEAR(r.yaw_rate_gain.value, truth.yaw_rate_gain, 0.02 * truth.yaw_rate_gain);
@@ -213,7 +250,7 @@ void expect_recovered(const CalibrationResult& r, const Truth& truth) {
   EXPECT_EQ(r.model.lag_omega, 0.0);
   EXPECT_GT(r.speed_gain.std_dev, 0.0);
   EXPECT_GT(r.delay.std_dev, 0.0);
-  EXPECT_LT(r.tau_after.median, r.tau_before.median);
+  EXPECT_LT(r.tau_after.p50, r.tau_before.p50);
   EXPECT_LT(r.tau_after.p95, r.tau_before.p95);
 }
 
@@ -379,6 +416,70 @@ TEST(Calibrate, YamlIsAModelSectionTheConfigAccepts) {
   EXPECT_NE(text.find("std_dev"), std::string::npos);
   // A misspelt section is still rejected: only fit: is informational.
   EXPECT_THROW(parse_config(text + "fitt: {}\n", "model.yaml"), Error);
+}
+
+TEST(Calibrate, RealAnymalTwistLowersTauAndFindsAPositiveDelay) {
+  const auto dir = test::shared_data_dir() / "anymal-twist";
+  if (!std::filesystem::exists(dir / "desired_robot_twist_short.csv")) GTEST_SKIP() << "no " << dir;
+  TwistImportOptions import;
+  import.image_period = 0.0;  // calibration needs no images
+  import.write_log = false;
+  test::TempDir temp;
+  const RunLog log = import_twist_run((dir / "desired_robot_twist_short.csv").string(),
+                                      (dir / "current_robot_twist_short.csv").string(), temp / "anymal", import);
+  const Config config = default_config();
+  const CalibrationResult r = calibrate({log}, config);
+  std::cout << calib::format_report(r);
+  EXPECT_LT(r.tau_after.p50, r.tau_before.p50);
+  EXPECT_GT(r.delay.value, 0.0);
+  EXPECT_FALSE(r.delay.at_bound);
+  EXPECT_GT(r.windows, 300u);
+}
+
+TEST(CalibrateCli, FitsARunAndWritesAModelTheOtherToolsAccept) {
+  test::TempDir temp;
+  Truth truth;
+  SimOptions sim;
+  sim.duration = 60.0;
+  RunLog run = simulate(61, truth, sim);
+  for (std::size_t i = 0; i < run.odometry.size(); ++i) run.images.push_back(run.odometry.t[i], "images/none.png");
+  write_run_log(run, temp / "run");
+  const std::string tool = (test::tools_dir() / "mepnav-calibrate").string();
+  const std::string model = (temp / "model.yaml").string();
+  std::string output;
+  ASSERT_EQ(test::run_command(tool + " --log " + (temp / "run").string() + " --out " + model, &output), 0) << output;
+  EXPECT_NE(output.find("calibrate: iter"), std::string::npos) << output;  // progress (stderr)
+  EXPECT_NE(output.find("yaw_rate_gain"), std::string::npos) << output;    // report (stdout)
+  const Config fitted = load_config(model);
+  EXPECT_NEAR(fitted.model.speed_gain, truth.speed_gain, 0.02 * truth.speed_gain);
+  EXPECT_NEAR(fitted.model.yaw_rate_gain, truth.yaw_rate_gain, 0.02 * truth.yaw_rate_gain);
+  EXPECT_NEAR(fitted.model.delay, truth.delay, 0.01);
+
+  // The labeler takes the file as its --config, fit: section and all.
+  const std::string label = (test::tools_dir() / "mepnav-label").string();
+  if (std::filesystem::exists(label)) {
+    EXPECT_EQ(test::run_command(label + " --log " + (temp / "run").string() + " --out " + (temp / "ds").string() +
+                                    " --config " + model + " --image-check none",
+                                &output),
+              0)
+        << output;
+  }
+
+  // Only the stdout report without progress when quiet; bad --fit and degenerate runs fail in one line.
+  ASSERT_EQ(test::run_command(tool + " --quiet --log " + (temp / "run").string() + " --out " + model, &output), 0);
+  EXPECT_EQ(output.find("calibrate: iter"), std::string::npos) << output;
+  EXPECT_EQ(test::run_command(tool + " --log " + (temp / "run").string() + " --out " + model + " --fit gains,speed",
+                              &output),
+            1);
+  EXPECT_NE(output.find("unknown parameter group 'speed'"), std::string::npos) << output;
+  sim.turn = false;
+  RunLog straight = simulate(62, truth, sim);
+  straight.images = run.images;
+  write_run_log(straight, temp / "straight");
+  EXPECT_EQ(test::run_command(tool + " --log " + (temp / "straight").string() + " --out " + model, &output), 1);
+  EXPECT_NE(output.find("never turned"), std::string::npos) << output;
+  EXPECT_EQ(std::count(output.begin(), output.end(), '\n'), 2) << output;  // "reading ..." + the error
+  EXPECT_EQ(test::run_command(tool + " --log " + (temp / "missing").string() + " --out " + model, &output), 1);
 }
 
 TEST(CalibrateConfig, SectionParsesAndChecksRanges) {

@@ -10,6 +10,7 @@
 
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <limits>
 #include <memory>
@@ -248,23 +249,6 @@ double window_tau(const ModelOptions& model, const LabelOptions& label, const Co
   return tau;
 }
 
-TauStats tau_stats(std::vector<double> v) {
-  TauStats s;
-  if (v.empty()) return s;
-  std::sort(v.begin(), v.end());
-  auto quantile = [&](double q) {
-    const double pos = q * static_cast<double>(v.size() - 1);
-    const std::size_t i = static_cast<std::size_t>(pos);
-    const double f = pos - static_cast<double>(i);
-    return i + 1 < v.size() ? v[i] + f * (v[i + 1] - v[i]) : v[i];
-  };
-  s.median = quantile(0.5);
-  s.p95 = quantile(0.95);
-  s.mean = std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
-  s.max = v.back();
-  return s;
-}
-
 // ---- the fit ----
 
 CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& config, std::ostream* progress) {
@@ -389,47 +373,92 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
 
   // One Problem per start; the winner's Problem is kept for the covariance. The parameter storage
   // must outlive its Problem and stay at a fixed address.
-  std::vector<std::array<double, 5>> storage(starts.size());
-  std::unique_ptr<ceres::Problem> problem;
-  ceres::Solver::Summary summary;
-  double* q = nullptr;
+  struct Fit {
+    std::unique_ptr<std::array<double, 5>> x;
+    std::unique_ptr<ceres::Problem> problem;
+    ceres::Solver::Summary summary;
+  };
   int free_parameters = 0;
-  for (std::size_t s_i = 0; s_i < starts.size(); ++s_i) {
-    storage[s_i] = starts[s_i];
-    double* x = storage[s_i].data();
+  for (int i = 0; i < 5; ++i) free_parameters += fitted[i];
+  auto solve_from = [&](const std::array<double, 5>& start) {
+    Fit fit;
+    fit.x = std::make_unique<std::array<double, 5>>(start);
+    double* x = fit.x->data();
     ceres::Problem::Options problem_options;
     problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    auto candidate = std::make_unique<ceres::Problem>(problem_options);
+    fit.problem = std::make_unique<ceres::Problem>(problem_options);
     for (const Window& w : windows) {
       auto* cost = new ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1>(
           new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
-      candidate->AddResidualBlock(cost, loss.get(), &x[0], &x[1], &x[2], &x[3], &x[4]);
+      fit.problem->AddResidualBlock(cost, loss.get(), &x[0], &x[1], &x[2], &x[3], &x[4]);
     }
-    free_parameters = 0;
     for (int i = 0; i < 5; ++i) {
       if (fitted[i]) {
-        candidate->SetParameterLowerBound(&x[i], 0, (*bounds[i])[0]);
-        candidate->SetParameterUpperBound(&x[i], 0, (*bounds[i])[1]);
-        ++free_parameters;
+        fit.problem->SetParameterLowerBound(&x[i], 0, (*bounds[i])[0]);
+        fit.problem->SetParameterUpperBound(&x[i], 0, (*bounds[i])[1]);
       } else {
-        candidate->SetParameterBlockConstant(&x[i]);
+        fit.problem->SetParameterBlockConstant(&x[i]);
       }
     }
-    if (progress && starts.size() > 1) {
-      *progress << "calibrate: start " << (s_i + 1) << " of " << starts.size() << ": delay " << x[2] << " s, lags "
-                << x[3] << " s\n";
+    if (progress) {
+      *progress << "calibrate: local fit from speed_gain " << x[0] << ", yaw_rate_gain " << x[1] << ", delay " << x[2]
+                << " s, lags " << x[3] << ", " << x[4] << " s\n";
     }
-    ceres::Solver::Summary candidate_summary;
-    ceres::Solve(options, candidate.get(), &candidate_summary);
-    if (!candidate_summary.IsSolutionUsable() || candidate_summary.termination_type == ceres::FAILURE) {
-      throw Error("calibration solver failed: " + candidate_summary.message);
+    ceres::Solve(options, fit.problem.get(), &fit.summary);
+    if (!fit.summary.IsSolutionUsable() || fit.summary.termination_type == ceres::FAILURE) {
+      throw Error("calibration solver failed: " + fit.summary.message);
     }
-    if (!problem || candidate_summary.final_cost < summary.final_cost) {
-      problem = std::move(candidate);
-      summary = candidate_summary;
-      q = x;
+    return fit;
+  };
+  Fit best;
+  for (const auto& start : starts) {
+    Fit fit = solve_from(start);
+    if (!best.problem || fit.summary.final_cost < best.summary.final_cost) best = std::move(fit);
+  }
+
+  // With step-like commands (a joystick, a planner holding each command for dt) the cost is a
+  // staircase in the delay: point samples of the command move only when t - d crosses a command
+  // change, so the local fit cannot leave the step it started on. A fine scan (dt/50) around the
+  // local optimum with the fitted gains finds a better step if there is one; the local fit then
+  // runs again from it. The scan also measures the flat stretch around the estimate, reported as
+  // the delay's uncertainty when the delay's derivative vanishes (see below).
+  double plateau_lo = 0.0, plateau_hi = 0.0;
+  auto fine_scan = [&](const std::array<double, 5>& at, double& best_d, double& best_cost) {
+    const double step = dt / 50.0;
+    best_d = at[2];
+    best_cost = total_cost(runs, windows, config, loss.get(), at.data());
+    std::vector<std::pair<double, double>> costs;
+    for (int i = -50; i <= 50; ++i) {
+      const double d = at[2] + i * step;
+      if (d < cal.delay_bounds[0] - 1e-12 || d > cal.delay_bounds[1] + 1e-12) continue;
+      std::array<double, 5> q = at;
+      q[2] = d;
+      costs.emplace_back(d, total_cost(runs, windows, config, loss.get(), q.data()));
+      if (costs.back().second < best_cost * (1 - 1e-12)) { best_cost = costs.back().second; best_d = d; }
+    }
+    // The contiguous stretch of scanned delays around at[2] whose cost equals its own.
+    const double c0 = total_cost(runs, windows, config, loss.get(), at.data());
+    const double tol = 1e-9 * std::fabs(c0) + 1e-15;
+    plateau_lo = plateau_hi = at[2];
+    std::size_t centre = 0;
+    while (centre + 1 < costs.size() && costs[centre].first < at[2] - 1e-12) ++centre;
+    for (std::size_t i = centre + 1; i-- > 0 && std::fabs(costs[i].second - c0) <= tol;) plateau_lo = costs[i].first;
+    for (std::size_t i = centre; i < costs.size() && std::fabs(costs[i].second - c0) <= tol; ++i) plateau_hi = costs[i].first;
+  };
+  if (cal.fit_delay) {
+    double d_new = 0.0, c_new = 0.0;
+    fine_scan(*best.x, d_new, c_new);
+    if (d_new != (*best.x)[2]) {
+      std::array<double, 5> start = *best.x;
+      start[2] = d_new;
+      Fit fit = solve_from(start);
+      if (fit.summary.final_cost < best.summary.final_cost) best = std::move(fit);
+      fine_scan(*best.x, d_new, c_new);
     }
   }
+  std::unique_ptr<ceres::Problem> problem = std::move(best.problem);
+  const ceres::Solver::Summary summary = best.summary;
+  double* q = best.x->data();
   std::copy(q, q + 5, p);
   result.solver_report = summary.BriefReport();
   result.iterations = static_cast<int>(summary.iterations.size()) - 1;
@@ -460,6 +489,36 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     if (fitted[i] && on_bound[i]) problem->SetParameterBlockConstant(&q[i]);
     if (fitted[i] && !on_bound[i]) blocks.emplace_back(&q[i], &q[i]);
   }
+  // A fitted parameter whose derivative vanishes on every window cannot have a covariance. For the
+  // delay that is the staircase case: its estimate is the middle of the flat stretch found by the
+  // fine scan, and its standard deviation that of a uniform distribution over the stretch.
+  bool delay_flat = false;
+  if (!blocks.empty()) {
+    ceres::Problem::EvaluateOptions eval;
+    for (const auto& b : blocks) eval.parameter_blocks.push_back(const_cast<double*>(b.first));
+    ceres::CRSMatrix jacobian;
+    double cost = 0.0;
+    problem->Evaluate(eval, &cost, nullptr, nullptr, &jacobian);
+    std::vector<double> norm2(static_cast<std::size_t>(jacobian.num_cols), 0.0);
+    for (int r = 0; r < jacobian.num_rows; ++r)
+      for (int k = jacobian.rows[r]; k < jacobian.rows[r + 1]; ++k)
+        norm2[static_cast<std::size_t>(jacobian.cols[k])] += jacobian.values[k] * jacobian.values[k];
+    const char* names[5] = {"speed_gain", "yaw_rate_gain", "delay", "lag_v", "lag_omega"};
+    std::vector<std::pair<const double*, const double*>> kept;
+    for (std::size_t c = 0; c < blocks.size(); ++c) {
+      if (norm2[c] > 0.0) { kept.push_back(blocks[c]); continue; }
+      const int i = static_cast<int>(blocks[c].first - q);
+      if (i == 2) {
+        delay_flat = true;
+        problem->SetParameterBlockConstant(&q[2]);
+        continue;
+      }
+      throw Error(std::string("degenerate problem: ") + names[i] +
+                  " has no effect on any window (its derivative is zero everywhere), so it cannot be fitted; "
+                  "fit fewer parameters with --fit");
+    }
+    blocks = kept;
+  }
   if (!blocks.empty() && !covariance.Compute(blocks, problem.get())) {
     std::ostringstream values;
     const char* names[5] = {"speed_gain", "yaw_rate_gain", "delay", "lag_v", "lag_omega"};
@@ -480,6 +539,12 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
       e.std_dev = std::numeric_limits<double>::quiet_NaN();
       continue;
     }
+    if (i == 2 && delay_flat) {
+      e.value = 0.5 * (plateau_lo + plateau_hi);
+      e.std_dev = (plateau_hi - plateau_lo + dt / 50.0) / std::sqrt(12.0);
+      e.flat = true;
+      continue;
+    }
     double var = 0.0;
     covariance.GetCovarianceBlock(&q[i], &q[i], &var);
     e.std_dev = std::sqrt(std::max(var, 0.0)) * result.residual_sigma;
@@ -488,7 +553,7 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
   result.model = config.model;
   result.model.speed_gain = p[0];
   result.model.yaw_rate_gain = p[1];
-  result.model.delay = p[2];
+  result.model.delay = result.delay.value;
   result.model.lag_v = p[3];
   result.model.lag_omega = p[4];
 
@@ -499,8 +564,8 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     before.push_back(window_tau(config.model, config.label, runs[w.run].commands, w, history));
     after.push_back(window_tau(result.model, config.label, runs[w.run].commands, w, history));
   }
-  result.tau_before = tau_stats(std::move(before));
-  result.tau_after = tau_stats(std::move(after));
+  result.tau_before = mepnav::tau_stats(std::move(before));
+  result.tau_after = mepnav::tau_stats(std::move(after));
   return result;
 }
 
@@ -553,9 +618,10 @@ std::string calibration_yaml(const CalibrationResult& r, const Config& config, c
   out << YAML::Key << "at_bound" << YAML::Value << YAML::Flow << YAML::BeginSeq;
   for (const auto& [name, e] : params) if (e->fitted && e->at_bound) out << name;
   out << YAML::EndSeq;
+  out << YAML::Key << "delay_flat" << YAML::Value << r.delay.flat;
   auto stats = [&](const char* key, const TauStats& s) {
     out << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginMap;
-    out << YAML::Key << "median" << YAML::Value << s.median << YAML::Key << "p95" << YAML::Value << s.p95;
+    out << YAML::Key << "p50" << YAML::Value << s.p50 << YAML::Key << "p95" << YAML::Value << s.p95;
     out << YAML::Key << "mean" << YAML::Value << s.mean << YAML::Key << "max" << YAML::Value << s.max;
     out << YAML::EndMap;
   };
@@ -594,16 +660,16 @@ std::string format_report(const CalibrationResult& r) {
   for (const auto& [name, e] : params) {
     if (e->fitted) {
       std::snprintf(line, sizeof line, "%-14s %.6g +- %.2g%s\n", name, e->value, e->std_dev,
-                    e->at_bound ? "  (at a bound)" : "");
+                    e->at_bound ? "  (at a bound)" : e->flat ? "  (flat cost: step-like commands)" : "");
     } else {
       std::snprintf(line, sizeof line, "%-14s %.6g (fixed)\n", name, e->value);
     }
     s << line;
   }
-  std::snprintf(line, sizeof line, "tau before     median %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_before.median,
+  std::snprintf(line, sizeof line, "tau before     p50 %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_before.p50,
                 r.tau_before.p95, r.tau_before.mean, r.tau_before.max);
   s << line;
-  std::snprintf(line, sizeof line, "tau after      median %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_after.median,
+  std::snprintf(line, sizeof line, "tau after      p50 %.4f  p95 %.4f  mean %.4f  max %.4f\n", r.tau_after.p50,
                 r.tau_after.p95, r.tau_after.mean, r.tau_after.max);
   s << line;
   s << "windows        " << r.windows << " used (" << r.moving_windows << " moving, " << r.turning_windows

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/angles.hpp"
 #include "mepnav/model/dubins.hpp"
@@ -133,17 +134,16 @@ struct ParameterEstimate {
   double value = 0.0;    ///< the estimate (or the fixed value when not fitted)
   double std_dev = 0.0;  ///< 1-sigma (ceres::Covariance x residual variance); 0 when not fitted, NaN at a bound
   bool fitted = false;
-  bool at_bound = false; ///< the estimate sits on a bound (its std_dev is then not meaningful)
-};
-
-struct TauStats {
-  double median = 0.0, p95 = 0.0, mean = 0.0, max = 0.0;
+  bool at_bound = false; ///< the estimate sits on a bound (std_dev is then NaN)
+  /// Delay only: the cost is flat around the estimate (step-like commands, see docs/calibration.md);
+  /// value is the middle of the flat stretch and std_dev that of a uniform distribution over it.
+  bool flat = false;
 };
 
 struct CalibrationResult {
   ModelOptions model;  ///< the fitted model; parameters not fitted keep the input config's values
   ParameterEstimate speed_gain, yaw_rate_gain, delay, lag_v, lag_omega;
-  TauStats tau_before;  ///< the input config's model, over the windows used
+  TauStats tau_before;  ///< the input config's model, over the windows used (the labeler's statistics)
   TauStats tau_after;   ///< the fitted model, over the same windows
   std::size_t windows = 0;          ///< windows used in the fit
   std::size_t moving_windows = 0;   ///< windows with mean |commanded v| >= calibrate.min_speed
@@ -182,8 +182,5 @@ std::string calibration_yaml(const CalibrationResult& result, const Config& conf
 
 /// A short human-readable report (estimates +- std, tau before/after, windows) for stdout.
 std::string format_report(const CalibrationResult& result);
-
-/// Median, 95th percentile (linear interpolation between order statistics), mean and max.
-TauStats tau_stats(std::vector<double> values);
 
 }  // namespace mepnav::calib
