@@ -263,8 +263,11 @@ TEST(Calibrate, RecoversGainsAndDelayFromNoisySimulatedRuns) {
   const CalibrationResult r = calibrate(runs, default_config(), &progress);
   std::cout << calib::format_report(r);
   expect_recovered(r, truth);
-  // The estimates agree with the truth within a few of their own standard deviations.
-  EXPECT_LT(std::fabs(r.speed_gain.value - truth.speed_gain), 6 * r.speed_gain.std_dev + 1e-3);
+  // The estimates agree with the truth within a few of their own (cluster-robust) standard deviations.
+  EXPECT_LT(std::fabs(r.speed_gain.value - truth.speed_gain), 4 * r.speed_gain.std_dev);
+  EXPECT_LT(std::fabs(r.yaw_rate_gain.value - truth.yaw_rate_gain), 4 * r.yaw_rate_gain.std_dev);
+  EXPECT_LT(std::fabs(r.delay.value - truth.delay), 4 * r.delay.std_dev);
+  EXPECT_GT(r.speed_gain.std_dev, r.speed_gain.std_dev_independent);
   EXPECT_EQ(r.windows, 2u * (1501u - 10u - 20u));
   EXPECT_NE(progress.str().find("calibrate:"), std::string::npos);  // Ceres' progress went to our stream
 }

@@ -519,6 +519,12 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     }
     blocks = kept;
   }
+  // Ask for every pair: the sandwich below needs the whole (J^T J)^-1.
+  std::vector<const double*> free_blocks;
+  for (const auto& b : blocks) free_blocks.push_back(b.first);
+  blocks.clear();
+  for (std::size_t a = 0; a < free_blocks.size(); ++a)
+    for (std::size_t b = a; b < free_blocks.size(); ++b) blocks.emplace_back(free_blocks[a], free_blocks[b]);
   if (!blocks.empty() && !covariance.Compute(blocks, problem.get())) {
     std::ostringstream values;
     const char* names[5] = {"speed_gain", "yaw_rate_gain", "delay", "lag_v", "lag_omega"};
@@ -527,6 +533,68 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
                 "rank deficient at" + values.str() + ": these runs do not determine every fitted parameter; "
                 "fit fewer with --fit)");
   }
+  // Standard deviations. ceres::Covariance gives (J^T J)^-1 with the robust loss applied, which is
+  // the covariance only if every residual is independent with unit variance. Neither holds here:
+  // overlapping windows reuse the same odometry samples (window_stride 1 counts each sample in up
+  // to H windows) and the residuals within one window share its start state. So the reported
+  // std_dev is the cluster-robust ("sandwich") estimate  A^-1 B A^-1  with A^-1 from Ceres and
+  // B = G/(G-1) sum_c g_c g_c^T, g_c the gradient of the robust cost summed over cluster c of
+  // consecutive windows spanning H grid steps (G clusters). std_dev_independent keeps Ceres' figure
+  // scaled by the residual variance, for comparison.
+  const std::size_t k = free_blocks.size();
+  Eigen::MatrixXd a_inv = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(k));
+  for (std::size_t i = 0; i < k; ++i)
+    for (std::size_t j = i; j < k; ++j) {
+      double v = 0.0;
+      covariance.GetCovarianceBlock(free_blocks[i], free_blocks[j], &v);
+      a_inv(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = v;
+      a_inv(static_cast<Eigen::Index>(j), static_cast<Eigen::Index>(i)) = v;
+    }
+  Eigen::MatrixXd sandwich = a_inv;
+  if (k > 0) {
+    Eigen::MatrixXd b = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(k));
+    Eigen::VectorXd g_cluster = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(k));
+    std::vector<double> r(3 * static_cast<std::size_t>(h));
+    std::vector<std::vector<double>> jac(5, std::vector<double>(r.size()));
+    double* jac_ptr[5] = {jac[0].data(), jac[1].data(), jac[2].data(), jac[3].data(), jac[4].data()};
+    const double* params[5] = {&q[0], &q[1], &q[2], &q[3], &q[4]};
+    std::size_t clusters = 0;
+    long current = -1;
+    std::size_t current_run = 0;
+    double run_t0 = 0.0;
+    for (std::size_t wi = 0; wi < windows.size(); ++wi) {
+      const Window& w = windows[wi];
+      if (wi == 0 || w.run != current_run) { current_run = w.run; run_t0 = w.t0; current = -1; }
+      const long cluster = static_cast<long>(std::floor((w.t0 - run_t0) / (h * dt) + 1e-9));
+      if (cluster != current) {
+        if (wi > 0) { b += g_cluster * g_cluster.transpose(); ++clusters; }
+        g_cluster.setZero();
+        current = cluster;
+      }
+      const ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1> cost(
+          new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
+      cost.Evaluate(params, r.data(), jac_ptr);
+      double s2 = 0.0;
+      for (double v : r) s2 += v * v;
+      double rho[3] = {s2, 1.0, 0.0};
+      if (loss) loss->Evaluate(s2, rho);
+      for (std::size_t i = 0; i < k; ++i) {
+        const int block = static_cast<int>(free_blocks[i] - q);
+        double dot = 0.0;
+        for (std::size_t n = 0; n < r.size(); ++n) dot += jac[static_cast<std::size_t>(block)][n] * r[n];
+        g_cluster(static_cast<Eigen::Index>(i)) += rho[1] * dot;  // d(rho(s)/2)/dparam
+      }
+    }
+    b += g_cluster * g_cluster.transpose();
+    ++clusters;
+    if (clusters > 1) b *= static_cast<double>(clusters) / static_cast<double>(clusters - 1);
+    sandwich = a_inv * b * a_inv;
+  }
+  auto free_index = [&](int i) {
+    for (std::size_t j = 0; j < k; ++j) if (free_blocks[j] == &q[i]) return static_cast<Eigen::Index>(j);
+    return Eigen::Index(-1);
+  };
+
   ParameterEstimate* estimates[5] = {&result.speed_gain, &result.yaw_rate_gain, &result.delay, &result.lag_v,
                                      &result.lag_omega};
   for (int i = 0; i < 5; ++i) {
@@ -536,18 +604,18 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     if (!fitted[i]) continue;
     e.at_bound = on_bound[i];
     if (on_bound[i]) {
-      e.std_dev = std::numeric_limits<double>::quiet_NaN();
+      e.std_dev = e.std_dev_independent = std::numeric_limits<double>::quiet_NaN();
       continue;
     }
     if (i == 2 && delay_flat) {
       e.value = 0.5 * (plateau_lo + plateau_hi);
-      e.std_dev = (plateau_hi - plateau_lo + dt / 50.0) / std::sqrt(12.0);
+      e.std_dev = e.std_dev_independent = (plateau_hi - plateau_lo + dt / 50.0) / std::sqrt(12.0);
       e.flat = true;
       continue;
     }
-    double var = 0.0;
-    covariance.GetCovarianceBlock(&q[i], &q[i], &var);
-    e.std_dev = std::sqrt(std::max(var, 0.0)) * result.residual_sigma;
+    const Eigen::Index j = free_index(i);
+    e.std_dev = std::sqrt(std::max(sandwich(j, j), 0.0));
+    e.std_dev_independent = std::sqrt(std::max(a_inv(j, j), 0.0)) * result.residual_sigma;
   }
 
   result.model = config.model;
@@ -615,6 +683,10 @@ std::string calibration_yaml(const CalibrationResult& r, const Config& config, c
   out << YAML::Key << "std_dev" << YAML::Value << YAML::BeginMap;
   for (const auto& [name, e] : params) if (e->fitted) out << YAML::Key << name << YAML::Value << e->std_dev;
   out << YAML::EndMap;
+  out << YAML::Key << "std_dev_independent" << YAML::Value << YAML::BeginMap;
+  for (const auto& [name, e] : params)
+    if (e->fitted) out << YAML::Key << name << YAML::Value << e->std_dev_independent;
+  out << YAML::EndMap;
   out << YAML::Key << "at_bound" << YAML::Value << YAML::Flow << YAML::BeginSeq;
   for (const auto& [name, e] : params) if (e->fitted && e->at_bound) out << name;
   out << YAML::EndSeq;
@@ -659,8 +731,13 @@ std::string format_report(const CalibrationResult& r) {
       {"lag_v", &r.lag_v}, {"lag_omega", &r.lag_omega}};
   for (const auto& [name, e] : params) {
     if (e->fitted) {
-      std::snprintf(line, sizeof line, "%-14s %.6g +- %.2g%s\n", name, e->value, e->std_dev,
-                    e->at_bound ? "  (at a bound)" : e->flat ? "  (flat cost: step-like commands)" : "");
+      if (e->at_bound || e->flat) {
+        std::snprintf(line, sizeof line, "%-14s %.6g +- %.2g%s\n", name, e->value, e->std_dev,
+                      e->at_bound ? "  (at a bound)" : "  (flat cost: step-like commands)");
+      } else {
+        std::snprintf(line, sizeof line, "%-14s %.6g +- %.2g  (independent-residual figure %.2g)\n", name, e->value,
+                      e->std_dev, e->std_dev_independent);
+      }
     } else {
       std::snprintf(line, sizeof line, "%-14s %.6g (fixed)\n", name, e->value);
     }

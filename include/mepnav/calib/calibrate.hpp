@@ -132,7 +132,12 @@ double window_tau(const ModelOptions& model, const LabelOptions& label, const Co
 
 struct ParameterEstimate {
   double value = 0.0;    ///< the estimate (or the fixed value when not fitted)
-  double std_dev = 0.0;  ///< 1-sigma (ceres::Covariance x residual variance); 0 when not fitted, NaN at a bound
+  /// 1-sigma, cluster-robust: ceres::Covariance's (J^T J)^-1 in a sandwich with the per-cluster
+  /// gradients (docs/calibration.md, "Uncertainty"); 0 when not fitted, NaN at a bound.
+  double std_dev = 0.0;
+  /// 1-sigma as if every residual were independent: ceres::Covariance x residual variance (smaller,
+  /// optimistic with overlapping windows); for comparison.
+  double std_dev_independent = 0.0;
   bool fitted = false;
   bool at_bound = false; ///< the estimate sits on a bound (std_dev is then NaN)
   /// Delay only: the cost is flat around the estimate (step-like commands, see docs/calibration.md);
