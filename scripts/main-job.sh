@@ -1,17 +1,23 @@
 #!/usr/bin/env bash
-# The README's main job. For now: label the example run the repo ships
-# (examples/data/example_run, written by scripts/make_example_run.cpp) into out/example-dataset and
-# print the summary.
+# The README's main job: the quick version of the paper's experiments in the simulator
+# (docs/experiment.md): pretraining in the tree world, grassland exploring and on-policy iterations
+# (a Table-I-like table per iteration), the five-waypoint course with a retraining and a second
+# attempt, and the goal-only and geometric baselines. Writes out/experiment/report.md.
+# It also labels the example run the repo ships (examples/data/example_run) into out/example-dataset.
 #   bash scripts/main-job.sh BUILD_DIR
 set -euo pipefail
 if [ $# -ne 1 ]; then
   echo "usage: $0 BUILD_DIR" >&2
   exit 2
 fi
-build_dir=$1
+build_dir=$(cd "$1" && pwd)
 repo=$(cd "$(dirname "$0")/.." && pwd)
 cd "$repo"
 "$build_dir/mepnav-label" --log examples/data/example_run --out out/example-dataset \
-  --trajectories out/example-dataset/trajectories.csv
-echo "--- out/example-dataset/summary.json" >&2
-cat out/example-dataset/summary.json
+  --trajectories out/example-dataset/trajectories.csv > /dev/null
+echo "main-job: labeled the example run into out/example-dataset (summary.json)" >&2
+start=$(date +%s)
+"$build_dir/mepnav-sim" experiment --quick --out out/experiment --worlds worlds
+end=$(date +%s)
+echo "main-job: quick experiment finished in $((end - start)) s" >&2
+echo "main-job: report: $repo/out/experiment/report.md (results: out/experiment/results.json)" >&2

@@ -71,6 +71,7 @@ struct IterationRow {
 struct CourseAttempt {
   std::string attempt;  ///< "learned", "learned-retrained", "goal-only", "geometric"
   std::string dir;      ///< relative to OUT
+  std::uint64_t seed_index = 0;  ///< the entry of course_seeds (result.seed is the simulator seed made from it)
   CourseResult result;
 };
 

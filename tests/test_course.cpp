@@ -1,0 +1,237 @@
+// Course scoring on scripted trajectories (issue 7 section 2), the geometric baseline's obstacle
+// map, and one short simulated attempt through run_course and the CLI.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "mepnav/error.hpp"
+#include "mepnav/sim/course.hpp"
+#include "mepnav/sim/world.hpp"
+#include "test_support.hpp"
+
+namespace {
+
+using mepnav::sim::CourseOptions;
+using mepnav::sim::CourseScorer;
+using Eigen::Vector2d;
+
+constexpr double kDt = 0.1;
+
+// Drives the scorer along straight lines at speed v through the given points; returns the time.
+double drive(CourseScorer& s, double t, Vector2d& p, const Vector2d& to, double v = 0.8) {
+  while (!s.finished() && (to - p).norm() > 1e-9) {
+    const Vector2d d = to - p;
+    const double step = std::min(v * kDt, d.norm());
+    p += d.normalized() * step;
+    t += kDt;
+    s.update(t, p, false, false, step);
+  }
+  return t;
+}
+
+TEST(CourseScorer, WaypointsInOrderSucceed) {
+  CourseOptions o;
+  o.reach_radius = 1.0;
+  CourseScorer s({{5, 0}, {10, 0}}, o);
+  Vector2d p(0, 0);
+  s.update(0.0, p, false, false, 0.0);
+  drive(s, 0.0, p, {12, 0});
+  ASSERT_TRUE(s.finished());
+  const auto& r = s.result();
+  EXPECT_TRUE(r.success);
+  EXPECT_EQ(r.end_reason, "completed");
+  EXPECT_EQ(r.waypoints_reached, 2);
+  EXPECT_EQ(r.waypoints_total, 2);
+  // Reached at x = 9 (reach radius 1): 9 m at 0.8 m/s.
+  EXPECT_NEAR(r.time_s, 9.0 / 0.8, 0.11);
+  EXPECT_NEAR(r.path_length_m, 9.0, 0.09);
+  EXPECT_EQ(r.collisions, 0);
+}
+
+TEST(CourseScorer, OutOfOrderDoesNotCount) {
+  CourseOptions o;
+  o.time_limit_s = 1000;
+  CourseScorer s({{0, 10}, {5, 0}}, o);
+  Vector2d p(0, 0);
+  double t = 0;
+  s.update(t, p, false, false, 0.0);
+  t = drive(s, t, p, {5, 0});  // through waypoint 2 first: not counted
+  EXPECT_EQ(s.result().waypoints_reached, 0);
+  EXPECT_FALSE(s.finished());
+  EXPECT_EQ(s.current_waypoint(), Vector2d(0, 10));
+  t = drive(s, t, p, {0, 10});
+  EXPECT_EQ(s.result().waypoints_reached, 1);
+  EXPECT_FALSE(s.finished());
+  t = drive(s, t, p, {5, 0});  // now in order
+  EXPECT_TRUE(s.finished());
+  EXPECT_TRUE(s.result().success);
+  EXPECT_EQ(s.result().waypoints_reached, 2);
+}
+
+TEST(CourseScorer, NeverRevisitingFailsAtTheTimeLimit) {
+  CourseOptions o;
+  o.time_limit_s = 60;
+  CourseScorer s({{0, 10}, {5, 0}}, o);
+  Vector2d p(0, 0);
+  double t = 0;
+  s.update(t, p, false, false, 0.0);
+  t = drive(s, t, p, {5, 0});
+  t = drive(s, t, p, {0, 10});
+  // Circle around, away from waypoint 2, moving (so not stuck), until the limit.
+  const Vector2d c(-10, 10);
+  double a = 0;
+  while (!s.finished()) {
+    a += 0.05;
+    const Vector2d q = c + 3.0 * Vector2d(std::cos(a), std::sin(a));
+    t += kDt;
+    s.update(t, q, false, false, (q - p).norm());
+    p = q;
+  }
+  EXPECT_FALSE(s.result().success);
+  EXPECT_EQ(s.result().end_reason, "time_limit");
+  EXPECT_EQ(s.result().waypoints_reached, 1);
+  EXPECT_NEAR(s.result().time_s, 60.0, 0.11);
+}
+
+TEST(CourseScorer, StandingStillIsStuck) {
+  CourseOptions o;
+  o.stuck_time = 20;
+  o.stuck_distance = 0.3;
+  CourseScorer s({{5, 0}, {10, 0}}, o);
+  Vector2d p(0, 0);
+  double t = 0;
+  s.update(t, p, false, false, 0.0);
+  t = drive(s, t, p, {5, 0});  // waypoint 1
+  ASSERT_EQ(s.result().waypoints_reached, 1);
+  const double t_stop = t;
+  // Jitter in place (less than stuck_distance).
+  int k = 0;
+  while (!s.finished() && t < t_stop + 100) {
+    t += kDt;
+    const Vector2d q = p + Vector2d(0.05 * ((k++ % 2) ? 1 : -1), 0);
+    s.update(t, q, false, false, 0.05);
+  }
+  ASSERT_TRUE(s.finished());
+  EXPECT_FALSE(s.result().success);
+  EXPECT_EQ(s.result().end_reason, "stuck");
+  EXPECT_EQ(s.result().waypoints_reached, 1);
+  // Stuck = moved less than 0.3 m over the last 20 s: the window may begin in the last 0.3 m of the
+  // approach (0.375 s at 0.8 m/s), so it fires between 19.6 and 20 s after the stop.
+  EXPECT_GE(t - t_stop, 20.0 - 0.3 / 0.8 - 0.11);
+  EXPECT_LE(t - t_stop, 20.0 + 0.11);
+}
+
+TEST(CourseScorer, ResetMeansFailureAndCollisionsAreCounted) {
+  CourseScorer s({{5, 0}, {10, 0}}, CourseOptions{});
+  Vector2d p(0, 0);
+  s.update(0.0, p, false, false, 0.0);
+  s.update(0.1, {0.05, 0}, false, true, 0.05);
+  s.update(0.2, {0.05, 0}, false, false, 0.0);
+  s.update(0.3, {0.06, 0}, false, true, 0.01);  // a second contact
+  EXPECT_FALSE(s.finished());
+  EXPECT_EQ(s.result().collisions, 2);
+  EXPECT_TRUE(s.update(0.4, {2.0, 1.0}, true, false, 0.0));
+  EXPECT_FALSE(s.result().success);
+  EXPECT_EQ(s.result().end_reason, "stuck");
+  EXPECT_EQ(s.result().resets, 1);
+  // Further updates are ignored, even one that reaches a waypoint.
+  EXPECT_TRUE(s.update(0.5, {5, 0}, false, false, 3.0));
+  EXPECT_EQ(s.result().waypoints_reached, 0);
+  EXPECT_NEAR(s.result().path_length_m, 0.06, 1e-12);
+}
+
+TEST(CourseScorer, JsonHasEveryField) {
+  CourseScorer s({{1, 0}}, CourseOptions{});
+  s.result().method = "goal-only";
+  s.update(0.0, {0, 0}, false, false, 0);
+  s.update(0.1, {0.5, 0}, false, false, 0.5);
+  const auto j = nlohmann::json::parse(s.result().to_json());
+  for (const char* k : {"method", "success", "waypoints_reached", "waypoints_total", "collisions", "resets", "time_s",
+                        "path_length_m"})
+    EXPECT_TRUE(j.contains(k)) << k;
+  EXPECT_EQ(j["method"], "goal-only");
+  EXPECT_EQ(j["success"], true);
+  EXPECT_EQ(j["waypoints_total"], 1);
+}
+
+TEST(CourseScorer, EmptyCourseIsAnError) { EXPECT_THROW(CourseScorer({}, CourseOptions{}), mepnav::Error); }
+
+TEST(GeometricObstacles, RigidObstaclesAndTallGrassOnly) {
+  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+  const auto circles = mepnav::sim::geometric_obstacles(world, 0.3, 0.5);
+  ASSERT_GE(circles.size(), world.obstacles().size());
+  // The first ones are the obstacles themselves.
+  for (std::size_t i = 0; i < world.obstacles().size(); ++i) {
+    EXPECT_DOUBLE_EQ(circles[i].x, world.obstacles()[i].center.x());
+    EXPECT_DOUBLE_EQ(circles[i].radius, world.obstacles()[i].radius);
+  }
+  // The rest cover the tall-grass circle (centre (4, 3), r 1.8) and nothing else (mud is low).
+  const std::size_t grass = circles.size() - world.obstacles().size();
+  const double expected = M_PI * 1.8 * 1.8 / 0.25;
+  EXPECT_NEAR(double(grass), expected, 0.25 * expected);
+  for (std::size_t i = world.obstacles().size(); i < circles.size(); ++i)
+    EXPECT_LT(std::hypot(circles[i].x - 4.0, circles[i].y - 3.0), 1.8 + 0.3);
+  // With a threshold above the grass height only the obstacles remain.
+  EXPECT_EQ(mepnav::sim::geometric_obstacles(world, 1.0, 0.5).size(), world.obstacles().size());
+}
+
+TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
+  mepnav::test::TempDir tmp;
+  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+  mepnav::Config config;
+  config.camera.image_width = 32;
+  config.camera.image_height = 24;
+  mepnav::sim::CourseRequest req;
+  req.method = "goal-only";
+  req.out = tmp / "c";
+  req.options.time_limit_s = 40;
+  req.options.picture_every_s = 5;
+  const auto r = mepnav::sim::run_course(world, config, req);
+  EXPECT_EQ(r.waypoints_total, 2);
+  EXPECT_LE(r.time_s, 40.0 + 1e-6);
+  EXPECT_GT(r.path_length_m, 0.5);
+  // Goal-only on open ground reaches the first waypoint (3 m straight ahead) at least.
+  EXPECT_GE(r.waypoints_reached, 1);
+  for (const char* f : {"course.json", "course.png", "trajectory.csv", "run/run.yaml", "run/odometry.csv", "plan_000.png"})
+    EXPECT_TRUE(std::filesystem::exists(tmp / "c" / f)) << f;
+  std::ifstream in(tmp / "c" / "course.json");
+  const auto j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["waypoints_reached"], r.waypoints_reached);
+  EXPECT_EQ(j["success"], r.success);
+}
+
+TEST(RunCourse, BadRequests) {
+  mepnav::test::TempDir tmp;
+  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+  mepnav::Config config;
+  mepnav::sim::CourseRequest req;
+  req.out = tmp / "c";
+  req.method = "learned";  // without weights
+  EXPECT_THROW(mepnav::sim::run_course(world, config, req), mepnav::Error);
+  req.method = "teleport";
+  EXPECT_THROW(mepnav::sim::run_course(world, config, req), mepnav::Error);
+}
+
+TEST(CourseCli, GeometricAndErrors) {
+  mepnav::test::TempDir tmp;
+  const std::string exe = (mepnav::test::tools_dir() / "mepnav-sim").string();
+  const std::string world = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
+  std::string out;
+  ASSERT_EQ(mepnav::test::run_command(exe + " course --world " + world + " --method geometric --out " +
+                                          (tmp / "g").string() + " --time-limit 20",
+                                      &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("\"method\":\"geometric\""), std::string::npos) << out;
+  EXPECT_TRUE(std::filesystem::exists(tmp / "g" / "course.json"));
+  EXPECT_NE(mepnav::test::run_command(exe + " course --world " + world + " --method learned --weights none --out " +
+                                          (tmp / "l").string(),
+                                      &out),
+            0);
+  EXPECT_NE(out.find("--weights"), std::string::npos) << out;
+}
+
+}  // namespace

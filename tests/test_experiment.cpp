@@ -1,0 +1,100 @@
+// A short end-to-end on-policy loop (issue 7 section 2): tiny network, tiny images, a few simulated
+// minutes on the tiny world; it labels, trains, navigates with the learned weights, runs the course
+// and the baselines, and writes results.json and report.md.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "mepnav/sim/experiment.hpp"
+#include "nn_test_config.hpp"
+#include "test_support.hpp"
+
+namespace {
+
+TEST(Experiment, TinyLoopWritesResultsAndReport) {
+  mepnav::test::TempDir tmp;
+  mepnav::Config config = mepnav::test::tiny_network_config();
+  config.camera.image_width = 16;
+  config.camera.image_height = 12;
+  config.train.epochs = 2;
+  config.train.threads = 2;
+  config.planner.samples = 32;
+  const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
+  mepnav::sim::ExperimentOptions o;
+  o.pretrain_world = tiny;
+  o.world = tiny;
+  o.pretrain_iterations = 2;
+  o.pretrain_minutes = 0.4;
+  o.explore_minutes = 0.4;
+  o.iterations = 1;
+  o.iteration_minutes = 0.4;
+  o.course.time_limit_s = 20;
+  o.course.picture_every_s = 10;
+  o.course_seeds = {0};
+  std::ostringstream progress;
+  const auto r = mepnav::sim::run_experiment(config, o, tmp.path(), &progress);
+
+  ASSERT_EQ(r.pretrain.size(), 2u);
+  ASSERT_EQ(r.grassland.size(), 2u);
+  EXPECT_EQ(r.pretrain[0].driver, "explore");
+  EXPECT_EQ(r.pretrain[1].driver, "navigate");  // with the weights of iteration 1
+  EXPECT_EQ(r.grassland[0].driver, "explore");
+  EXPECT_EQ(r.grassland[1].driver, "navigate");
+  for (const auto* rows : {&r.pretrain, &r.grassland})
+    for (const auto& row : *rows) {
+      EXPECT_GT(row.samples, 0u);
+      EXPECT_NEAR(row.minutes, 0.4, 0.01);
+      EXPECT_GT(row.epochs, 0);
+      EXPECT_TRUE(std::isfinite(row.validation_loss));
+      EXPECT_GT(row.train_samples, 0u);
+    }
+  // Data accumulates within a stage: the second training uses both iterations.
+  EXPECT_NEAR(r.pretrain[1].total_minutes, 0.8, 0.02);
+  EXPECT_GT(r.pretrain[1].train_samples + r.pretrain[1].validation_samples,
+            r.pretrain[0].train_samples + r.pretrain[0].validation_samples);
+  // A grassland navigate iteration hands out goals.
+  EXPECT_GE(r.grassland[1].goals_given, 1);
+
+  // learned, learned-retrained, goal-only, geometric.
+  ASSERT_EQ(r.courses.size(), 4u);
+  EXPECT_EQ(r.courses[0].attempt, "learned");
+  EXPECT_EQ(r.courses[1].attempt, "learned-retrained");
+  EXPECT_EQ(r.courses[2].attempt, "goal-only");
+  EXPECT_EQ(r.courses[3].attempt, "geometric");
+  // Same seed for every attempt of a seed.
+  for (const auto& c : r.courses) EXPECT_EQ(c.result.seed, r.courses[0].result.seed);
+
+  for (const char* f : {"results.json", "report.md", "course_comparison.png", "pretrain/iter_1/weights.safetensors",
+                        "pretrain/iter_2/run/run.yaml", "grassland/explore/dataset/labels.csv",
+                        "grassland/iter_1/weights.safetensors"})
+    EXPECT_TRUE(std::filesystem::exists(tmp / f)) << f;
+  for (const auto& c : r.courses) {
+    EXPECT_TRUE(std::filesystem::exists(tmp.path() / c.dir / "course.json")) << c.dir;
+    EXPECT_TRUE(std::filesystem::exists(tmp.path() / c.dir / "course.png")) << c.dir;
+  }
+
+  std::ifstream in(tmp / "results.json");
+  const auto j = nlohmann::json::parse(in);
+  ASSERT_EQ(j["pretrain"].size(), 2u);
+  ASSERT_EQ(j["grassland"].size(), 2u);
+  ASSERT_EQ(j["courses"].size(), 4u);
+  for (const char* k : {"goals_reached", "collisions", "resets", "minutes", "validation_loss"})
+    EXPECT_TRUE(j["grassland"][1].contains(k)) << k;
+  for (const char* k : {"method", "success", "waypoints_reached", "waypoints_total", "collisions", "resets", "time_s",
+                        "path_length_m"})
+    EXPECT_TRUE(j["courses"][0].contains(k)) << k;
+  EXPECT_EQ(j["courses"][3]["method"], "geometric");
+
+  std::ifstream rep(tmp / "report.md");
+  std::stringstream report;
+  report << rep.rdbuf();
+  EXPECT_NE(report.str().find("| iteration | driver |"), std::string::npos);
+  EXPECT_NE(report.str().find("learned-retrained"), std::string::npos);
+  // Progress lines with the step, minutes, goals, collisions and an ETA.
+  EXPECT_NE(progress.str().find("ETA"), std::string::npos);
+  EXPECT_NE(progress.str().find("grassland iter 1 navigate"), std::string::npos) << progress.str();
+}
+
+}  // namespace
