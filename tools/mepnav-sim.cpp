@@ -2,6 +2,8 @@
 //   mepnav-sim run    --world W --driver explore|navigate [--weights W] [--region NAME] --minutes M --out RUN_DIR [--seed S]
 //   mepnav-sim render --world W --pose x,y,yaw --out FRAME.png [--seed S]
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
+//   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric --out DIR [--seed S]
+//   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR]   (docs/experiment.md)
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
 
@@ -19,6 +21,8 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/sim/course.hpp"
+#include "mepnav/sim/experiment.hpp"
 #include "mepnav/sim/map.hpp"
 #include "mepnav/sim/renderer.hpp"
 #include "mepnav/sim/simulation.hpp"
@@ -113,6 +117,50 @@ void map_cmd(const MapArgs& a) {
             << ",\"obstacles\":" << world.obstacles().size() << ",\"patches\":" << world.patches().size() << "}" << std::endl;
 }
 
+struct CourseArgs {
+  Common common;
+  std::string weights = "none";
+  std::string method = "learned";
+  std::string out;
+  double time_limit = 600.0;
+};
+
+void course_cmd(const CourseArgs& a) {
+  const Config config = load_config_or_default(a.common.config);
+  const sim::World world = sim::World::load(a.common.world);
+  sim::CourseRequest req;
+  req.method = a.method;
+  req.weights = a.weights;
+  req.out = a.out;
+  req.seed = a.common.seed;
+  req.options.time_limit_s = a.time_limit;
+  req.progress = [](const sim::CourseResult& c, double t) {
+    std::cerr << "mepnav-sim course: " << c.method << " t=" << t << " s, waypoints " << c.waypoints_reached << "/"
+              << c.waypoints_total << ", collisions " << c.collisions << "\n";
+  };
+  const sim::CourseResult r = sim::run_course(world, config, req);
+  std::cout << r.to_json() << std::endl;
+}
+
+struct ExperimentArgs {
+  std::string config;
+  std::uint64_t seed = 0;
+  bool quick = false;
+  std::string out;
+  std::string worlds;
+};
+
+void experiment_cmd(const ExperimentArgs& a) {
+  Config config = load_config_or_default(a.config);
+  const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
+  sim::ExperimentOptions options = a.quick ? sim::quick_schedule(worlds) : sim::full_schedule(worlds);
+  if (a.quick) sim::apply_quick_config(config);
+  options.seed = a.seed;
+  const auto result = sim::run_experiment(config, options, a.out, &std::cerr);
+  std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
+            << "}" << std::endl;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -141,9 +189,28 @@ int main(int argc, char** argv) {
   map_sub->add_option("--out", map.out, "image file (.png)")->required();
   map_sub->add_option("--scale", map.scale, "pixels per metre")->default_val(20.0);
 
+  CourseArgs course;
+  auto* course_sub = app.add_subcommand("course", "drive the world's waypoint course once and score it (course.json)");
+  add_common(course_sub, course.common);
+  course_sub->add_option("--weights", course.weights, "learned: weights.safetensors; none for the baselines")->default_val("none");
+  course_sub->add_option("--method", course.method, "learned | goal-only | geometric")
+      ->check(CLI::IsMember({"learned", "goal-only", "geometric"}))->default_val("learned");
+  course_sub->add_option("--out", course.out, "output directory")->required();
+  course_sub->add_option("--time-limit", course.time_limit, "seconds before the attempt fails")->default_val(600.0);
+
+  ExperimentArgs experiment;
+  auto* experiment_sub = app.add_subcommand("experiment", "the paper's schedule: pretrain, on-policy loop, course, baselines");
+  experiment_sub->add_flag("--quick", experiment.quick, "fewer minutes, smaller network and images (<= 10 min)");
+  experiment_sub->add_option("--out", experiment.out, "output directory (results.json, report.md)")->required();
+  experiment_sub->add_option("--seed", experiment.seed, "base seed")->default_val(0);
+  experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");
+  experiment_sub->add_option("--worlds", experiment.worlds, "directory with trees.yaml and grassland.yaml; default: ./worlds (run from the repository root)");
+
   return mepnav::cli::run(app, argc, argv, [&] {
     if (run_sub->parsed()) run_cmd(run);
     else if (render_sub->parsed()) render_cmd(render);
     else if (map_sub->parsed()) map_cmd(map);
+    else if (course_sub->parsed()) course_cmd(course);
+    else if (experiment_sub->parsed()) experiment_cmd(experiment);
   });
 }
