@@ -348,7 +348,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
   try {
     d.pixels_.assign(n * bytes, 0);
   } catch (const std::bad_alloc&) {
-    throw Error("not enough memory for the image cache: " + std::to_string(n) + " images of 3 x " +
+    throw Error("not enough memory to hold the decoded images: " + std::to_string(n) + " images of 3 x " +
                 std::to_string(d.rows_) + " x " + std::to_string(d.cols_) + " bytes = " +
                 std::to_string(static_cast<double>(n * bytes) / 1e9) + " GB");
   }
@@ -415,7 +415,13 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
   };
   std::vector<std::thread> pool;
   pool.reserve(threads);
-  for (unsigned k = 0; k < threads; ++k) pool.emplace_back(worker);
+  try {
+    for (unsigned k = 0; k < threads; ++k) pool.emplace_back(worker);
+  } catch (...) {  // std::system_error from a thread that could not start: stop the others cleanly
+    abort = true;
+    for (auto& t : pool) t.join();
+    throw;
+  }
 
   std::exception_ptr progress_error;
   {
