@@ -146,6 +146,7 @@ struct ExperimentArgs {
   std::string config;
   std::uint64_t seed = 0;
   bool quick = false;
+  bool small_network = false;
   std::string out;
   std::string worlds;
 };
@@ -154,7 +155,7 @@ void experiment_cmd(const ExperimentArgs& a) {
   Config config = load_config_or_default(a.config);
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
   sim::ExperimentOptions options = a.quick ? sim::quick_schedule(worlds) : sim::full_schedule(worlds);
-  if (a.quick) sim::apply_quick_config(config);
+  if (a.quick || a.small_network) sim::apply_quick_config(config);
   options.seed = a.seed;
   const auto result = sim::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
@@ -201,6 +202,8 @@ int main(int argc, char** argv) {
   ExperimentArgs experiment;
   auto* experiment_sub = app.add_subcommand("experiment", "the paper's schedule: pretrain, on-policy loop, course, baselines");
   experiment_sub->add_flag("--quick", experiment.quick, "fewer minutes, smaller network and images (<= 10 min)");
+  experiment_sub->add_flag("--small-network", experiment.small_network,
+                           "the quick run's network, images and epochs with the full schedule's minutes");
   experiment_sub->add_option("--out", experiment.out, "output directory (results.json, report.md)")->required();
   experiment_sub->add_option("--seed", experiment.seed, "base seed")->default_val(0);
   experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");

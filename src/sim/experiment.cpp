@@ -203,6 +203,7 @@ std::string ExperimentResult::to_json(const ExperimentOptions& o) const {
   j["quick"] = o.quick;
   j["wall_s"] = wall_s;
   j["final_weights"] = final_weights;
+  j["config_yaml"] = config_yaml;
   j["pretrain"] = nlohmann::json::array();
   for (const auto& r : pretrain) j["pretrain"].push_back(row_json(r));
   j["grassland"] = nlohmann::json::array();
@@ -222,7 +223,8 @@ std::string ExperimentResult::to_json(const ExperimentOptions& o) const {
 std::string experiment_report(const ExperimentResult& r, const ExperimentOptions& o) {
   std::ostringstream m;
   m << "# mepnav experiment report" << (o.quick ? " (quick)" : "") << "\n\n";
-  m << "Wall time: " << duration(r.wall_s) << ". Machine-readable: `results.json`. Schedule: docs/experiment.md.\n\n";
+  m << "Wall time: " << duration(r.wall_s) << ". Machine-readable: `results.json` (with the configuration used). "
+       "Schedule: docs/experiment.md.\n\n";
   auto table = [&](const std::vector<IterationRow>& rows, const std::string& title) {
     if (rows.empty()) return;
     m << "## " << title << "\n\n";
@@ -285,6 +287,7 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
                          course_estimate * attempts_per_seed * static_cast<double>(o.course_seeds.size());
   Progress progress(progress_out, planned);
   ExperimentResult result;
+  result.config_yaml = to_yaml(config);
   std::uint64_t stream = 100;
   std::string weights;  // current weights (absolute path), empty before the first training
 

@@ -80,6 +80,7 @@ struct ExperimentResult {
   std::vector<CourseAttempt> courses;
   double wall_s = 0;
   std::string final_weights;  ///< relative to OUT
+  std::string config_yaml;    ///< the configuration used (to_yaml), after the quick settings
   /// results.json: {"quick":..,"wall_s":..,"pretrain":[rows],"grassland":[rows],"courses":[...],"options":{..}}
   std::string to_json(const ExperimentOptions& options) const;
 };
