@@ -307,8 +307,14 @@ void NavigateDriver::new_goal(Simulation& sim) {
   const Eigen::Vector2d here = sim.odometry().head<2>();
   Eigen::Vector2d best = here;
   double best_d = -1;
+  // Goals keep 2 m from the world's edge, which is an invisible wall.
+  Rect r = region_;
+  const Rect& b = world_.bounds();
+  r.xmin = std::max(r.xmin, b.xmin + 2); r.ymin = std::max(r.ymin, b.ymin + 2);
+  r.xmax = std::min(r.xmax, b.xmax - 2); r.ymax = std::min(r.ymax, b.ymax - 2);
+  if (!(r.xmin < r.xmax && r.ymin < r.ymax)) r = region_;
   for (int attempt = 0; attempt < 200; ++attempt) {
-    const Eigen::Vector2d g(rng_.uniform(region_.xmin, region_.xmax), rng_.uniform(region_.ymin, region_.ymax));
+    const Eigen::Vector2d g(rng_.uniform(r.xmin, r.xmax), rng_.uniform(r.ymin, r.ymax));
     bool clear = true;
     for (const auto& o : world_.obstacles())
       if ((o.center - g).norm() < o.radius + 0.8) { clear = false; break; }
