@@ -150,8 +150,8 @@ struct CalibrateOptions {
   bool fit_gains = true;      ///< fit speed_gain and yaw_rate_gain (--fit gains)
   bool fit_delay = true;      ///< fit delay (--fit delay)
   bool fit_lag = false;       ///< fit lag_v and lag_omega (--fit lag)
-  std::array<double, 2> speed_gain_bounds{0.2, 5.0};     ///< [lower, upper]
-  std::array<double, 2> yaw_rate_gain_bounds{0.2, 5.0};  ///< [lower, upper]
+  std::array<double, 2> speed_gain_bounds{0.05, 5.0};    ///< [lower, upper]
+  std::array<double, 2> yaw_rate_gain_bounds{0.05, 5.0}; ///< [lower, upper]
   std::array<double, 2> delay_bounds{0.0, 1.0};          ///< s, [lower, upper]
   std::array<double, 2> lag_bounds{0.001, 2.0};          ///< s, [lower, upper] for both lags
   double min_speed = 0.05;      ///< m/s, a window "moves" if its mean |commanded v| is at least this
