@@ -1,4 +1,6 @@
 // mepnav-calibrate: recorded runs -> a fitted canonical model (model.yaml). docs/calibration.md.
+#include <glog/logging.h>
+
 #include <iostream>
 #include <set>
 #include <string>
@@ -31,6 +33,9 @@ int main(int argc, char** argv) {
   app.add_flag("--drop-duplicate-timestamps", drop_duplicates,
                "drop rows whose timestamp repeats the previous row's instead of failing");
 
+  // Ceres logs through glog (e.g. a rank-deficient covariance); the library turns every such case
+  // into one mepnav::Error, so Ceres' own log lines would only duplicate it on stderr.
+  FLAGS_minloglevel = google::GLOG_FATAL;
   return mepnav::cli::run(app, argc, argv, [&] {
     mepnav::Config config = mepnav::load_config_or_default(config_path);
     if (!fit.empty()) mepnav::calib::parse_fit_list(fit, config.calibrate);
