@@ -255,3 +255,45 @@ TEST(SimLoop, RefusesToReplaceANonRunDirectory) {
 
 }  // namespace
 }  // namespace mepnav::sim
+
+namespace mepnav::sim {
+namespace {
+
+/// Predicts a constant tau and records what the Navigator hands it.
+class StubPredictor : public ErrorPredictor {
+ public:
+  explicit StubPredictor(int* histories) : histories_(histories) {}
+  int horizon() const override { return 20; }
+  int history_frames() const override { return 2; }
+  void set_image_history(const std::vector<cv::Mat>& frames) override {
+    ASSERT_EQ(frames.size(), 2u);
+    ASSERT_EQ(frames[0].type(), CV_8UC3);
+    ASSERT_EQ(frames[0].rows, 96);
+    ++*histories_;
+  }
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf&, Eigen::ArrayXf& tau) override {
+    tau.setConstant(v.rows(), 0.1f);
+  }
+
+ private:
+  int* histories_;
+};
+
+TEST(SimLoop, NavigateFeedsRenderedFramesToTheNavigator) {
+  const World w = World::load((test::source_dir() / "worlds/tiny.yaml").string());
+  Config config;
+  Simulation sim(w, config, 3);
+  int histories = 0;
+  NavigateDriver driver(w, driver_region(w, "train"), config, std::make_unique<StubPredictor>(&histories), 3);
+  const RunSummary s = sim.run(driver, 0.25);  // 15 s
+  // The history needs an image 1 s old: the Navigator stops for the first ~10 steps, then plans
+  // every step with a fresh pair of frames.
+  EXPECT_GE(s.planner_stops, 5);
+  EXPECT_LE(s.planner_stops, 12);
+  EXPECT_EQ(histories, static_cast<int>(s.steps) - s.planner_stops);
+  EXPECT_GE(s.goals_given, 1);
+  EXPECT_GT(s.distance_m, 3.0);
+}
+
+}  // namespace
+}  // namespace mepnav::sim
