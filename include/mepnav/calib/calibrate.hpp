@@ -155,8 +155,8 @@ struct CalibrationResult {
   std::size_t turning_windows = 0;  ///< windows with mean |commanded omega| >= calibrate.min_turn_rate
   WindowDrops drops;
   double residual_sigma = 0.0;      ///< sqrt(2 cost / (residuals - parameters)), the covariance scale
-  int iterations = 0;
-  double initial_cost = 0.0, final_cost = 0.0;  ///< Ceres costs (robustified, 1/2 sum rho)
+  int iterations = 0;                           ///< of the winning local fit
+  double initial_cost = 0.0, final_cost = 0.0;  ///< Ceres costs of the winning local fit (1/2 sum rho)
   std::string solver_report;        ///< ceres::Solver::Summary::BriefReport()
 };
 
@@ -164,8 +164,11 @@ struct CalibrationResult {
 /// windows of make_windows, minimising sum over windows of rho(s_w), where s_w is the window's mean
 /// squared state error (1/H) sum_{j=1..H} (dx_j^2 + dy_j^2 + (w wrap(dyaw_j))^2), rho the robust
 /// loss with scale calibrate.loss_scale and w = label.heading_weight. The delay starts at the best
-/// value of a coarse scan over delay_bounds. Ceres' iteration progress goes to `progress` when it
-/// is not null (mepnav-calibrate passes std::cerr); nothing is printed otherwise.
+/// value of a coarse scan (dt/5) over delay_bounds, for each lag of a ladder when lags are fitted
+/// (multi-start, lowest cost wins); a fine scan (dt/50) around the result then catches the
+/// staircase cost of step-like commands (docs/calibration.md, "Solving"). Deterministic (one
+/// thread). Ceres' iteration progress goes to `progress` when it is not null (mepnav-calibrate
+/// passes std::cerr); nothing is printed otherwise.
 ///
 /// Throws mepnav::Error with a clear message when: fewer than calibrate.min_windows windows are
 /// usable; the gains are fitted but the robot never moved (speed gain not identifiable) or never
