@@ -151,6 +151,35 @@ TEST(Calibrate, InterpolateCommandJetDerivativeIsTheSlope) {
   EXPECT_DOUBLE_EQ(v.v[0], -2.0);
 }
 
+TEST(Calibrate, LaggedRatesContinueTheLagAcrossTheWindowStart) {
+  // A rollout over history + window equals, from the window on, a rollout of the window alone that
+  // starts from lagged_rates(history): the lag state is carried, not restarted.
+  ModelOptions o;
+  o.speed_gain = 0.9;
+  o.yaw_rate_gain = 1.2;
+  o.lag_v = 0.3;
+  o.lag_omega = 0.15;
+  const DubinsModeld m(o);
+  DubinsModeld::Controls history(12, 2), window(8, 2), all(20, 2);
+  for (int t = 0; t < 20; ++t) all.row(t) << (t < 12 ? 0.2 : 0.7), (t < 12 ? -0.5 : 0.4) + 0.01 * t;
+  history = all.topRows(12);
+  window = all.bottomRows(8);
+  DubinsModeld::States s_all, s_window;
+  m.rollout(DubinsModeld::Vector3(0, 0, 0), all, s_all);
+  const DubinsModeld::Vector2 rates = m.lagged_rates(history);
+  m.rollout(DubinsModeld::Vector3(s_all.row(12).transpose()), window, s_window, &rates);
+  for (int j = 0; j <= 8; ++j) {
+    EXPECT_NEAR(s_window(j, 0), s_all(12 + j, 0), 1e-12);
+    EXPECT_NEAR(s_window(j, 2), s_all(12 + j, 2), 1e-12);
+  }
+  // Without lags it is the gains times the last command.
+  ModelOptions plain;
+  plain.speed_gain = 0.9;
+  const DubinsModeld::Vector2 r = DubinsModeld(plain).lagged_rates(history);
+  EXPECT_DOUBLE_EQ(r(0), 0.9 * 0.2);
+  EXPECT_DOUBLE_EQ(r(1), -0.5 + 0.11);
+}
+
 TEST(Calibrate, WindowsCountDropsByReason) {
   Truth truth;
   SimOptions sim;
