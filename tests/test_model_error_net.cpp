@@ -51,6 +51,7 @@ TEST(ModelErrorNet, ParameterNamesAndShapesArePyTorchs) {
   EXPECT_EQ(shape("head3.weight"), (S{1, 32}));
   EXPECT_EQ(shape("head3.bias"), (S{1}));
   EXPECT_EQ(net.layout().entries().size(), 28u);
+  EXPECT_EQ(net.layout().size(), 2525601u);  // docs/network.md
 }
 
 TEST(ModelErrorNet, InitializationIsSeededAndBounded) {

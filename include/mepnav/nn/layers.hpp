@@ -79,6 +79,20 @@ inline std::string shape_to_string(const std::vector<std::int64_t>& shape) {
   return s + "]";
 }
 
+/// Sum of n values in an order that depends only on n (16 interleaved partial sums, then in index
+/// order), never on the address: vectorisable and still bit-identical in every thread's buffer.
+template <class Scalar> Scalar fixed_order_sum(const Scalar* x, int n) {
+  constexpr int kLanes = 16;
+  Scalar acc[kLanes] = {};
+  int i = 0;
+  for (; i + kLanes <= n; i += kLanes)
+    for (int j = 0; j < kLanes; ++j) acc[j] += x[i + j];
+  Scalar s = 0;
+  for (int j = 0; j < kLanes; ++j) s += acc[j];
+  for (; i < n; ++i) s += x[i];
+  return s;
+}
+
 // ---------------------------------------------------------------------------------------------------
 /// y = W x + b (PyTorch nn.Linear). Parameters "<name>.weight" [out, in] row-major, "<name>.bias" [out].
 template <class Scalar>
@@ -181,37 +195,17 @@ struct Conv2d {
 
   /// x: one sample (in_channels, in_rows, in_cols) contiguous; cols: columns_size() scalars.
   void im2col(const Scalar* x, Scalar* cols) const {
-    const int P = positions();
-    for (int c = 0; c < in_channels; ++c)
-      for (int ki = 0; ki < kernel; ++ki)
-        for (int kj = 0; kj < kernel; ++kj) {
-          Scalar* row = cols + (static_cast<std::size_t>((c * kernel + ki) * kernel + kj)) * P;
-          const Scalar* plane = x + static_cast<std::size_t>(c) * in_rows * in_cols;
-          for (int oy = 0; oy < out_rows; ++oy) {
-            const Scalar* src = plane + static_cast<std::size_t>(oy * stride + ki) * in_cols + kj;
-            Scalar* dst = row + oy * out_cols;
-            if (stride == 1) {
-              for (int ox = 0; ox < out_cols; ++ox) dst[ox] = src[ox];
-            } else {
-              for (int ox = 0; ox < out_cols; ++ox) dst[ox] = src[ox * stride];
-            }
-          }
-        }
+    // Strides 1 and 2 get loops with a compile-time stride, which the compiler vectorises (the
+    // profile showed the runtime-stride gather as the largest cost outside the GEMMs).
+    if (stride == 1) im2col_impl<1>(x, cols);
+    else if (stride == 2) im2col_impl<2>(x, cols);
+    else im2col_impl<0>(x, cols);
   }
   /// dx += col2im(dcols): the adjoint of im2col.
   void col2im_add(const Scalar* dcols, Scalar* dx) const {
-    const int P = positions();
-    for (int c = 0; c < in_channels; ++c)
-      for (int ki = 0; ki < kernel; ++ki)
-        for (int kj = 0; kj < kernel; ++kj) {
-          const Scalar* row = dcols + (static_cast<std::size_t>((c * kernel + ki) * kernel + kj)) * P;
-          Scalar* plane = dx + static_cast<std::size_t>(c) * in_rows * in_cols;
-          for (int oy = 0; oy < out_rows; ++oy) {
-            Scalar* dst = plane + static_cast<std::size_t>(oy * stride + ki) * in_cols + kj;
-            const Scalar* src = row + oy * out_cols;
-            for (int ox = 0; ox < out_cols; ++ox) dst[ox * stride] += src[ox];
-          }
-        }
+    if (stride == 1) col2im_impl<1>(dcols, dx);
+    else if (stride == 2) col2im_impl<2>(dcols, dx);
+    else col2im_impl<0>(dcols, dx);
   }
 
   /// x: one sample (in, in_rows, in_cols); y: (out, out_rows, out_cols), both contiguous channels-first.
@@ -237,12 +231,7 @@ struct Conv2d {
     gW.noalias() += dY * C.transpose();
     Scalar* gb = grad + bias;
     const int P = positions();
-    for (int o = 0; o < out_channels; ++o) {
-      Scalar s = 0;
-      const Scalar* r = dy + static_cast<std::size_t>(o) * P;
-      for (int p = 0; p < P; ++p) s += r[p];
-      gb[o] += s;
-    }
+    for (int o = 0; o < out_channels; ++o) gb[o] += fixed_order_sum(dy + static_cast<std::size_t>(o) * P, P);
     if (dx) {
       ConstRowMap W(params + weight, out_channels, patch());
       RowMap dC(dcols, patch(), positions());
@@ -250,6 +239,41 @@ struct Conv2d {
       std::fill(dx, dx + input_size(), Scalar(0));
       col2im_add(dcols, dx);
     }
+  }
+
+ private:
+  // S = compile-time stride, 0 = use the runtime stride.
+  template <int S>
+  void im2col_impl(const Scalar* x, Scalar* cols) const {
+    const int s = S ? S : stride;
+    const int P = positions();
+    for (int c = 0; c < in_channels; ++c)
+      for (int ki = 0; ki < kernel; ++ki)
+        for (int kj = 0; kj < kernel; ++kj) {
+          Scalar* row = cols + (static_cast<std::size_t>((c * kernel + ki) * kernel + kj)) * P;
+          const Scalar* plane = x + static_cast<std::size_t>(c) * in_rows * in_cols;
+          for (int oy = 0; oy < out_rows; ++oy) {
+            const Scalar* src = plane + static_cast<std::size_t>(oy * s + ki) * in_cols + kj;
+            Scalar* dst = row + oy * out_cols;
+            for (int ox = 0; ox < out_cols; ++ox) dst[ox] = src[ox * s];
+          }
+        }
+  }
+  template <int S>
+  void col2im_impl(const Scalar* dcols, Scalar* dx) const {
+    const int s = S ? S : stride;
+    const int P = positions();
+    for (int c = 0; c < in_channels; ++c)
+      for (int ki = 0; ki < kernel; ++ki)
+        for (int kj = 0; kj < kernel; ++kj) {
+          const Scalar* row = dcols + (static_cast<std::size_t>((c * kernel + ki) * kernel + kj)) * P;
+          Scalar* plane = dx + static_cast<std::size_t>(c) * in_rows * in_cols;
+          for (int oy = 0; oy < out_rows; ++oy) {
+            Scalar* dst = plane + static_cast<std::size_t>(oy * s + ki) * in_cols + kj;
+            const Scalar* src = row + oy * out_cols;
+            for (int ox = 0; ox < out_cols; ++ox) dst[ox * s] += src[ox];
+          }
+        }
   }
 };
 

@@ -1,0 +1,74 @@
+// Issue 3 section 7 (b): training throughput of the default network, batch 32, in samples/s
+// (items_per_second), with 1 thread and with all threads. One iteration = a Trainer run of 3 epochs over a
+// synthetic 96 x 128, H = 20 dataset held in memory (fill_batch, forward, backward, fixed-order
+// reduction, Adam, and the per-epoch checkpoint / log / plot writes). Target >= 500 samples/s on one
+// thread. Run: bench_training --benchmark_format=json --benchmark_repetitions=5
+//   --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <memory>
+#include <thread>
+#include <unistd.h>
+
+#include "../synthetic_dataset.hpp"
+#include "mepnav/config.hpp"
+#include "mepnav/train/dataset.hpp"
+#include "mepnav/train/trainer.hpp"
+
+namespace {
+
+struct Data {
+  std::filesystem::path dir;
+  mepnav::Config config;
+  mepnav::train::Dataset dataset;
+  Data() {
+    dir = std::filesystem::temp_directory_path() / ("mepnav-bench-training-" + std::to_string(::getpid()));
+    mepnav::test::SyntheticDatasetOptions o;
+    o.runs = 2;
+    o.samples_per_run = 320;  // 640 samples per epoch
+    o.rows = 96;
+    o.cols = 128;
+    o.horizon = 20;
+    o.history_spacing = 10;
+    mepnav::test::write_synthetic_dataset(dir / "data", o);
+    config.train.val_fraction = 0.0;  // every sample is a training sample
+    config.train.epochs = 1000000;
+    config.train.patience = 1000000;
+    dataset = mepnav::train::Dataset::load({(dir / "data").string()}, config);
+  }
+  ~Data() {
+    std::error_code ec;
+    std::filesystem::remove_all(dir, ec);
+  }
+};
+
+Data& data() {
+  static Data d;
+  return d;
+}
+
+void BM_TrainingEpoch(benchmark::State& state) {
+  Data& d = data();
+  mepnav::Config c = d.config;
+  c.train.threads = static_cast<int>(state.range(0));
+  c.train.epochs = 3;  // amortises train()'s set-up (workspaces, gradient buffers) as a long run does
+  const mepnav::train::Trainer trainer(c);
+  mepnav::train::TrainRequest req;
+  req.out = (d.dir / ("w" + std::to_string(c.train.threads)) / "w.safetensors").string();
+  std::size_t samples = 0;
+  for (auto _ : state) {
+    const auto r = trainer.train(d.dataset, req);
+    samples += r.train_samples * r.log.size();  // samples per epoch x epochs
+  }
+  state.SetItemsProcessed(static_cast<std::int64_t>(samples));
+  state.counters["threads"] = c.train.threads;
+}
+BENCHMARK(BM_TrainingEpoch)
+    ->Arg(1)
+    ->Arg(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())))
+    ->Unit(benchmark::kSecond)
+    ->UseRealTime()
+    ->MinTime(2.0);
+
+}  // namespace
