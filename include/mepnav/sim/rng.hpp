@@ -1,7 +1,8 @@
 // The simulator's random source: splitmix64 (Steele, Lea, Flood 2014, written from the published
 // algorithm), with uniforms and Box-Muller normals computed in double with the standard library's
-// correctly specified functions, so that the same seed gives the same world, run and image on every
-// machine and thread count (std:: distributions are implementation-defined; these are not).
+// functions, so that the same seed gives the same world, run and image on any thread count and on any
+// machine with the same compiler and C library (std:: distributions are implementation-defined;
+// these are not; std::log and std::cos may differ in the last bit between C libraries).
 #pragma once
 
 #include <cmath>
