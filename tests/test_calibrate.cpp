@@ -336,6 +336,12 @@ TEST(Calibrate, RobustToTenPercentCollisionWindows) {
   expect_recovered(r, truth);
   // The collisions are still visible after calibration: they are terrain, not model error.
   EXPECT_GT(r.tau_after.max, 0.3);
+  // Plain least squares on the same windows is pulled further by the collisions.
+  Config plain = config;
+  plain.calibrate.loss = RobustLoss::kNone;
+  const CalibrationResult ls = calibrate(runs, plain);
+  std::cout << "least squares: " << calib::format_report(ls);
+  EXPECT_GT(std::fabs(ls.speed_gain.value - truth.speed_gain), 2 * std::fabs(r.speed_gain.value - truth.speed_gain));
 }
 
 TEST(Calibrate, RecoversLagsWhenAsked) {
