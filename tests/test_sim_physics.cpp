@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 #include <string>
 
 #include "mepnav/config.hpp"
@@ -293,6 +294,35 @@ TEST(SimLoop, NavigateFeedsRenderedFramesToTheNavigator) {
   EXPECT_EQ(histories, static_cast<int>(s.steps) - s.planner_stops);
   EXPECT_GE(s.goals_given, 1);
   EXPECT_GT(s.distance_m, 3.0);
+}
+
+}  // namespace
+}  // namespace mepnav::sim
+
+namespace mepnav::sim {
+namespace {
+
+TEST(SimLoop, ExploreDrivesIntoObstaclesAndThroughGrass) {
+  // The teleoperation stand-in must produce the data the network needs: contacts with obstacles,
+  // time in tall grass and on open ground.
+  const World w = World::load((test::source_dir() / "worlds/grassland.yaml").string());
+  Config config;
+  Simulation sim(w, config, 21);
+  ExploreDriver driver(w, driver_region(w, "train"), config.model, 21);
+  const int grass = w.type_index("tall_grass");
+  int on_grass = 0, on_ground = 0, steps = 0;
+  while (sim.time() < 180.0) {
+    const StepEvents e = sim.step(driver);
+    on_grass += e.terrain == grass ? 1 : 0;
+    on_ground += e.terrain == 0 ? 1 : 0;
+    ++steps;
+  }
+  std::cout << "explore 3 min: collisions " << sim.robot().collisions() << ", resets " << sim.robot().resets()
+            << ", grass " << on_grass << ", ground " << on_ground << " of " << steps << " steps\n";
+  EXPECT_GE(sim.robot().collisions(), 2);
+  EXPECT_GT(on_grass, steps / 10);
+  EXPECT_GT(on_ground, steps / 4);
+  EXPECT_GT(sim.robot().distance_travelled(), 40.0);
 }
 
 }  // namespace
