@@ -52,7 +52,7 @@ ExperimentOptions quick_schedule(const fs::path& worlds_dir) {
   o.iteration_minutes = 1.5;
   o.course.time_limit_s = 300.0;
   o.course.picture_every_s = 30.0;
-  o.course_seeds = {0};
+  o.course_seeds = {0, 1, 2};
   o.quick = true;
   return o;
 }
