@@ -13,14 +13,19 @@
 
 namespace {
 
-TEST(Experiment, TinyLoopWritesResultsAndReport) {
-  mepnav::test::TempDir tmp;
+mepnav::Config tiny_config() {
   mepnav::Config config = mepnav::test::tiny_network_config();
   config.camera.image_width = 16;
   config.camera.image_height = 12;
   config.train.epochs = 2;
   config.train.threads = 2;
   config.planner.samples = 32;
+  return config;
+}
+
+TEST(Experiment, TinyLoopWritesResultsAndReport) {
+  mepnav::test::TempDir tmp;
+  const mepnav::Config config = tiny_config();
   const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
   mepnav::sim::ExperimentOptions o;
   o.pretrain_world = tiny;
@@ -95,6 +100,38 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
   // Progress lines with the step, minutes, goals, collisions and an ETA.
   EXPECT_NE(progress.str().find("ETA"), std::string::npos);
   EXPECT_NE(progress.str().find("grassland iter 1 navigate"), std::string::npos) << progress.str();
+}
+
+// Same seed, same tables and course results (wall times aside), with 1 or 2 training threads.
+TEST(Experiment, SameSeedSameResults) {
+  mepnav::test::TempDir a, b;
+  const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
+  mepnav::sim::ExperimentOptions o;
+  o.pretrain_world = tiny;
+  o.world = tiny;
+  o.pretrain_iterations = 2;
+  o.pretrain_minutes = 0.3;
+  o.explore_minutes = 0.3;
+  o.iterations = 1;
+  o.iteration_minutes = 0.3;
+  o.course.time_limit_s = 15;
+  o.course.picture_every_s = 0;
+  o.baselines = {"geometric"};
+  o.seed = 7;
+  mepnav::Config c1 = tiny_config(), c2 = tiny_config();
+  c2.train.threads = 1;
+  auto strip = [](nlohmann::json j) {
+    j.erase("wall_s");
+    j.erase("config_yaml");  // differs in train.threads
+    for (auto* rows : {&j["pretrain"], &j["grassland"]})
+      for (auto& r : *rows) r.erase("wall_s");
+    return j;
+  };
+  mepnav::sim::run_experiment(c1, o, a.path(), nullptr);
+  mepnav::sim::run_experiment(c2, o, b.path(), nullptr);
+  std::ifstream ia(a / "results.json"), ib(b / "results.json");
+  const auto ja = strip(nlohmann::json::parse(ia)), jb = strip(nlohmann::json::parse(ib));
+  EXPECT_EQ(ja.dump(1), jb.dump(1));
 }
 
 }  // namespace
