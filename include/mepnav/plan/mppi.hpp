@@ -97,9 +97,11 @@ class MppiPlanner {
     view_.y = &y_;
     view_.yaw = &yaw_;
     const Eigen::Vector3f x0(0.0f, 0.0f, float(start.z()));
+    const bool use_override = noise_override_;
+    noise_override_ = false;  // one step only, even if the reward throws
 
     for (int it = 0; it < options_.iterations; ++it) {
-      sample_and_filter();
+      sample_and_filter(use_override);
       dynamics_.rollout_batch(x0, v_, w_, x_, y_, yaw_);
       reward_(view_, rewards_);
       update_mean();
@@ -110,7 +112,6 @@ class MppiPlanner {
     mean_v_ = mu_.col(0).transpose().array();
     mean_w_ = mu_.col(1).transpose().array();
     dynamics_.rollout_batch(x0, mean_v_, mean_w_, mean_x_, mean_y_, mean_yaw_);
-    noise_override_ = false;
     return executed_;
   }
 
@@ -121,6 +122,7 @@ class MppiPlanner {
     executed_.setZero();
     sampler_.reseed(options_.seed);
     stats_ = MppiStats{};
+    noise_override_ = false;
   }
   /// Tells the planner what the robot really executed (e.g. a stop command from the Navigator), so
   /// that the next filter starts from it (u_{i,-1}).
@@ -179,8 +181,8 @@ class MppiPlanner {
   static float dt_of(const Dynamics& d) { return dt_of_impl(d, 0); }
 
   // 2-4: sample, filter, clip.
-  void sample_and_filter() {
-    if (!noise_override_) {
+  void sample_and_filter(bool use_override) {
+    if (!use_override) {
       sampler_.fill_standard_normal(eps_v_, scratch_);
       sampler_.fill_standard_normal(eps_w_, scratch_);
     }
