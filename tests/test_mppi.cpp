@@ -11,6 +11,10 @@
 #include "mepnav/plan/rewards.hpp"
 
 namespace mepnav {
+
+// Every member of the planner compiles for the Navigator's instantiation.
+template class MppiPlanner<DubinsModelf, CompositeReward>;
+
 namespace {
 
 /// A reward that returns fixed values, whatever the rollouts.
@@ -238,6 +242,37 @@ TEST(Mppi, IterationsRescoreEachTime) {
   FixedPlanner planner(o, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   planner.plan({0, 0, 0}, {1, 0});
   EXPECT_EQ(planner.reward().calls, 3);
+}
+
+/// A dynamics that is not a DubinsModel: a holonomic point that moves v dt along x and omega dt along y.
+struct PointModel {
+  float dt = 0.1f;
+  void rollout_batch(const Eigen::Vector3f& x0, const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega,
+                     Eigen::ArrayXXf& x, Eigen::ArrayXXf& y, Eigen::ArrayXXf& yaw) const {
+    x.resize(v.rows(), v.cols() + 1);
+    y.resizeLike(x);
+    yaw.resizeLike(x);
+    x.col(0).setConstant(x0.x());
+    y.col(0).setConstant(x0.y());
+    yaw.setConstant(x0.z());
+    for (Eigen::Index t = 0; t < v.cols(); ++t) {
+      x.col(t + 1) = x.col(t) + dt * v.col(t);
+      y.col(t + 1) = y.col(t) + dt * omega.col(t);
+    }
+  }
+};
+
+TEST(Mppi, AnyDynamicsWithTheBatchedRolloutInterface) {
+  Config c;
+  MppiPlanner<PointModel, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false), PointModel{},
+                                                   make_paper_reward(c, nullptr));
+  // Goal straight "up" (+y): for the point model that is reached with omega > 0, not by turning.
+  Eigen::Vector2f u;
+  for (int k = 0; k < 20; ++k) u = planner.plan({0, 0, 0}, {0, 5});
+  EXPECT_GT(u.y(), 0.5f);
+  EXPECT_FLOAT_EQ(planner.rollouts().dt, 0.1f);
+  EXPECT_NEAR(planner.rollout_x()(0, 1), 0.1f * planner.samples_v()(0, 0), 1e-6);
+  EXPECT_NEAR(planner.rollout_y()(0, 1), 0.1f * planner.samples_omega()(0, 0), 1e-6);
 }
 
 // Drives the canonical model from the origin (yaw 0) to goals 4 m away in eight directions, straight
