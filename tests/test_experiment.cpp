@@ -97,6 +97,17 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
   report << rep.rdbuf();
   EXPECT_NE(report.str().find("| iteration | driver |"), std::string::npos);
   EXPECT_NE(report.str().find("learned-retrained"), std::string::npos);
+  // Every picture the report links exists.
+  const std::string text = report.str();
+  int links = 0;
+  for (std::size_t at = text.find("]("); at != std::string::npos; at = text.find("](", at + 2)) {
+    const std::size_t end = text.find(')', at);
+    ASSERT_NE(end, std::string::npos);
+    const std::string target = text.substr(at + 2, end - at - 2);
+    EXPECT_TRUE(std::filesystem::exists(tmp.path() / target)) << target;
+    ++links;
+  }
+  EXPECT_GE(links, 5);  // comparison + one top-down plot per attempt
   // Progress lines with the step, minutes, goals, collisions and an ETA.
   EXPECT_NE(progress.str().find("ETA"), std::string::npos);
   EXPECT_NE(progress.str().find("grassland iter 1 navigate"), std::string::npos) << progress.str();

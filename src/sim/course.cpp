@@ -193,10 +193,8 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   while (!scorer.finished()) {
     const double d0 = sim.robot().distance_travelled();
     const double t_plan = sim.time();
-    const Eigen::Vector3d odo_before = sim.odometry();
     const StepEvents ev = sim.step(driver);
     ++steps;
-    (void)odo_before;
     scorer.update(sim.time(), sim.pose().head<2>(), ev.reset, ev.new_collision, sim.robot().distance_travelled() - d0);
     path.push_back(sim.pose().head<2>());
     if (request.options.picture_every_s > 0 && t_plan >= next_picture && driver.planned()) {

@@ -137,10 +137,6 @@ class Progress {
   Clock::time_point t0_;
 };
 
-struct Collected {
-  RunSummary summary;
-};
-
 RunSummary collect(const World& world, const Config& config, Driver& driver, double minutes, std::uint64_t seed,
                    const fs::path& run_dir, const std::string& notes, const std::string& step, Progress& progress) {
   Simulation sim(world, config, seed);
@@ -220,7 +216,7 @@ std::string ExperimentResult::to_json(const ExperimentOptions& o) const {
   return j.dump(2) + "\n";
 }
 
-std::string experiment_report(const ExperimentResult& r, const ExperimentOptions& o) {
+std::string experiment_report(const ExperimentResult& r, const ExperimentOptions& o, const fs::path& out) {
   std::ostringstream m;
   m << "# mepnav experiment report" << (o.quick ? " (quick)" : "") << "\n\n";
   m << "Wall time: " << duration(r.wall_s) << ". Machine-readable: `results.json` (with the configuration used). "
@@ -262,6 +258,7 @@ std::string experiment_report(const ExperimentResult& r, const ExperimentOptions
     for (int k = 0; k < 2; ++k) {
       char name[32];
       std::snprintf(name, sizeof name, "plan_%03d.png", k);
+      if (!out.empty() && !fs::exists(out / c.dir / name)) continue;
       m << "![plan " << k << "](" << c.dir << "/" << name << ") ";
     }
     m << "\n\n";
@@ -310,6 +307,9 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
     }
     const std::string step = stage + (iteration == 0 ? std::string(" explore") : " iter " + std::to_string(iteration)) +
                              " " + row.driver;
+    // A step directory is rebuilt from nothing: a dataset's image cache or a checkpoint left by an
+    // earlier experiment in the same OUT must not leak into this one.
+    if (fs::exists(dir)) fs::remove_all(dir);
     fs::create_directories(dir);
     const RunSummary s = collect(world, config, *driver, minutes, seed, dir / "run",
                                  "experiment_step: \"" + step + "\"\n", step, progress);
@@ -347,7 +347,7 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
     result.wall_s = progress.elapsed();
     result.final_weights = weights.empty() ? "" : rel(weights, out);
     io::write_file_atomically(out / "results.json", result.to_json(o));
-    io::write_file_atomically(out / "report.md", experiment_report(result, o));
+    io::write_file_atomically(out / "report.md", experiment_report(result, o, out));
   };
 
   // Step 1: pretraining in the tree world.

@@ -85,13 +85,16 @@ struct ExperimentResult {
   std::string to_json(const ExperimentOptions& options) const;
 };
 
-/// Runs the schedule into out (created; an existing directory is reused, files are replaced).
+/// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
+/// grassland/..., course/...) is deleted and rebuilt; nothing else in out is touched.
 /// progress: progress lines (step, simulated minutes, goals, collisions, ETA), e.g. &std::cerr.
 /// Throws mepnav::Error for bad worlds, a missing region, an invalid config.
 ExperimentResult run_experiment(const Config& config, const ExperimentOptions& options,
                                 const std::filesystem::path& out, std::ostream* progress);
 
-/// report.md for a finished experiment (written by run_experiment too).
-std::string experiment_report(const ExperimentResult& result, const ExperimentOptions& options);
+/// report.md for a finished experiment (written by run_experiment too). With `out` (the experiment's
+/// directory), pictures that do not exist there are left out of the report.
+std::string experiment_report(const ExperimentResult& result, const ExperimentOptions& options,
+                              const std::filesystem::path& out = {});
 
 }  // namespace mepnav::sim
