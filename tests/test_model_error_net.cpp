@@ -11,6 +11,17 @@
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
+// Counting malloc: this test binary's malloc replaces glibc's for every caller (the library, Eigen,
+// operator new), so a test can assert that the warm planning path allocates nothing.
+#include <atomic>
+extern "C" void* __libc_malloc(std::size_t);
+static std::atomic<bool> g_count_mallocs{false};
+static std::atomic<long> g_mallocs{0};
+extern "C" void* malloc(std::size_t n) {
+  if (g_count_mallocs.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
+  return __libc_malloc(n);
+}
+
 namespace {
 
 using namespace mepnav;
@@ -195,6 +206,25 @@ TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathTiny) {
 
 TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathDefaultNetwork) {
   check_planning_equals_per_sample(Config{}, 128, 6);
+}
+
+TEST(ModelErrorPredictor, WarmPredictDoesNotAllocate) {
+  ModelErrorPredictor p(std::make_shared<ModelErrorNet<float>>(NetworkShape::from_config(Config{})));
+  Eigen::ArrayXXf v = (Eigen::ArrayXXf::Random(128, 20) + 1) * 0.4f, omega = Eigen::ArrayXXf::Random(128, 20);
+  Eigen::ArrayXf tau;
+  p.predict(v, omega, tau);  // warms the workspace for N = 128
+  g_mallocs = 0;
+  g_count_mallocs = true;
+  for (int i = 0; i < 3; ++i) p.predict(v, omega, tau);
+  g_count_mallocs = false;
+  EXPECT_EQ(g_mallocs.load(), 0);
+  // The counter works: a fresh N allocates.
+  Eigen::ArrayXXf v2 = v.topRows(64), omega2 = omega.topRows(64);
+  g_mallocs = 0;
+  g_count_mallocs = true;
+  p.predict(v2, omega2, tau);
+  g_count_mallocs = false;
+  EXPECT_GT(g_mallocs.load(), 0);
 }
 
 TEST(ModelErrorNet, SaveLoadRoundTrip) {

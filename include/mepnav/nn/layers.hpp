@@ -20,6 +20,7 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -93,6 +94,32 @@ template <class Scalar> Scalar fixed_order_sum(const Scalar* x, int n) {
   return s;
 }
 
+/// y = W x for wide x (many columns), without heap allocation: Eigen packs its GEMM blocks on the
+/// stack only below its 128 KB limit and on the heap above it, and its block depth grows as the
+/// column count shrinks. So a wide product is cut into column slices of at most 24576 / depth columns,
+/// and a deep one (depth > 320, e.g. head1's H x hidden = 1280) into depth slices of 160 that are
+/// accumulated; every packed block then stays under 96 KB and the warm planning path does not
+/// allocate (tested). Products of at most 16 columns (training chunks) go to Eigen unchanged.
+template <class Lhs, class Rhs, class Dst>
+void wide_product(const Lhs& W, const Rhs& x, Dst& y) {
+  const Eigen::Index cols = x.cols(), depth = W.cols();
+  if (cols <= 16) {
+    y.noalias() = W * x;
+    return;
+  }
+  const Eigen::Index kd = depth > 320 ? 160 : depth;
+  const Eigen::Index step = std::max<Eigen::Index>(16, 24576 / std::max<Eigen::Index>(kd, 1));
+  for (Eigen::Index j = 0; j < cols; j += step) {
+    const Eigen::Index n = std::min(step, cols - j);
+    auto yj = y.middleCols(j, n);
+    for (Eigen::Index k = 0; k < depth; k += kd) {
+      const Eigen::Index d = std::min(kd, depth - k);
+      if (k == 0) yj.noalias() = W.middleCols(k, d) * x.block(k, j, d, n);
+      else yj.noalias() += W.middleCols(k, d) * x.block(k, j, d, n);
+    }
+  }
+}
+
 // ---------------------------------------------------------------------------------------------------
 /// y = W x + b (PyTorch nn.Linear). Parameters "<name>.weight" [out, in] row-major, "<name>.bias" [out].
 template <class Scalar>
@@ -114,7 +141,7 @@ struct Linear {
   void forward(const Scalar* params, const Eigen::Ref<const Mat>& x, Eigen::Ref<Mat> y) const {
     ConstRowMap W(params + weight, out, in);
     Eigen::Map<const VectorX<Scalar>> b(params + bias, out);
-    y.noalias() = W * x;
+    wide_product(W, x, y);
     y.colwise() += b;
   }
   /// Adds dL/dW = dy x^T and dL/db = sum over columns of dy into grad (same layout as params).
@@ -315,9 +342,11 @@ struct Lstm {
     ConstRowMap Wih(params + weight_ih, 4 * H, input);
     ConstRowMap Whh(params + weight_hh, 4 * H, H);
     Eigen::Map<const VectorX<Scalar>> bih(params + bias_ih, 4 * H), bhh(params + bias_hh, 4 * H);
-    gates.noalias() = Wih * x;
-    // b_ih + b_hh added in PyTorch's order (x part + b_ih, then + W_hh h + b_hh) up to rounding.
-    gates.colwise() += bih + bhh;
+    wide_product(Wih, x, gates);
+    // Two broadcasts of mapped vectors: a broadcast of the expression (bih + bhh) would be evaluated
+    // into a heap temporary, and the planning path must not allocate.
+    gates.colwise() += bih;
+    gates.colwise() += bhh;
     for (int t = 0; t < T; ++t) {
       auto G = gates.middleCols(static_cast<Eigen::Index>(t) * N, N);
       G.noalias() += Whh * hs.middleCols(static_cast<Eigen::Index>(t) * N, N);

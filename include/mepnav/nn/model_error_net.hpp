@@ -51,9 +51,9 @@ class ModelErrorNet {
  public:
   using Mat = MatrixX<Scalar>;
 
-  /// All activations of one forward pass of up to `capacity` samples (or sequences), kept for backward.
-  /// Buffers are Eigen-allocated (aligned the same way in every workspace, so that every thread's
-  /// arithmetic is bit-identical) and only reallocated when the batch size grows.
+  /// All activations of one forward pass of B samples (or N sequences), kept for backward. Buffers are
+  /// Eigen-allocated (aligned the same way in every workspace, so that every thread's arithmetic is
+  /// bit-identical) and only reallocated when the batch size changes.
   struct Workspace {
     int batch = 0;                       ///< B (training) or N (planning) of the last forward
     std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
@@ -109,7 +109,7 @@ class ModelErrorNet {
   void encode_image(const Scalar* image, Workspace& ws) const;
   /// Planning path, step 2: N sequences sharing the last encoded h0, c0, as one batch.
   ///   v, omega: (N, H) column-major, element (i, t) = command t of sequence i (raw units);
-  ///   tau: N outputs. Allocates only when N grows.
+  ///   tau: N outputs. Allocates only when N differs from the last call (a warm workspace never does).
   void predict_sequences(const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& v,
                          const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& omega,
                          Workspace& ws, Scalar* tau) const;
