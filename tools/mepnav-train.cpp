@@ -29,6 +29,10 @@ int main(int argc, char** argv) {
     const auto data = mepnav::train::Dataset::load(data_dirs, config, [](std::size_t done, std::size_t total) {
       std::cerr << "mepnav-train: decoded " << done << "/" << total << " images\n";
     });
+    const auto& report = data.load_report();
+    std::cerr << "mepnav-train: " << report.images << " distinct images: " << report.cache_hits
+              << " from the on-disk cache, " << report.decoded << " decoded\n";
+    for (const auto& warning : report.warnings) std::cerr << "mepnav-train: warning: " << warning << "\n";
     mepnav::train::TrainRequest request;
     request.out = out;
     request.init = init;
