@@ -1,6 +1,6 @@
 #include "mepnav/config.hpp"
 
-#include <yaml-cpp/yaml.h>
+#include "mepnav/io/yaml.hpp"
 
 #include <cmath>
 #include <fstream>
@@ -319,8 +319,7 @@ std::string to_string(RobustLoss v) { return word(v); }
 namespace {
 
 SourceLocation at(const std::string& file, const YAML::Node& node, const std::string& field) {
-  const YAML::Mark m = node.Mark();
-  return {file, m.line >= 0 ? m.line + 1 : 0, m.column >= 0 ? m.column + 1 : 0, field};
+  return io::yaml_location(file, node, field);
 }
 
 std::string describe(const YAML::Node& node) {
@@ -491,13 +490,7 @@ class Writer {
 }  // namespace
 
 Config parse_config(const std::string& yaml_text, const std::string& name) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(yaml_text);
-  } catch (const YAML::Exception& e) {
-    throw Error({name, e.mark.line >= 0 ? e.mark.line + 1 : 0, e.mark.column >= 0 ? e.mark.column + 1 : 0},
-                "YAML syntax error: " + e.msg);
-  }
+  YAML::Node root = io::load_yaml(yaml_text, name);
   Config config;
   if (!root || root.IsNull()) return config;
   if (!root.IsMap()) throw Error(at(name, root, ""), "expected a mapping of sections (model:, label:, ...)");

@@ -1,6 +1,7 @@
 #include "mepnav/io/csv.hpp"
 
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -31,6 +32,12 @@ std::vector<std::string> split(std::string_view line) {
 }
 
 }  // namespace
+
+std::string format_double(double v) {
+  char buffer[64];
+  const auto result = std::to_chars(buffer, buffer + sizeof buffer, v);
+  return std::string(buffer, result.ptr);
+}
 
 bool parse_finite_double(std::string_view text, double& value) {
   text = trim(text);

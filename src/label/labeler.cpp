@@ -9,6 +9,7 @@
 #include <system_error>
 
 #include "mepnav/error.hpp"
+#include "mepnav/io/csv.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/model/angles.hpp"
 
@@ -89,7 +90,7 @@ class StreamCursor {
 };
 
 std::string range_text(const std::vector<double>& t, double shift = 0.0) {
-  return "[" + format_double(t.front() + shift) + ", " + format_double(t.back() + shift) + "]";
+  return "[" + io::format_double(t.front() + shift) + ", " + io::format_double(t.back() + shift) + "]";
 }
 
 bool csv_safe(const std::string& s) { return s.find_first_of(",\"\n\r") == std::string::npos; }
@@ -109,7 +110,7 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
   g.t_end = std::min({odo.t.back(), cmd.t.back() + d, img.t.back()});
   if (g.t_end < g.t_start) {
     throw Error({log.dir.string()}, "the streams do not overlap in time: odometry " + range_text(odo.t) +
-                                        ", commands (+ delay " + format_double(d) + " s) " + range_text(cmd.t, d) +
+                                        ", commands (+ delay " + io::format_double(d) + " s) " + range_text(cmd.t, d) +
                                         ", images " + range_text(img.t));
   }
   const auto n = static_cast<Eigen::Index>(std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack)) + 1;
@@ -384,13 +385,13 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
         line += std::to_string(s.segment[i]);
         for (double v : {s.t[i], s.tau[i], s.x0[i], s.y0[i], s.yaw0[i]}) {
           line += ',';
-          line += format_double(v);
+          line += io::format_double(v);
         }
         for (int j = 0; j < horizon; ++j) {
           line += ',';
-          line += format_double(s.v[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+          line += io::format_double(s.v[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
           line += ',';
-          line += format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+          line += io::format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
         }
         for (int f = 0; f < frames; ++f) {
           line += ',';
@@ -414,12 +415,12 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
           labeler.trajectories(run, i, canonical, realized);
           for (int j = 0; j <= s.horizon; ++j) {
             line.clear();
-            line += run.name + ',' + std::to_string(s.segment[i]) + ',' + format_double(s.t[i]) + ',' + std::to_string(j);
-            for (int c = 0; c < 3; ++c) line += ',' + format_double(canonical(j, c));
-            for (int c = 0; c < 3; ++c) line += ',' + format_double(realized(j, c));
+            line += run.name + ',' + std::to_string(s.segment[i]) + ',' + io::format_double(s.t[i]) + ',' + std::to_string(j);
+            for (int c = 0; c < 3; ++c) line += ',' + io::format_double(canonical(j, c));
+            for (int c = 0; c < 3; ++c) line += ',' + io::format_double(realized(j, c));
             const double e = labeler.state_error(canonical(j, 0) - realized(j, 0), canonical(j, 1) - realized(j, 1),
                                                  canonical(j, 2) - realized(j, 2));
-            line += ',' + format_double(e) + '\n';
+            line += ',' + io::format_double(e) + '\n';
             out << line;
           }
         }

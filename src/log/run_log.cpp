@@ -1,6 +1,6 @@
 #include "mepnav/log/run_log.hpp"
 
-#include <yaml-cpp/yaml.h>
+#include "mepnav/io/yaml.hpp"
 
 #include <charconv>
 #include <cmath>
@@ -17,12 +17,6 @@
 namespace mepnav {
 
 namespace fs = std::filesystem;
-
-std::string format_double(double v) {
-  char buffer[64];
-  const auto result = std::to_chars(buffer, buffer + sizeof buffer, v);
-  return std::string(buffer, result.ptr);
-}
 
 namespace {
 
@@ -51,13 +45,13 @@ std::vector<std::size_t> check_times(const io::CsvTable& table, std::size_t t_co
     if (!times.empty()) {
       const SourceLocation where{table.path(), table.line(r), static_cast<int>(t_col + 1), table.header()[t_col]};
       if (t < previous) {
-        throw Error(where, "timestamp " + format_double(t) + " is before the previous row's " +
-                               format_double(previous) + " (line " + std::to_string(previous_line) +
+        throw Error(where, "timestamp " + io::format_double(t) + " is before the previous row's " +
+                               io::format_double(previous) + " (line " + std::to_string(previous_line) +
                                "); timestamps must increase");
       }
       if (t == previous) {
         if (policy == DuplicateTimestamps::kReject) {
-          throw Error(where, "duplicate timestamp " + format_double(t) + " (same as line " +
+          throw Error(where, "duplicate timestamp " + io::format_double(t) + " (same as line " +
                                  std::to_string(previous_line) +
                                  "); timestamps must be strictly increasing (duplicates are rejected"
                                  " unless dropping is requested)");
@@ -141,8 +135,8 @@ void check_stream_times(const std::string& file, const std::vector<double>& t) {
     const SourceLocation where{file, static_cast<int>(i + 2), 1, "t"};
     if (!std::isfinite(t[i])) throw Error(where, "timestamp is not finite");
     if (i > 0 && t[i] <= t[i - 1]) {
-      throw Error(where, std::string(t[i] == t[i - 1] ? "duplicate timestamp " : "timestamp ") + format_double(t[i]) +
-                             (t[i] == t[i - 1] ? "" : " is before the previous row's " + format_double(t[i - 1])) +
+      throw Error(where, std::string(t[i] == t[i - 1] ? "duplicate timestamp " : "timestamp ") + io::format_double(t[i]) +
+                             (t[i] == t[i - 1] ? "" : " is before the previous row's " + io::format_double(t[i - 1])) +
                              "; timestamps must be strictly increasing");
     }
   }
@@ -199,12 +193,7 @@ RunLog read_run_log(const fs::path& dir, const RunLogReadOptions& options) {
     std::ostringstream text;
     text << in.rdbuf();
     log.run_yaml = text.str();
-    try {
-      (void)YAML::Load(log.run_yaml);
-    } catch (const YAML::Exception& e) {
-      throw Error({yaml_path.string(), e.mark.line >= 0 ? e.mark.line + 1 : 0, e.mark.column >= 0 ? e.mark.column + 1 : 0},
-                  "YAML syntax error: " + e.msg);
-    }
+    (void)io::load_yaml(log.run_yaml, yaml_path.string());  // syntax check only
   }
   return log;
 }
@@ -250,21 +239,21 @@ void write_run_log(const RunLog& log, const fs::path& dir) {
     out << "t,x,y,yaw\n";
     const auto& s = log.odometry;
     for (std::size_t i = 0; i < s.size(); ++i) {
-      out << format_double(s.t[i]) << ',' << format_double(s.x[i]) << ',' << format_double(s.y[i]) << ','
-          << format_double(s.yaw[i]) << '\n';
+      out << io::format_double(s.t[i]) << ',' << io::format_double(s.x[i]) << ',' << io::format_double(s.y[i]) << ','
+          << io::format_double(s.yaw[i]) << '\n';
     }
   });
   io::write_file_atomically(dir / kCommandsFile, [&](std::ostream& out) {
     out << "t,v,omega\n";
     const auto& s = log.commands;
     for (std::size_t i = 0; i < s.size(); ++i) {
-      out << format_double(s.t[i]) << ',' << format_double(s.v[i]) << ',' << format_double(s.omega[i]) << '\n';
+      out << io::format_double(s.t[i]) << ',' << io::format_double(s.v[i]) << ',' << io::format_double(s.omega[i]) << '\n';
     }
   });
   io::write_file_atomically(dir / kImagesFile, [&](std::ostream& out) {
     out << "t,file\n";
     const auto& s = log.images;
-    for (std::size_t i = 0; i < s.size(); ++i) out << format_double(s.t[i]) << ',' << s.file[i] << '\n';
+    for (std::size_t i = 0; i < s.size(); ++i) out << io::format_double(s.t[i]) << ',' << s.file[i] << '\n';
   });
   if (!log.run_yaml.empty()) io::write_file_atomically(dir / kRunYamlFile, log.run_yaml);
 }

@@ -155,7 +155,7 @@ RunLog import_twist_run(const std::string& commanded_csv, const std::string& mea
                           "synthetic images.")
          << YAML::BeginMap << YAML::Key << "source" << YAML::Value << YAML::BeginMap << YAML::Key << "commanded"
          << YAML::Value << commanded_csv << YAML::Key << "measured" << YAML::Value << measured_csv << YAML::EndMap
-         << YAML::Key << "time_origin" << YAML::Value << format_double(origin) << YAML::EndMap;
+         << YAML::Key << "time_origin" << YAML::Value << io::format_double(origin) << YAML::EndMap;
     log.run_yaml = std::string(yaml.c_str()) + "\n";
   }
   if (options.write_log && !log.images.t.empty()) write_run_log(log, run_dir);

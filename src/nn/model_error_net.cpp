@@ -306,17 +306,6 @@ nlohmann::json network_json(const NetworkOptions& n) {
                         {"leaky_slope", n.leaky_slope}};
 }
 
-// Shortest of 15 or 17 significant digits that reads back to the same double.
-std::string format_number(double v) {
-  for (int precision : {15, 17}) {
-    std::ostringstream s;
-    s.precision(precision);
-    s << v;
-    if (precision == 17 || std::stod(s.str()) == v) return s.str();
-  }
-  return {};
-}
-
 constexpr const char* kFormat = "mepnav.model_error_net";
 
 void check_metadata(const NetworkShape& shape, const std::string& file,
@@ -344,15 +333,15 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
     const double got = as_number(key);
     if (got != want)
       throw Error(SourceLocation{file, 0, 0, "__metadata__." + key},
-                  "the weights were trained with " + key + " " + format_number(got) + " but " + config_key +
+                  "the weights were trained with " + key + " " + io::format_double(got) + " but " + config_key +
                       " is " + std::to_string(want));
   };
   auto expect_real = [&](const std::string& key, double want, const std::string& config_key) {
     const double got = as_number(key);
     if (std::abs(got - want) > 1e-9 * std::max(1.0, std::abs(want)))
       throw Error(SourceLocation{file, 0, 0, "__metadata__." + key},
-                  "the weights were trained with " + key + " " + format_number(got) + " but " + config_key +
-                      " is " + format_number(want) + " (actions are divided by it inside the network)");
+                  "the weights were trained with " + key + " " + io::format_double(got) + " but " + config_key +
+                      " is " + io::format_double(want) + " (actions are divided by it inside the network)");
   };
   expect_int("horizon", shape.horizon, "label.horizon");
   expect_int("history_frames", shape.history_frames, "label.history_frames");
@@ -382,8 +371,8 @@ std::map<std::string, std::string> weights_metadata(const NetworkShape& shape) {
           {"network", network_json(shape.network).dump()},
           {"horizon", std::to_string(shape.horizon)},
           {"history_frames", std::to_string(shape.history_frames)},
-          {"v_max", format_number(shape.v_max)},
-          {"omega_max", format_number(shape.omega_max)}};
+          {"v_max", io::format_double(shape.v_max)},
+          {"omega_max", io::format_double(shape.omega_max)}};
 }
 
 void add_parameters(const ModelErrorNet<float>& net, SafetensorsFile& contents, const std::string& prefix) {

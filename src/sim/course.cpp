@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <sstream>
 
+#include "mepnav/io/csv.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/log/run_log.hpp"
@@ -23,8 +24,8 @@ std::string CourseResult::to_json() const {
   s << "{\"method\":\"" << method << "\",\"success\":" << (success ? "true" : "false")
     << ",\"waypoints_reached\":" << waypoints_reached << ",\"waypoints_total\":" << waypoints_total
     << ",\"collisions\":" << collisions << ",\"resets\":" << resets
-    << ",\"time_s\":" << format_double(std::round(time_s * 100) / 100)
-    << ",\"path_length_m\":" << format_double(std::round(path_length_m * 100) / 100) << ",\"end_reason\":\""
+    << ",\"time_s\":" << io::format_double(std::round(time_s * 100) / 100)
+    << ",\"path_length_m\":" << io::format_double(std::round(path_length_m * 100) / 100) << ",\"end_reason\":\""
     << end_reason << "\",\"seed\":" << seed << "}";
   return s.str();
 }
@@ -229,7 +230,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   // The trajectory as CSV too (t is not needed for plots; one row per control step).
   std::ostringstream csv;
   csv << "x,y\n";
-  for (const auto& p : path) csv << format_double(p.x()) << "," << format_double(p.y()) << "\n";
+  for (const auto& p : path) csv << io::format_double(p.x()) << "," << io::format_double(p.y()) << "\n";
   io::write_file_atomically(request.out / "trajectory.csv", csv.str());
   io::write_file_atomically(request.out / "course.json", result.to_json() + "\n");
   return result;

@@ -8,6 +8,7 @@
 #include <sstream>
 #include <unistd.h>
 
+#include "mepnav/io/csv.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/log/run_log.hpp"
@@ -25,12 +26,12 @@ const Config& checked(const Config& c) {
 
 std::string RunSummary::to_json() const {
   std::ostringstream s;
-  s << "{\"driver\":\"" << driver << "\",\"minutes\":" << format_double(std::round(minutes * 1e4) / 1e4)
+  s << "{\"driver\":\"" << driver << "\",\"minutes\":" << io::format_double(std::round(minutes * 1e4) / 1e4)
     << ",\"goals_reached\":" << goals_reached << ",\"goals_given\":" << goals_given
     << ",\"goals_timed_out\":" << goals_timed_out << ",\"collisions\":" << collisions << ",\"resets\":" << resets
     << ",\"boundary_contacts\":" << boundary_contacts << ",\"planner_stops\":" << planner_stops
     << ",\"steps\":" << steps << ",\"frames\":" << frames
-    << ",\"distance_m\":" << format_double(std::round(distance_m * 1e3) / 1e3) << "}";
+    << ",\"distance_m\":" << io::format_double(std::round(distance_m * 1e3) / 1e3) << "}";
   return s.str();
 }
 

@@ -1,6 +1,6 @@
 #include "mepnav/sim/world.hpp"
 
-#include <yaml-cpp/yaml.h>
+#include "mepnav/io/yaml.hpp"
 
 #include <opencv2/imgproc.hpp>
 
@@ -58,13 +58,7 @@ class WorldParser {
   WorldParser(std::string file) : file_(std::move(file)) {}
 
   World parse(const std::string& text) {
-    YAML::Node root;
-    try {
-      root = YAML::Load(text);
-    } catch (const YAML::Exception& e) {
-      throw Error({file_, e.mark.line >= 0 ? e.mark.line + 1 : 0, e.mark.column >= 0 ? e.mark.column + 1 : 0},
-                  "YAML syntax error: " + e.msg);
-    }
+    YAML::Node root = io::load_yaml(text, file_);
     if (!root || !root.IsMap()) throw Error({file_, 1, 1}, "a world file must be a mapping (bounds:, start:, ...)");
     static const std::set<std::string> kKeys{"bounds", "start", "terrain", "obstacles", "regions",
                                              "waypoints", "generate", "terrain_types"};
@@ -127,10 +121,7 @@ class WorldParser {
   }
 
  private:
-  SourceLocation at(const YAML::Node& n, const std::string& field) const {
-    const YAML::Mark m = n.Mark();
-    return {file_, m.line >= 0 ? m.line + 1 : 0, m.column >= 0 ? m.column + 1 : 0, field};
-  }
+  SourceLocation at(const YAML::Node& n, const std::string& field) const { return io::yaml_location(file_, n, field); }
   static std::string key_text(const YAML::Node& n) { return n.IsScalar() ? n.Scalar() : "?"; }
   static std::string describe(const YAML::Node& n) {
     if (n.IsScalar()) return "'" + n.Scalar() + "'";

@@ -49,4 +49,8 @@ class CsvTable {
 /// Parses a finite double from the whole of text; false on anything else (empty, garbage, nan, inf).
 bool parse_finite_double(std::string_view text, double& value);
 
+/// The shortest decimal text that parses back to exactly v (std::to_chars): used by every writer of
+/// numbers (run logs, labels.csv, weights metadata) and in messages, so values round-trip exactly.
+std::string format_double(double v);
+
 }  // namespace mepnav::io

@@ -110,7 +110,4 @@ void validate_run_log(const RunLog& log);
 /// into dir / "images" / "000123.png", listed as "images/000123.png"). Creates dir if needed.
 void write_run_log(const RunLog& log, const std::filesystem::path& dir);
 
-/// The shortest decimal text that parses back to exactly v (std::to_chars). Shared by the writers.
-std::string format_double(double v);
-
 }  // namespace mepnav
