@@ -62,6 +62,24 @@ void parallel_chunks(int chunks, std::vector<Worker>& workers, F&& fn) {
   if (error) std::rethrow_exception(error);
 }
 
+/// Fills w.batch with `count` samples, runs the forward pass into w.pred and returns the chunk's sum
+/// of squared errors. With mse_batch > 0 it also writes w.dtau = d(MSE over mse_batch samples)/d pred,
+/// the gradient the backward pass starts from.
+double forward_chunk(const Net& net, const Dataset& data, const std::size_t* indices, int count, Worker& w,
+                     int mse_batch) {
+  data.fill_batch(indices, count, w.batch);
+  w.pred.resize(static_cast<std::size_t>(count));
+  if (mse_batch > 0) w.dtau.resize(static_cast<std::size_t>(count));
+  net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
+  double s = 0;
+  for (int i = 0; i < count; ++i) {
+    const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
+    s += d * d;
+    if (mse_batch > 0) w.dtau[static_cast<std::size_t>(i)] = static_cast<float>(2.0 * d / mse_batch);
+  }
+  return s;
+}
+
 /// Mean squared error of the network over `indices` (fixed chunks, reduced in order).
 double evaluate(const Net& net, const Dataset& data, const std::vector<std::size_t>& indices,
                 std::vector<Worker>& workers) {
@@ -71,15 +89,7 @@ double evaluate(const Net& net, const Dataset& data, const std::vector<std::size
   std::vector<double> sse(static_cast<std::size_t>(chunks), 0.0);
   parallel_chunks(chunks, workers, [&](int c, Worker& w) {
     const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
-    data.fill_batch(indices.data() + start, count, w.batch);
-    w.pred.resize(static_cast<std::size_t>(count));
-    net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
-    double s = 0;
-    for (int i = 0; i < count; ++i) {
-      const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
-      s += d * d;
-    }
-    sse[static_cast<std::size_t>(c)] = s;
+    sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, indices.data() + start, count, w, 0);
   });
   double total = 0;
   for (double s : sse) total += s;
@@ -343,17 +353,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       const int chunks = (B + kChunk - 1) / kChunk;
       parallel_chunks(chunks, workers, [&](int c, Worker& w) {
         const int start = c * kChunk, count = std::min(kChunk, B - start);
-        data.fill_batch(idx + start, count, w.batch);
-        w.pred.resize(static_cast<std::size_t>(count));
-        w.dtau.resize(static_cast<std::size_t>(count));
-        net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
-        double s = 0;
-        for (int i = 0; i < count; ++i) {
-          const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
-          s += d * d;
-          w.dtau[static_cast<std::size_t>(i)] = static_cast<float>(2.0 * d / B);  // d(batch MSE)/d pred
-        }
-        chunk_sse[static_cast<std::size_t>(c)] = s;
+        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, idx + start, count, w, B);
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
