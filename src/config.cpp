@@ -1,5 +1,7 @@
 #include "mepnav/config.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include "mepnav/io/yaml.hpp"
 
 #include <cmath>
@@ -523,6 +525,18 @@ Config load_config(const std::string& path) {
 
 Config load_config_or_default(const std::string& path) {
   return path.empty() ? Config{} : load_config(path);
+}
+
+std::string to_json(const NetworkOptions& o) {
+  struct JsonWriter {
+    nlohmann::json out = nlohmann::json::object();
+    void operator()(const char* key, int v) { out[key] = v; }
+    void operator()(const char* key, double v) { out[key] = v; }
+    void operator()(const char* key, const std::vector<int>& v) { out[key] = v; }
+  } writer;
+  NetworkOptions copy = o;
+  visit(copy, writer);
+  return writer.out.dump();
 }
 
 std::string to_yaml(const Config& c) {

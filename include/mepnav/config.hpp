@@ -206,6 +206,10 @@ Config load_config_or_default(const std::string& path);
 /// The configuration as YAML text that parse_config reads back to the same values.
 std::string to_yaml(const Config& c);
 
+/// The `network:` section as compact JSON (keys sorted), from the same field list as the YAML reader:
+/// what a weights file records in __metadata__.network and is checked against on load.
+std::string to_json(const NetworkOptions& o);
+
 std::string to_string(ErrorNorm v);
 std::string to_string(CommandInterpolation v);
 std::string to_string(TraversabilityForm v);

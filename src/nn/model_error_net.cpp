@@ -290,22 +290,6 @@ template class ModelErrorNet<double>;
 
 namespace {
 
-nlohmann::json network_json(const NetworkOptions& n) {
-  return nlohmann::json{{"image_rows", n.image_rows},
-                        {"image_cols", n.image_cols},
-                        {"conv_channels", n.conv_channels},
-                        {"conv_kernels", n.conv_kernels},
-                        {"conv_strides", n.conv_strides},
-                        {"image_fc", n.image_fc},
-                        {"image_embedding", n.image_embedding},
-                        {"init_hidden", n.init_hidden},
-                        {"action_hidden", n.action_hidden},
-                        {"action_embedding", n.action_embedding},
-                        {"lstm_hidden", n.lstm_hidden},
-                        {"head_hidden", n.head_hidden},
-                        {"leaky_slope", n.leaky_slope}};
-}
-
 constexpr const char* kFormat = "mepnav.model_error_net";
 
 void check_metadata(const NetworkShape& shape, const std::string& file,
@@ -353,7 +337,7 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
   } catch (const nlohmann::json::exception& e) {
     throw Error(SourceLocation{file, 0, 0, "__metadata__.network"}, std::string("is not valid JSON: ") + e.what());
   }
-  const nlohmann::json want = network_json(shape.network);
+  const nlohmann::json want = nlohmann::json::parse(to_json(shape.network));
   for (auto w = want.begin(); w != want.end(); ++w) {
     if (!stored.contains(w.key()) || stored[w.key()] != w.value())
       throw Error(SourceLocation{file, 0, 0, "__metadata__.network"},
@@ -368,7 +352,7 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
 std::map<std::string, std::string> weights_metadata(const NetworkShape& shape) {
   return {{"format", kFormat},
           {"format_version", "1"},
-          {"network", network_json(shape.network).dump()},
+          {"network", to_json(shape.network)},
           {"horizon", std::to_string(shape.horizon)},
           {"history_frames", std::to_string(shape.history_frames)},
           {"v_max", io::format_double(shape.v_max)},
