@@ -71,7 +71,9 @@ TEST(Camera, PointsStraightAheadSitAtTheCentreColumnAndShowThePitch) {
 }
 
 TEST(Camera, BehindTheCameraDoesNotProject) {
-  PinholeCamera cam;
+  CameraOptions o;
+  o.mount_height = 0.5;  // the points below are placed relative to this height
+  const PinholeCamera cam(o);
   Eigen::Vector2d px(-7, -7);
   EXPECT_FALSE(cam.project(Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(-2, 0, 0.5), px));
   EXPECT_EQ(px(0), -7);

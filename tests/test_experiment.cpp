@@ -62,12 +62,13 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
   // A grassland navigate iteration hands out goals.
   EXPECT_GE(r.grassland[1].goals_given, 1);
 
-  // learned, learned-retrained, goal-only, geometric.
-  ASSERT_EQ(r.courses.size(), 4u);
+  // learned, learned-retrained, goal-only, geometric, oracle.
+  ASSERT_EQ(r.courses.size(), 5u);
   EXPECT_EQ(r.courses[0].attempt, "learned");
   EXPECT_EQ(r.courses[1].attempt, "learned-retrained");
   EXPECT_EQ(r.courses[2].attempt, "goal-only");
   EXPECT_EQ(r.courses[3].attempt, "geometric");
+  EXPECT_EQ(r.courses[4].attempt, "oracle");
   // Same seed for every attempt of a seed.
   for (const auto& c : r.courses) EXPECT_EQ(c.result.seed, r.courses[0].result.seed);
 
@@ -84,7 +85,7 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
   const auto j = nlohmann::json::parse(in);
   ASSERT_EQ(j["pretrain"].size(), 2u);
   ASSERT_EQ(j["grassland"].size(), 2u);
-  ASSERT_EQ(j["courses"].size(), 4u);
+  ASSERT_EQ(j["courses"].size(), 5u);
   for (const char* k : {"goals_reached", "collisions", "resets", "minutes", "validation_loss"})
     EXPECT_TRUE(j["grassland"][1].contains(k)) << k;
   for (const char* k : {"method", "success", "waypoints_reached", "waypoints_total", "collisions", "resets", "time_s",

@@ -17,8 +17,9 @@ World make_world(const std::string& body) {
   return World::parse("bounds: [-20, -20, 20, 20]\nstart: [0, 0, 0]\n" + body, "r.yaml");
 }
 
-cv::Mat render(const World& w, const Eigen::Vector3d& pose, std::uint64_t seed = 1) {
-  Renderer r(w, CameraOptions{}, seed);
+cv::Mat render(const World& w, const Eigen::Vector3d& pose, std::uint64_t seed = 1,
+               const CameraOptions& camera = CameraOptions{}) {
+  Renderer r(w, camera, seed);
   cv::Mat out;
   r.render(pose, out);
   return out;
@@ -135,9 +136,25 @@ TEST(Renderer, GrassAndShrubPixelsDiffer) {
 TEST(Renderer, InsideTallGrassTheLowerImageIsGrass) {
   const World grass = make_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
   const World empty = make_world("");
-  const cv::Mat mask = changed(render(empty, {0, 0, 0}), render(grass, {0, 0, 0}));
-  // Grass (0.6 m) is taller than the camera (0.5 m): everything below the horizon is grass.
+  CameraOptions low;
+  low.mount_height = 0.5;
+  const cv::Mat mask = changed(render(empty, {0, 0, 0}, 1, low), render(grass, {0, 0, 0}, 1, low));
+  // Grass (0.6 m) is taller than this camera (0.5 m): everything below the horizon is grass.
   EXPECT_GT(cv::countNonZero(mask.rowRange(60, 96)), 0.99 * 36 * 128);
+}
+
+TEST(Renderer, FromInsideTallGrassTheDefaultCameraSeesAShrubAhead) {
+  // The default camera (0.8 m) looks over the 0.6 m grass: a shrub 1.5 m ahead changes a large
+  // part of the frame; the same shrub seen by a 0.5 m camera inside the grass changes nothing.
+  const std::string grass = "terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n";
+  const World without = make_world(grass);
+  const World with = make_world(grass + "obstacles:\n  - {type: shrub, center: [2.2, 0], radius: 0.7, height: 1.1}\n");
+  const cv::Mat seen = changed(render(without, {0, 0, 0}), render(with, {0, 0, 0}));
+  EXPECT_GT(cv::countNonZero(seen), 0.1 * 96 * 128);  // about 65 columns x 34 rows above the grass
+  CameraOptions low;
+  low.mount_height = 0.5;
+  const cv::Mat hidden = changed(render(without, {0, 0, 0}, 1, low), render(with, {0, 0, 0}, 1, low));
+  EXPECT_LT(cv::countNonZero(hidden), 0.02 * 96 * 128);
 }
 
 }  // namespace

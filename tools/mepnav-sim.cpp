@@ -2,7 +2,7 @@
 //   mepnav-sim run    --world W --driver explore|navigate [--weights W] [--region NAME] --minutes M --out RUN_DIR [--seed S]
 //   mepnav-sim render --world W --pose x,y,yaw --out FRAME.png [--seed S]
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
-//   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric --out DIR [--seed S]
+//   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR]   (docs/experiment.md)
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
@@ -194,8 +194,8 @@ int main(int argc, char** argv) {
   auto* course_sub = app.add_subcommand("course", "drive the world's waypoint course once and score it (course.json)");
   add_common(course_sub, course.common);
   course_sub->add_option("--weights", course.weights, "learned: weights.safetensors; none for the baselines")->default_val("none");
-  course_sub->add_option("--method", course.method, "learned | goal-only | geometric")
-      ->check(CLI::IsMember({"learned", "goal-only", "geometric"}))->default_val("learned");
+  course_sub->add_option("--method", course.method, "learned | goal-only | geometric | oracle (tau from the simulator itself: an upper bound)")
+      ->check(CLI::IsMember({"learned", "goal-only", "geometric", "oracle"}))->default_val("learned");
   course_sub->add_option("--out", course.out, "output directory")->required();
   course_sub->add_option("--time-limit", course.time_limit, "seconds before the attempt fails")->default_val(600.0);
 

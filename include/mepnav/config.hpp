@@ -132,7 +132,9 @@ struct CameraOptions {
   double hfov_deg = 69.0;      ///< horizontal field of view (RealSense D435i colour)
   double fx = 0.0, fy = 0.0;   ///< pixels; 0 = derive from hfov_deg (square pixels)
   double cx = 0.0, cy = 0.0;   ///< pixels; 0 = image centre
-  double mount_height = 0.5;   ///< m above the ground
+  /// m above the ground. 0.8: a Husky (0.39 m) with a sensor mast; above the simulator's 0.6 m tall
+  /// grass, so a shrub ahead stays visible from inside a grass patch (docs/simulator.md, "Camera height").
+  double mount_height = 0.8;
   double pitch_deg = 10.0;     ///< downward pitch
   double mount_forward = 0.0;  ///< m ahead of the robot's reference point
 };

@@ -13,6 +13,7 @@
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/navigator.hpp"
+#include "mepnav/sim/oracle.hpp"
 #include "mepnav/plan/overlay.hpp"
 #include "mepnav/sim/map.hpp"
 #include "mepnav/sim/simulation.hpp"
@@ -163,14 +164,20 @@ class CourseDriver : public Driver {
 CourseResult run_course(const World& world, const Config& config, const CourseRequest& request) {
   namespace fs = std::filesystem;
   const std::string& method = request.method;
-  if (method != "learned" && method != "goal-only" && method != "geometric")
-    throw Error({"", 0, 0, "--method"}, "expected learned, goal-only or geometric, got '" + method + "'");
+  if (method != "learned" && method != "goal-only" && method != "geometric" && method != "oracle")
+    throw Error({"", 0, 0, "--method"}, "expected learned, goal-only, geometric or oracle, got '" + method + "'");
   if (world.waypoints().empty()) throw Error({world.source(), 0, 0, "waypoints"}, "the world has no course (no waypoints)");
   std::unique_ptr<ErrorPredictor> predictor;
   if (method == "learned") {
     if (request.weights.empty() || request.weights == "none")
       throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
     predictor = load_error_predictor(request.weights, config);
+  }
+  OraclePredictor* oracle = nullptr;
+  if (method == "oracle") {
+    auto o = std::make_unique<OraclePredictor>(config);
+    oracle = o.get();
+    predictor = std::move(o);
   }
   fs::create_directories(request.out);
   CourseScorer scorer(world.waypoints(), request.options);
@@ -183,6 +190,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
                        robot_radius, request.options.geometric_penalty);
   }
   Simulation sim(world, config, request.seed);
+  if (oracle) oracle->attach(&sim.robot());
   std::ostringstream notes;
   notes << "course_method: \"" << method << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
   sim.start_log(request.out / "run", notes.str());

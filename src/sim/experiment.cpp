@@ -251,7 +251,7 @@ std::string experiment_report(const ExperimentResult& r, const ExperimentOptions
       << fmt(x.path_length_m, 1) << " | " << x.end_reason << " |\n";
   }
   m << "\nAll trajectories of the first seed (blue learned, cyan learned after retraining, red goal-only, "
-       "magenta geometric):\n\n![course comparison](course_comparison.png)\n\n";
+       "magenta geometric, green oracle):\n\n![course comparison](course_comparison.png)\n\n";
   for (const auto& c : r.courses) {
     m << "### " << c.attempt << " (seed " << c.seed_index << ")\n\n![" << c.attempt << "](" << c.dir << "/course.png)\n\n";
     // The first two plan pictures, if any.
@@ -434,6 +434,7 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
       colors.push_back(c.attempt == "learned"             ? cv::Scalar(200, 40, 0)
                        : c.attempt == "learned-retrained" ? cv::Scalar(220, 200, 0)
                        : c.attempt == "goal-only"         ? cv::Scalar(0, 0, 220)
+                       : c.attempt == "oracle"            ? cv::Scalar(0, 170, 0)
                                                           : cv::Scalar(200, 0, 200));
     }
     io::write_image_atomically(out / "course_comparison.png", draw_course_map(grass, paths, colors));

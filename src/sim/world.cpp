@@ -26,7 +26,12 @@ const std::vector<TerrainType>& builtin_terrain_types() {
   static const std::vector<TerrainType> kTypes{
       // name         rigid  speed  yaw_noise slip height color
       {"ground",      false, 1.0,   0.0,      0.0, 0.0,  {96, 120, 60}},
-      {"tall_grass",  false, 0.6,   0.15,     0.0, 0.6,  {176, 182, 92}},
+      // Tall grass keeps 0.9 of the speed: the error of pushing through it at full speed for the
+      // 2 s horizon, (1 - 0.9) v_max H dt = 0.16 m, is the paper's bias beta = 0.1 of the
+      // normalised error (Eq. 5), the baseline error the controller is meant to ignore. At 0.6 every
+      // fast sequence through grass cost e^3 (20 goal rewards) and even the oracle crawled and got
+      // stuck (docs/simulator.md, "Terrain values").
+      {"tall_grass",  false, 0.9,   0.05,     0.0, 0.6,  {176, 182, 92}},
       {"mud",         false, 0.75,  0.1,      0.4, 0.0,  {92, 70, 48}},
       {"shrub",       true,  0.0,   0.0,      0.0, 1.0,  {38, 82, 34}},
       {"tree",        true,  0.0,   0.0,      0.0, 4.0,  {105, 78, 52}},

@@ -35,7 +35,9 @@ struct ExperimentOptions {
   int iterations = 5;                   ///< step 2: on-policy iterations
   double iteration_minutes = 3.0;       ///< simulated minutes per on-policy iteration
   bool retrain_after_course = true;     ///< step 3: retrain with the first attempt's data, second attempt
-  std::vector<std::string> baselines{"goal-only", "geometric"};  ///< step 4
+  /// step 4; "oracle" is not a baseline but the upper bound: the same planner and reward with the
+  /// simulator's own noise-free tau (sim/oracle.hpp)
+  std::vector<std::string> baselines{"goal-only", "geometric", "oracle"};
   std::vector<std::uint64_t> course_seeds{0};  ///< every course attempt and baseline runs once per seed
   CourseOptions course;                 ///< scoring and time limit
   std::uint64_t seed = 0;               ///< base seed of every simulation (mixed with the step)

@@ -53,6 +53,12 @@ class SimRobot {
   /// (pose unchanged, still counted) if no free pose was found within 20 m.
   bool reset_nearby();
 
+  /// A copy of this robot, in its current state (pose, lag rates, pending delayed commands,
+  /// contact), with the noise switched off and no stuck resets: stepping it answers "where would
+  /// this command sequence take the robot from here", the realized trajectory of the model error
+  /// without its random part. Used by the oracle predictor (sim/oracle.hpp).
+  SimRobot noise_free_probe() const;
+
  private:
   bool free(const Eigen::Vector3d& p) const;
 
@@ -67,6 +73,7 @@ class SimRobot {
   bool in_contact_ = false;
   int collisions_ = 0, resets_ = 0, boundary_contacts_ = 0;
   bool at_boundary_ = false;
+  bool noise_free_ = false;  // probe: no noise draws, no stuck resets
   double distance_ = 0;
   // Stuck detection: the last stuck_time of (position, |commanded v|), one entry per step.
   std::deque<Eigen::Vector3d> window_;

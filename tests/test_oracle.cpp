@@ -1,0 +1,119 @@
+// The oracle predictor (sim/oracle.hpp): the simulator's own noise-free model error of each
+// candidate sequence, against closed forms of the physics.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
+#include "mepnav/sim/oracle.hpp"
+#include "mepnav/sim/robot.hpp"
+#include "mepnav/sim/world.hpp"
+
+namespace mepnav::sim {
+namespace {
+
+World make_world(const std::string& body) {
+  return World::parse("bounds: [-20, -20, 20, 20]\nstart: [0, 0, 0]\n" + body, "oracle.yaml");
+}
+
+// Three sequences of H = 20: straight at v_max, a left arc, standing still.
+void candidates(Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega) {
+  v.resize(3, 20);
+  omega.resize(3, 20);
+  v.row(0).setConstant(0.8f);
+  omega.row(0).setZero();
+  v.row(1).setConstant(0.8f);
+  omega.row(1).setConstant(1.0f);
+  v.row(2).setZero();
+  omega.row(2).setZero();
+}
+
+TEST(Oracle, OpenGroundHasNoModelErrorAndTheNoiseIsOff) {
+  const World w = make_world("");
+  const Config config;  // default actuation noise is on: the probe must ignore it
+  SimRobot robot(w, config.model, config.sim, 3);
+  OraclePredictor oracle(config, &robot);
+  Eigen::ArrayXXf v, omega;
+  Eigen::ArrayXf tau;
+  candidates(v, omega);
+  oracle.predict(v, omega, tau);
+  ASSERT_EQ(tau.size(), 3);
+  EXPECT_LT(tau[0], 1e-5f);
+  // The arc differs only by the physics' 5 substeps against the canonical single Euler step per
+  // 0.1 s (about 0.05 m after a 2 s, 1 rad/s arc), well below the bias beta v_max H dt = 0.16 m.
+  EXPECT_GT(tau[1], 0.01f);
+  EXPECT_LT(tau[1], 0.08f);
+  EXPECT_EQ(tau[2], 0.0f);
+}
+
+TEST(Oracle, AShrubAheadStopsTheStraightSequenceNotTheTurn) {
+  // Shrub edge 1.0 m ahead of the box's front (0.5 m half length): straight at 0.8 m/s for 2 s
+  // stops after about 1.0 of its 1.6 m, so tau is about 0.6 m; the left arc passes.
+  const World w = make_world("obstacles:\n  - {type: shrub, center: [2.2, -0.3], radius: 0.7, height: 1.1}\n");
+  const Config config;
+  SimRobot robot(w, config.model, config.sim, 3);
+  OraclePredictor oracle(config, &robot);
+  Eigen::ArrayXXf v, omega;
+  Eigen::ArrayXf tau;
+  candidates(v, omega);
+  oracle.predict(v, omega, tau);
+  EXPECT_GT(tau[0], 0.45f);
+  EXPECT_LT(tau[0], 0.75f);
+  EXPECT_LT(tau[1], 0.08f);  // the open-ground arc's discretisation error, as above
+  EXPECT_EQ(tau[2], 0.0f);
+  // Predicting moved nothing and counted nothing.
+  EXPECT_EQ(robot.pose(), Eigen::Vector3d(0, 0, 0));
+  EXPECT_EQ(robot.collisions(), 0);
+}
+
+TEST(Oracle, TallGrassCostsItsSpeedShortfall) {
+  // Built-in tall grass keeps 0.9 of the speed: (1 - 0.9) x 0.8 m/s x 2 s = 0.16 m.
+  const World w = make_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
+  const Config config;
+  SimRobot robot(w, config.model, config.sim, 3);
+  OraclePredictor oracle(config, &robot);
+  Eigen::ArrayXXf v, omega;
+  Eigen::ArrayXf tau;
+  candidates(v, omega);
+  oracle.predict(v, omega, tau);
+  EXPECT_NEAR(tau[0], 0.16f, 1e-4f);
+}
+
+TEST(Oracle, TheRobotsStateAfterPredictingIsUntouched) {
+  // Same seed, same commands: a robot the oracle probed drives exactly like one it did not.
+  const World w = make_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
+  const Config config;
+  SimRobot probed(w, config.model, config.sim, 9), plain(w, config.model, config.sim, 9);
+  OraclePredictor oracle(config, &probed);
+  Eigen::ArrayXXf v, omega;
+  Eigen::ArrayXf tau;
+  candidates(v, omega);
+  for (int k = 0; k < 30; ++k) {
+    oracle.predict(v, omega, tau);
+    probed.step(0.6, 0.2);
+    plain.step(0.6, 0.2);
+  }
+  EXPECT_EQ(probed.pose(), plain.pose());
+}
+
+TEST(Oracle, WithoutARobotEveryPredictionIsNaNAndAWrongHistoryThrows) {
+  const Config config;
+  OraclePredictor oracle(config);
+  Eigen::ArrayXXf v, omega;
+  Eigen::ArrayXf tau;
+  candidates(v, omega);
+  oracle.predict(v, omega, tau);
+  ASSERT_EQ(tau.size(), 3);
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(std::isnan(tau[i]));
+  EXPECT_EQ(oracle.horizon(), config.planner.horizon);
+  EXPECT_THROW(oracle.set_image_history(std::vector<cv::Mat>(1)), Error);
+  EXPECT_NO_THROW(oracle.set_image_history(std::vector<cv::Mat>(2)));
+}
+
+}  // namespace
+}  // namespace mepnav::sim
