@@ -17,7 +17,9 @@
 //   goal-only : the Navigator without a predictor (goal reward only);
 //   geometric : goal reward + ObstaclePenaltyReward built from the TRUE world, where everything taller
 //               than geometric_height (0.3 m) is an obstacle: rigid obstacles and tall grass alike, the
-//               way a geometric (height) map sees them.
+//               way a geometric (height) map sees them;
+//   oracle    : the learned method's planner and reward with the simulator's own noise-free tau
+//               (sim/oracle.hpp): the upper bound of the approach, no weights needed.
 #pragma once
 
 #include <Eigen/Core>
@@ -40,7 +42,7 @@ namespace mepnav::sim {
 
 /// The result of one course attempt (DIR/course.json).
 struct CourseResult {
-  std::string method;          ///< learned | goal-only | geometric
+  std::string method;          ///< learned | goal-only | geometric | oracle
   bool success = false;        ///< all waypoints in order within the time limit, not stuck
   int waypoints_reached = 0;   ///< in order
   int waypoints_total = 0;
@@ -100,7 +102,7 @@ std::vector<Circle> geometric_obstacles(const World& world, double height, doubl
 
 /// What run_course needs besides the world.
 struct CourseRequest {
-  std::string method = "learned";  ///< learned | goal-only | geometric
+  std::string method = "learned";  ///< learned | goal-only | geometric | oracle
   std::string weights;             ///< learned: weights.safetensors (required); others: ignored
   std::filesystem::path out;       ///< output directory: course.json, run/ (run log), course.png, plan_*.png
   std::uint64_t seed = 0;
