@@ -92,6 +92,15 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
                         "path_length_m"})
     EXPECT_TRUE(j["courses"][0].contains(k)) << k;
   EXPECT_EQ(j["courses"][3]["method"], "geometric");
+  // The learned attempts carry their agreement with the oracle; the baselines do not.
+  for (int k : {0, 1}) {
+    ASSERT_TRUE(j["courses"][k].contains("oracle_rank_correlation")) << k;
+    const double rho = j["courses"][k]["oracle_rank_correlation"];
+    EXPECT_GE(rho, -1.0);
+    EXPECT_LE(rho, 1.0);
+    EXPECT_TRUE(std::filesystem::exists(tmp.path() / r.courses[std::size_t(k)].dir / "oracle_agreement.csv"));
+  }
+  for (int k : {2, 3, 4}) EXPECT_FALSE(j["courses"][k].contains("oracle_rank_correlation")) << k;
 
   std::ifstream rep(tmp / "report.md");
   std::stringstream report;

@@ -27,7 +27,14 @@ std::string CourseResult::to_json() const {
     << ",\"collisions\":" << collisions << ",\"resets\":" << resets
     << ",\"time_s\":" << io::format_double(std::round(time_s * 100) / 100)
     << ",\"path_length_m\":" << io::format_double(std::round(path_length_m * 100) / 100) << ",\"end_reason\":\""
-    << end_reason << "\",\"seed\":" << seed << "}";
+    << end_reason << "\",\"seed\":" << seed;
+  auto optional = [&](const char* key, double value) {
+    if (std::isfinite(value)) s << ",\"" << key << "\":" << io::format_double(std::round(value * 1000) / 1000);
+  };
+  optional("oracle_rank_correlation", oracle_rank_correlation);
+  optional("oracle_rank_correlation_end", oracle_rank_correlation_end);
+  optional("oracle_regret_end", oracle_regret_end);
+  s << "}";
   return s.str();
 }
 
@@ -117,6 +124,37 @@ cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen:
 
 namespace {
 
+double median(std::vector<double> x) {
+  if (x.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(x.begin(), x.end());
+  const std::size_t n = x.size();
+  return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
+}
+
+// The learned attempt's agreement with the oracle: one CSV row per control step, medians into the
+// result (all steps, and the last 5 s, where a failed attempt failed).
+void summarise_agreement(const std::vector<OracleAgreement>& records, CourseResult& result,
+                         const std::filesystem::path& csv_path) {
+  std::ostringstream csv;
+  csv << "t,rank_correlation,median_abs_error,favourite_tau,favourite_oracle_tau,best_oracle_tau\n";
+  std::vector<double> all, end, regret;
+  const double end_from = result.time_s - 5.0;
+  for (const OracleAgreement& a : records) {
+    csv << io::format_double(std::round(a.t * 1e6) / 1e6) << "," << io::format_double(a.rank_correlation) << ","
+        << io::format_double(a.median_abs_error) << "," << io::format_double(a.favourite_tau) << ","
+        << io::format_double(a.favourite_oracle_tau) << "," << io::format_double(a.best_oracle_tau) << "\n";
+    all.push_back(a.rank_correlation);
+    if (a.t >= end_from) {
+      end.push_back(a.rank_correlation);
+      regret.push_back(a.favourite_oracle_tau - a.best_oracle_tau);
+    }
+  }
+  io::write_file_atomically(csv_path, csv.str());
+  result.oracle_rank_correlation = median(all);
+  result.oracle_rank_correlation_end = median(end);
+  result.oracle_regret_end = median(regret);
+}
+
 // Drives the Navigator to the scorer's current waypoint; for the geometric baseline it keeps the
 // penalty term's circles culled to those the rollouts can reach (the planner tests every circle for
 // every sample and step, so the whole map would cost N H |circles| per step).
@@ -171,8 +209,9 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   if (method == "learned") {
     if (request.weights.empty() || request.weights == "none")
       throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
-    predictor = load_error_predictor(request.weights, config);
+    predictor = std::make_unique<ShadowedPredictor>(load_error_predictor(request.weights, config), config);
   }
+  auto* shadow = dynamic_cast<ShadowedPredictor*>(predictor.get());
   OraclePredictor* oracle = nullptr;
   if (method == "oracle") {
     auto o = std::make_unique<OraclePredictor>(config);
@@ -191,6 +230,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   }
   Simulation sim(world, config, request.seed);
   if (oracle) oracle->attach(&sim.robot());
+  if (shadow) shadow->attach(&sim.robot(), [&sim] { return sim.time(); });
   std::ostringstream notes;
   notes << "course_method: \"" << method << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
   sim.start_log(request.out / "run", notes.str());
@@ -232,7 +272,8 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   summary.distance_m = sim.robot().distance_travelled();
   sim.finish_log(summary);
 
-  const CourseResult result = scorer.result();
+  CourseResult result = scorer.result();
+  if (shadow) summarise_agreement(shadow->records(), result, request.out / "oracle_agreement.csv");
   const cv::Mat map = draw_course_map(world, {path}, {cv::Scalar(200, 40, 0)});
   io::write_image_atomically(request.out / "course.png", map);
   // The trajectory as CSV too (t is not needed for plots; one row per control step).

@@ -90,10 +90,15 @@ nlohmann::json row_json(const IterationRow& r) {
 
 nlohmann::json course_json(const CourseAttempt& a) {
   const CourseResult& c = a.result;
-  return {{"attempt", a.attempt}, {"dir", a.dir}, {"seed_index", a.seed_index}, {"method", c.method}, {"success", c.success},
+  nlohmann::json j = {{"attempt", a.attempt}, {"dir", a.dir}, {"seed_index", a.seed_index}, {"method", c.method}, {"success", c.success},
           {"waypoints_reached", c.waypoints_reached}, {"waypoints_total", c.waypoints_total},
           {"collisions", c.collisions}, {"resets", c.resets}, {"time_s", c.time_s},
           {"path_length_m", c.path_length_m}, {"end_reason", c.end_reason}, {"seed", c.seed}};
+  // The learned attempts' agreement with the oracle (CourseResult); absent for the other methods.
+  if (std::isfinite(c.oracle_rank_correlation)) j["oracle_rank_correlation"] = c.oracle_rank_correlation;
+  if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
+  if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
+  return j;
 }
 
 std::string fmt(double v, int digits) {
@@ -101,6 +106,8 @@ std::string fmt(double v, int digits) {
   s << std::fixed << std::setprecision(digits) << v;
   return s.str();
 }
+
+std::string opt(double v, int digits) { return std::isfinite(v) ? fmt(v, digits) : std::string("-"); }
 
 std::string duration(double seconds) {
   if (!std::isfinite(seconds) || seconds < 0) return "?";
@@ -242,13 +249,18 @@ std::string experiment_report(const ExperimentResult& r, const ExperimentOptions
   m << "## Steps 3-4: the course\n\n";
   m << "Success = all waypoints in order within " << fmt(o.course.time_limit_s, 0) << " s, reach radius "
     << fmt(o.course.reach_radius, 1) << " m, no stuck reset.\n\n";
-  m << "| attempt | seed | success | waypoints | collisions | resets | time (s) | path length (m) | end |\n";
-  m << "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  m << "Last three columns, learned attempts only: Spearman correlation between the network's and the oracle's "
+       "tau over the planner's candidates (median over control steps, all and last 5 s), and the oracle tau of the "
+       "network's favourite candidate minus the best oracle tau (median, last 5 s).\n\n";
+  m << "| attempt | seed | success | waypoints | collisions | resets | time (s) | path length (m) | end | "
+       "rank corr. | rank corr. last 5 s | regret last 5 s (m) |\n";
+  m << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& c : r.courses) {
     const CourseResult& x = c.result;
     m << "| " << c.attempt << " | " << c.seed_index << " | " << (x.success ? "yes" : "no") << " | " << x.waypoints_reached << "/"
       << x.waypoints_total << " | " << x.collisions << " | " << x.resets << " | " << fmt(x.time_s, 1) << " | "
-      << fmt(x.path_length_m, 1) << " | " << x.end_reason << " |\n";
+      << fmt(x.path_length_m, 1) << " | " << x.end_reason << " | " << opt(x.oracle_rank_correlation, 2) << " | "
+      << opt(x.oracle_rank_correlation_end, 2) << " | " << opt(x.oracle_regret_end, 2) << " |\n";
   }
   m << "\nAll trajectories of the first seed (blue learned, cyan learned after retraining, red goal-only, "
        "magenta geometric, green oracle):\n\n![course comparison](course_comparison.png)\n\n";

@@ -33,6 +33,8 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <limits>
+
 #include "mepnav/config.hpp"
 #include "mepnav/nn/error_predictor.hpp"
 #include "mepnav/plan/rewards.hpp"
@@ -52,7 +54,13 @@ struct CourseResult {
   double path_length_m = 0;    ///< realized path length
   std::string end_reason;      ///< "completed", "stuck", "time_limit"
   std::uint64_t seed = 0;
-  /// One JSON object with the fields above.
+  /// learned method only (NaN otherwise): how the network's tau~ agreed with the oracle's over the
+  /// planner's candidates (ShadowedPredictor, DIR/oracle_agreement.csv), medians over control steps:
+  double oracle_rank_correlation = std::numeric_limits<double>::quiet_NaN();      ///< Spearman, all steps
+  double oracle_rank_correlation_end = std::numeric_limits<double>::quiet_NaN();  ///< Spearman, last 5 s
+  /// m, oracle tau of the network's favourite candidate minus the best oracle tau, last 5 s
+  double oracle_regret_end = std::numeric_limits<double>::quiet_NaN();
+  /// One JSON object with the fields above (the oracle fields only when finite).
   std::string to_json() const;
 };
 
