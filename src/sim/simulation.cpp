@@ -220,23 +220,38 @@ void ExploreDriver::new_segment(Simulation& sim) {
     const auto& patches = world_.patches();
     const Eigen::Vector2d here = sim.odometry().head<2>();
     std::vector<Eigen::Vector2d> near;
-    auto consider = [&](const Eigen::Vector2d& c) {
-      if ((c - here).norm() < 12.0 && region_.contains(c)) near.push_back(c);
+    std::vector<double> near_radius;  // obstacle radius, 0 for terrain patches
+    auto consider = [&](const Eigen::Vector2d& c, double radius) {
+      if ((c - here).norm() < 12.0 && region_.contains(c)) {
+        near.push_back(c);
+        near_radius.push_back(radius);
+      }
     };
     if (rng_.uniform() < 0.5) {
-      for (const auto& o : obstacles) consider(o.center);
+      for (const auto& o : obstacles) consider(o.center, o.radius);
     } else {
       for (const auto& p : patches) {
-        if (p.is_circle) consider(p.center);
+        if (p.is_circle) consider(p.center, 0.0);
         else if (!p.polygon.empty()) {
           Eigen::Vector2d c(0, 0);
           for (const auto& v : p.polygon) c += v;
-          consider(c / static_cast<double>(p.polygon.size()));
+          consider(c / static_cast<double>(p.polygon.size()), 0.0);
         }
       }
     }
+    swerve_clearance_ = -1;
     if (near.empty()) target_ = Eigen::Vector2d(rng_.uniform(region_.xmin, region_.xmax), rng_.uniform(region_.ymin, region_.ymax));
-    else target_ = near[static_cast<std::size_t>(rng_.index(static_cast<int>(near.size())))];
+    else {
+      const std::size_t k = static_cast<std::size_t>(rng_.index(static_cast<int>(near.size())));
+      target_ = near[k];
+      // Half of the runs at an obstacle swerve away at the last moment, as a driver avoiding it
+      // would: the data then has shrubs close ahead with sequences that miss them (low tau) next
+      // to the pushes that hit them (high tau), the contrast the planner's ranking needs.
+      if (near_radius[k] > 0 && rng_.uniform() < 0.5) {
+        swerve_center_ = target_;
+        swerve_clearance_ = near_radius[k] + rng_.uniform(0.6, 2.5);  // from the centre to the robot's front
+      }
+    }
     // Aim a little to the side sometimes, so that some passes graze or miss.
     target_ += Eigen::Vector2d(rng_.normal(0, 0.5), rng_.normal(0, 0.5));
     segment_end_ = t + rng_.uniform(3.0, 8.0);
@@ -252,6 +267,15 @@ Eigen::Vector2d ExploreDriver::command(Simulation& sim) {
     mode_ = Mode::kPush;
     segment_end_ = t + rng_.uniform(0.5, 4.0);
     u_ = Eigen::Vector2d(rng_.uniform(0.5, 1.0) * model_.v_max, rng_.uniform(-0.2, 0.2) * model_.omega_max);
+  }
+  if (mode_ == Mode::kTarget && swerve_clearance_ > 0 &&
+      (swerve_center_ - x.head<2>()).norm() - kHalfLength < swerve_clearance_) {
+    // Swerve: a fast turn to a random side for 1-2.5 s (the side may be the wrong one).
+    mode_ = Mode::kWander;
+    swerve_clearance_ = -1;
+    segment_end_ = t + rng_.uniform(1.0, 2.5);
+    u_ = Eigen::Vector2d(rng_.uniform(0.5, 1.0) * model_.v_max,
+                         (rng_.uniform() < 0.5 ? -1 : 1) * rng_.uniform(0.6, 1.0) * model_.omega_max);
   }
   if (t >= segment_end_) {
     if (mode_ == Mode::kPush) {

@@ -129,7 +129,8 @@ class Simulation {
 };
 
 /// Scripted random driving, the stand-in for the paper's teleoperation: segments of 1-4 s of random
-/// wandering, full-speed straights, slow turns, or steering at a random obstacle or grass patch;
+/// wandering, full-speed straights, slow turns, or steering at a random obstacle or grass patch
+/// (half of the runs at an obstacle swerve away to a random side 0.6-2.5 m before reaching it);
 /// after hitting something it keeps pushing for 0.5-4 s (long pushes end in a stuck reset), then
 /// backs off. Outside its region it steers back to the region's centre.
 class ExploreDriver : public Driver {
@@ -149,6 +150,10 @@ class ExploreDriver : public Driver {
   double segment_end_ = -1;
   Eigen::Vector2d u_{0, 0};
   Eigen::Vector2d target_{0, 0};
+  // Swerving runs at an obstacle: turn away once the robot's front is this close to its centre.
+  Eigen::Vector2d swerve_center_{0, 0};
+  double swerve_clearance_ = -1;  // m; < 0: no swerve in this segment
+  static constexpr double kHalfLength = 0.5;  // m, reference point to the front (Husky)
 };
 
 /// The Navigator (MPPI + the error predictor, or goal-only without one) driving to random goals in
