@@ -34,15 +34,25 @@ void candidates(Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega) {
   omega.row(2).setZero();
 }
 
-TEST(Oracle, OpenGroundHasNoModelErrorAndTheNoiseIsOff) {
-  const World w = make_world("");
-  const Config config;  // default actuation noise is on: the probe must ignore it
-  SimRobot robot(w, config.model, config.sim, 3);
-  OraclePredictor oracle(config, &robot);
-  Eigen::ArrayXXf v, omega;
+// A robot at the world's start (default config: actuation noise on, which the probe must ignore)
+// and the oracle's tau of the three candidates from there.
+struct OracleAtStart {
+  explicit OracleAtStart(const std::string& world_body)
+      : world(make_world(world_body)), robot(world, config.model, config.sim, 3), oracle(config, &robot) {
+    Eigen::ArrayXXf v, omega;
+    candidates(v, omega);
+    oracle.predict(v, omega, tau);
+  }
+  const Config config;
+  const World world;
+  SimRobot robot;
+  OraclePredictor oracle;
   Eigen::ArrayXf tau;
-  candidates(v, omega);
-  oracle.predict(v, omega, tau);
+};
+
+TEST(Oracle, OpenGroundHasNoModelErrorAndTheNoiseIsOff) {
+  const OracleAtStart o("");
+  const Eigen::ArrayXf& tau = o.tau;
   ASSERT_EQ(tau.size(), 3);
   EXPECT_LT(tau[0], 1e-5f);
   // The arc differs only by the physics' 5 substeps against the canonical single Euler step per
@@ -55,34 +65,21 @@ TEST(Oracle, OpenGroundHasNoModelErrorAndTheNoiseIsOff) {
 TEST(Oracle, AShrubAheadStopsTheStraightSequenceNotTheTurn) {
   // Shrub edge 1.0 m ahead of the box's front (0.5 m half length): straight at 0.8 m/s for 2 s
   // stops after about 1.0 of its 1.6 m, so tau is about 0.6 m; the left arc passes.
-  const World w = make_world("obstacles:\n  - {type: shrub, center: [2.2, -0.3], radius: 0.7, height: 1.1}\n");
-  const Config config;
-  SimRobot robot(w, config.model, config.sim, 3);
-  OraclePredictor oracle(config, &robot);
-  Eigen::ArrayXXf v, omega;
-  Eigen::ArrayXf tau;
-  candidates(v, omega);
-  oracle.predict(v, omega, tau);
+  const OracleAtStart o("obstacles:\n  - {type: shrub, center: [2.2, -0.3], radius: 0.7, height: 1.1}\n");
+  const Eigen::ArrayXf& tau = o.tau;
   EXPECT_GT(tau[0], 0.45f);
   EXPECT_LT(tau[0], 0.75f);
   EXPECT_LT(tau[1], 0.08f);  // the open-ground arc's discretisation error, as above
   EXPECT_EQ(tau[2], 0.0f);
   // Predicting moved nothing and counted nothing.
-  EXPECT_EQ(robot.pose(), Eigen::Vector3d(0, 0, 0));
-  EXPECT_EQ(robot.collisions(), 0);
+  EXPECT_EQ(o.robot.pose(), Eigen::Vector3d(0, 0, 0));
+  EXPECT_EQ(o.robot.collisions(), 0);
 }
 
 TEST(Oracle, TallGrassCostsItsSpeedShortfall) {
   // Built-in tall grass keeps 0.9 of the speed: (1 - 0.9) x 0.8 m/s x 2 s = 0.16 m.
-  const World w = make_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
-  const Config config;
-  SimRobot robot(w, config.model, config.sim, 3);
-  OraclePredictor oracle(config, &robot);
-  Eigen::ArrayXXf v, omega;
-  Eigen::ArrayXf tau;
-  candidates(v, omega);
-  oracle.predict(v, omega, tau);
-  EXPECT_NEAR(tau[0], 0.16f, 1e-4f);
+  const OracleAtStart o("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
+  EXPECT_NEAR(o.tau[0], 0.16f, 1e-4f);
 }
 
 TEST(Oracle, TheRobotsStateAfterPredictingIsUntouched) {
