@@ -325,5 +325,28 @@ TEST(SimLoop, ExploreDrivesIntoObstaclesAndThroughGrass) {
   EXPECT_GT(sim.robot().distance_travelled(), 40.0);
 }
 
+TEST(SimLoop, ExploreSwervesAwayFromObstaclesItAimsAt) {
+  // One shrub in a small region: the obstacle runs all aim at it. When every one of them swerves,
+  // the robot touches the shrub far less often than when none does (same seeds, 3 minutes each).
+  const World w = World::parse("bounds: [-10, -10, 10, 10]\nstart: [-4, 0, 0]\n"
+                               "regions:\n  r: [-6, -6, 6, 6]\n"
+                               "obstacles:\n  - {type: shrub, center: [0, 0], radius: 0.7, height: 1.1}\n",
+                               "one_shrub.yaml");
+  Config config;
+  auto collisions = [&](double swerve_fraction) {
+    int total = 0;
+    for (std::uint64_t seed : {31, 32, 33}) {
+      Simulation sim(w, config, seed);
+      ExploreDriver driver(w, w.region("r"), config.model, seed, swerve_fraction);
+      while (sim.time() < 180.0) sim.step(driver);
+      total += sim.robot().collisions();
+    }
+    return total;
+  };
+  const int never = collisions(0.0), always = collisions(1.0);
+  std::cout << "explore 3 x 3 min at one shrub: collisions without swerves " << never << ", with swerves " << always << "\n";
+  EXPECT_LT(3 * always, 2 * never);  // at most two thirds as many
+}
+
 }  // namespace
 }  // namespace mepnav::sim

@@ -196,8 +196,9 @@ RunSummary Simulation::run(Driver& driver, double minutes, const std::function<v
 }
 
 // ---------------------------------------------------------------------------------------------
-ExploreDriver::ExploreDriver(const World& world, const Rect& region, const ModelOptions& model, std::uint64_t seed)
-    : world_(world), region_(region), model_(model), rng_(mix_seed(seed, 4)) {}
+ExploreDriver::ExploreDriver(const World& world, const Rect& region, const ModelOptions& model, std::uint64_t seed,
+                             double swerve_fraction)
+    : world_(world), region_(region), model_(model), rng_(mix_seed(seed, 4)), swerve_fraction_(swerve_fraction) {}
 
 void ExploreDriver::new_segment(Simulation& sim) {
   const double t = sim.time();
@@ -247,7 +248,7 @@ void ExploreDriver::new_segment(Simulation& sim) {
       // Half of the runs at an obstacle swerve away at the last moment, as a driver avoiding it
       // would: the data then has shrubs close ahead with sequences that miss them (low tau) next
       // to the pushes that hit them (high tau), the contrast the planner's ranking needs.
-      if (near_radius[k] > 0 && rng_.uniform() < 0.5) {
+      if (near_radius[k] > 0 && rng_.uniform() < swerve_fraction_) {
         swerve_center_ = target_;
         swerve_clearance_ = near_radius[k] + rng_.uniform(0.6, 2.5);  // from the centre to the robot's front
       }

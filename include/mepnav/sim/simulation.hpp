@@ -135,7 +135,9 @@ class Simulation {
 /// backs off. Outside its region it steers back to the region's centre.
 class ExploreDriver : public Driver {
  public:
-  ExploreDriver(const World& world, const Rect& region, const ModelOptions& model, std::uint64_t seed);
+  /// swerve_fraction: the share of runs at an obstacle that swerve away before reaching it.
+  ExploreDriver(const World& world, const Rect& region, const ModelOptions& model, std::uint64_t seed,
+                double swerve_fraction = 0.5);
   std::string name() const override { return "explore"; }
   Eigen::Vector2d command(Simulation& sim) override;
   void on_reset(Simulation& sim) override;
@@ -153,6 +155,7 @@ class ExploreDriver : public Driver {
   // Swerving runs at an obstacle: turn away once the robot's front is this close to its centre.
   Eigen::Vector2d swerve_center_{0, 0};
   double swerve_clearance_ = -1;  // m; < 0: no swerve in this segment
+  double swerve_fraction_ = 0.5;
   static constexpr double kHalfLength = 0.5;  // m, reference point to the front (Husky)
 };
 
