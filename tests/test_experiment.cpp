@@ -23,19 +23,26 @@ mepnav::Config tiny_config() {
   return config;
 }
 
-TEST(Experiment, TinyLoopWritesResultsAndReport) {
-  mepnav::test::TempDir tmp;
-  const mepnav::Config config = tiny_config();
+/// Both stages in worlds/tiny.yaml: two pretraining iterations, explore and one on-policy iteration of
+/// `minutes` each, and a course limited to `time_limit_s`.
+mepnav::sim::ExperimentOptions tiny_schedule(double minutes, double time_limit_s) {
   const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
   mepnav::sim::ExperimentOptions o;
   o.pretrain_world = tiny;
   o.world = tiny;
   o.pretrain_iterations = 2;
-  o.pretrain_minutes = 0.4;
-  o.explore_minutes = 0.4;
+  o.pretrain_minutes = minutes;
+  o.explore_minutes = minutes;
   o.iterations = 1;
-  o.iteration_minutes = 0.4;
-  o.course.time_limit_s = 20;
+  o.iteration_minutes = minutes;
+  o.course.time_limit_s = time_limit_s;
+  return o;
+}
+
+TEST(Experiment, TinyLoopWritesResultsAndReport) {
+  mepnav::test::TempDir tmp;
+  const mepnav::Config config = tiny_config();
+  mepnav::sim::ExperimentOptions o = tiny_schedule(0.4, 20);
   o.course.picture_every_s = 10;
   o.course_seeds = {0};
   std::ostringstream progress;
@@ -126,16 +133,7 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
 // Same seed, same tables and course results (wall times aside), with 1 or 2 training threads.
 TEST(Experiment, SameSeedSameResults) {
   mepnav::test::TempDir a, b;
-  const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
-  mepnav::sim::ExperimentOptions o;
-  o.pretrain_world = tiny;
-  o.world = tiny;
-  o.pretrain_iterations = 2;
-  o.pretrain_minutes = 0.3;
-  o.explore_minutes = 0.3;
-  o.iterations = 1;
-  o.iteration_minutes = 0.3;
-  o.course.time_limit_s = 15;
+  mepnav::sim::ExperimentOptions o = tiny_schedule(0.3, 15);
   o.course.picture_every_s = 0;
   o.baselines = {"geometric"};
   o.seed = 7;

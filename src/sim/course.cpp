@@ -10,6 +10,7 @@
 #include "mepnav/io/csv.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
+#include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/navigator.hpp"
@@ -124,11 +125,9 @@ cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen:
 
 namespace {
 
+// NaN for none: the result's "not measured".
 double median(std::vector<double> x) {
-  if (x.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(x.begin(), x.end());
-  const std::size_t n = x.size();
-  return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
+  return x.empty() ? std::numeric_limits<double>::quiet_NaN() : tau_stats(std::move(x)).p50;
 }
 
 // The learned attempt's agreement with the oracle: one CSV row per control step, medians into the
@@ -206,13 +205,15 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
     throw Error({"", 0, 0, "--method"}, "expected learned, goal-only, geometric or oracle, got '" + method + "'");
   if (world.waypoints().empty()) throw Error({world.source(), 0, 0, "waypoints"}, "the world has no course (no waypoints)");
   std::unique_ptr<ErrorPredictor> predictor;
+  ShadowedPredictor* shadow = nullptr;  // learned: the network with the oracle beside it
+  OraclePredictor* oracle = nullptr;    // oracle: the oracle alone
   if (method == "learned") {
     if (request.weights.empty() || request.weights == "none")
       throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
-    predictor = std::make_unique<ShadowedPredictor>(load_error_predictor(request.weights, config), config);
+    auto s = std::make_unique<ShadowedPredictor>(load_error_predictor(request.weights, config), config);
+    shadow = s.get();
+    predictor = std::move(s);
   }
-  auto* shadow = dynamic_cast<ShadowedPredictor*>(predictor.get());
-  OraclePredictor* oracle = nullptr;
   if (method == "oracle") {
     auto o = std::make_unique<OraclePredictor>(config);
     oracle = o.get();

@@ -52,10 +52,10 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
   }
   const TerrainType& terrain = world_.types()[static_cast<std::size_t>(world_.terrain_at(pose_(0), pose_(1)))];
   // Noise is drawn once per control step (the rate the planner and labeler see); a robot told to
-  // stand still stands still.
-  const bool moving = !noise_free_ && (u(0) != 0.0 || u(1) != 0.0);
-  const double noise_v = moving ? rng_.normal(0, options_.actuation_noise_v) : 0.0;
-  const double noise_w = moving ? rng_.normal(0, options_.actuation_noise_omega) + rng_.normal(0, terrain.yaw_noise) : 0.0;
+  // stand still stands still, and a noise-free probe draws nothing.
+  const bool draw_noise = !noise_free_ && (u(0) != 0.0 || u(1) != 0.0);
+  const double noise_v = draw_noise ? rng_.normal(0, options_.actuation_noise_v) : 0.0;
+  const double noise_w = draw_noise ? rng_.normal(0, options_.actuation_noise_omega) + rng_.normal(0, terrain.yaw_noise) : 0.0;
   const double lateral_std = 0.5 * terrain.slip * std::fabs(u(0));
   const double lateral = lateral_std > 0 && !noise_free_ ? rng_.normal(0, lateral_std) : 0.0;
   const double a_v = model_.lag_v > 0 ? 1.0 - std::exp(-h / model_.lag_v) : 1.0;
@@ -106,20 +106,20 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
   if (ev.boundary && !at_boundary_) ++boundary_contacts_;
   at_boundary_ = ev.boundary;
 
-  ev.terrain = world_.terrain_at(pose_(0), pose_(1));
-  if (noise_free_) return ev;
-  // Stuck: commanded to move for stuck_time but moved less than stuck_distance.
-  window_.emplace_back(pose_(0), pose_(1), std::fabs(v_cmd));
-  const std::size_t window_steps = static_cast<std::size_t>(std::lround(options_.stuck_time / dt));
-  while (window_.size() > window_steps + 1) window_.pop_front();
-  if (window_.size() == window_steps + 1) {
-    double mean_v = 0;
-    for (const auto& w : window_) mean_v += w(2);
-    mean_v /= static_cast<double>(window_.size());
-    const double moved = (window_.back().head<2>() - window_.front().head<2>()).norm();
-    if (mean_v > 0.1 && moved < options_.stuck_distance) {
-      reset_nearby();
-      ev.reset = true;
+  // Stuck: commanded to move for stuck_time but moved less than stuck_distance (never for a probe).
+  if (!noise_free_) {
+    window_.emplace_back(pose_(0), pose_(1), std::fabs(v_cmd));
+    const std::size_t window_steps = static_cast<std::size_t>(std::lround(options_.stuck_time / dt));
+    while (window_.size() > window_steps + 1) window_.pop_front();
+    if (window_.size() == window_steps + 1) {
+      double mean_v = 0;
+      for (const auto& w : window_) mean_v += w(2);
+      mean_v /= static_cast<double>(window_.size());
+      const double moved = (window_.back().head<2>() - window_.front().head<2>()).norm();
+      if (mean_v > 0.1 && moved < options_.stuck_distance) {
+        reset_nearby();
+        ev.reset = true;
+      }
     }
   }
   ev.terrain = world_.terrain_at(pose_(0), pose_(1));

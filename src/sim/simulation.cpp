@@ -220,13 +220,13 @@ void ExploreDriver::new_segment(Simulation& sim) {
     const auto& obstacles = world_.obstacles();
     const auto& patches = world_.patches();
     const Eigen::Vector2d here = sim.odometry().head<2>();
-    std::vector<Eigen::Vector2d> near;
-    std::vector<double> near_radius;  // obstacle radius, 0 for terrain patches
+    struct Candidate {
+      Eigen::Vector2d center;
+      double radius;  // obstacle radius, 0 for a terrain patch
+    };
+    std::vector<Candidate> near;
     auto consider = [&](const Eigen::Vector2d& c, double radius) {
-      if ((c - here).norm() < 12.0 && region_.contains(c)) {
-        near.push_back(c);
-        near_radius.push_back(radius);
-      }
+      if ((c - here).norm() < 12.0 && region_.contains(c)) near.push_back({c, radius});
     };
     if (rng_.uniform() < 0.5) {
       for (const auto& o : obstacles) consider(o.center, o.radius);
@@ -243,14 +243,14 @@ void ExploreDriver::new_segment(Simulation& sim) {
     swerve_clearance_ = -1;
     if (near.empty()) target_ = Eigen::Vector2d(rng_.uniform(region_.xmin, region_.xmax), rng_.uniform(region_.ymin, region_.ymax));
     else {
-      const std::size_t k = static_cast<std::size_t>(rng_.index(static_cast<int>(near.size())));
-      target_ = near[k];
+      const Candidate& picked = near[static_cast<std::size_t>(rng_.index(static_cast<int>(near.size())))];
+      target_ = picked.center;
       // Half of the runs at an obstacle swerve away at the last moment, as a driver avoiding it
       // would: the data then has shrubs close ahead with sequences that miss them (low tau) next
       // to the pushes that hit them (high tau), the contrast the planner's ranking needs.
-      if (near_radius[k] > 0 && rng_.uniform() < swerve_fraction_) {
+      if (picked.radius > 0 && rng_.uniform() < swerve_fraction_) {
         swerve_center_ = target_;
-        swerve_clearance_ = near_radius[k] + rng_.uniform(0.6, 2.5);  // from the centre to the robot's front
+        swerve_clearance_ = picked.radius + rng_.uniform(0.6, 2.5);  // from the centre to the robot's front
       }
     }
     // Aim a little to the side sometimes, so that some passes graze or miss.
