@@ -39,24 +39,58 @@ find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 
-# The library: header-mostly; src/ holds the non-template parts, one .cpp per header that needs one.
-file(GLOB_RECURSE MEPNAV_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp)
-add_library(mepnav ${MEPNAV_SOURCES})
-add_library(mepnav::mepnav ALIAS mepnav)
-target_include_directories(mepnav PUBLIC
+# The library: header-mostly; src/MODULE/ holds the non-template parts of include/mepnav/MODULE/.
+# One static library per module of the data flow (docs/architecture.md, "Modules and targets"); a
+# module links only the modules below it, so the layering is a link error, not a habit:
+#   core        config, error, io/, model/, log/, camera, random   (no stage)
+#   label       the model-error labeler (Eq. 1)                    -> core         (no network)
+#   nn          layers, ModelErrorNet, safetensors, ErrorPredictor -> core         (no planning)
+#   train       dataset, Trainer                                   -> nn
+#   plan        MPPI, rewards, Navigator, overlay                  -> nn           (no simulator, no trainer)
+#   calib       Ceres fit of the canonical model                   -> label, Ceres (the only Ceres user)
+#   sim         world, robot, renderer, simulation, drivers, oracle -> plan, label
+#   experiment  course, on-policy schedule, shadow oracle, report  -> sim, train
+# mepnav::mepnav is the whole package (an INTERFACE target linking every module).
+set(MEPNAV_MODULES "")
+function(mepnav_add_module name)
+  cmake_parse_arguments(M "" "" "SOURCES;DEPENDS" ${ARGN})
+  if(NOT M_SOURCES)
+    file(GLOB_RECURSE M_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${name}/*.cpp)
+  endif()
+  add_library(mepnav_${name} STATIC ${M_SOURCES})
+  add_library(mepnav::${name} ALIAS mepnav_${name})
+  target_link_libraries(mepnav_${name} PUBLIC ${M_DEPENDS})
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(mepnav_${name} PRIVATE -Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+  endif()
+  set_target_properties(mepnav_${name} PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME ${name})
+  set(MEPNAV_MODULES ${MEPNAV_MODULES} mepnav_${name} PARENT_SCOPE)
+endfunction()
+
+file(GLOB MEPNAV_CORE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp
+     ${PROJECT_SOURCE_DIR}/src/io/*.cpp ${PROJECT_SOURCE_DIR}/src/model/*.cpp ${PROJECT_SOURCE_DIR}/src/log/*.cpp)
+mepnav_add_module(core SOURCES ${MEPNAV_CORE_SOURCES}
+  DEPENDS Eigen3::Eigen ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
+target_include_directories(mepnav_core PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_compile_features(mepnav PUBLIC cxx_std_17)
-target_link_libraries(mepnav PUBLIC
-  Eigen3::Eigen ${OpenCV_LIBS} Ceres::ceres yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
-target_include_directories(mepnav SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_include_directories(mepnav_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_features(mepnav_core PUBLIC cxx_std_17)
 if(MEPNAV_NATIVE)
-  target_compile_options(mepnav PUBLIC -march=native)
+  target_compile_options(mepnav_core PUBLIC -march=native)
 endif()
-if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(mepnav PRIVATE -Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
-endif()
-set_target_properties(mepnav PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME mepnav)
+mepnav_add_module(label DEPENDS mepnav::core)
+mepnav_add_module(nn DEPENDS mepnav::core)
+mepnav_add_module(train DEPENDS mepnav::nn)
+mepnav_add_module(plan DEPENDS mepnav::nn)
+mepnav_add_module(calib DEPENDS mepnav::label Ceres::ceres)
+mepnav_add_module(sim DEPENDS mepnav::plan mepnav::label)
+mepnav_add_module(experiment DEPENDS mepnav::sim mepnav::train)
+
+add_library(mepnav INTERFACE)
+add_library(mepnav::mepnav ALIAS mepnav)
+target_link_libraries(mepnav INTERFACE ${MEPNAV_MODULES})
+set_target_properties(mepnav PROPERTIES EXPORT_NAME mepnav)
 
 if(MEPNAV_BUILD_TOOLS)
   find_package(CLI11 REQUIRED)
@@ -75,7 +109,7 @@ if(MEPNAV_BUILD_TOOLS)
 endif()
 
 if(MEPNAV_INSTALL)
-  install(TARGETS mepnav EXPORT mepnavTargets
+  install(TARGETS mepnav ${MEPNAV_MODULES} EXPORT mepnavTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
     LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
     RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

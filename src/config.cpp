@@ -43,7 +43,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
   v("val_block", o.val_block); v("image_cache", o.image_cache); v("seed", o.seed); v("threads", o.threads);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
-  v("samples", o.samples); v("horizon", o.horizon); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
+  v("samples", o.samples); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
   v("gamma", o.gamma); v("iterations", o.iterations); v("seed", o.seed); v("allow_reverse", o.allow_reverse);
 }
 template <class V> void visit(RewardOptions& o, V& v) {
@@ -207,7 +207,6 @@ std::vector<ConfigProblem> check(const TrainOptions& o) {
 std::vector<ConfigProblem> check(const PlannerOptions& o) {
   Checker c("planner");
   c.in_range("samples", o.samples, 1, 1 << 20);
-  c.in_range("horizon", o.horizon, 1, 10000);
   if (!(o.noise_std[0] >= 0 && o.noise_std[1] >= 0 && std::isfinite(o.noise_std[0]) && std::isfinite(o.noise_std[1])))
     c.add("noise_std", "entries must be finite and >= 0");
   c.in_range("smoothing", o.smoothing, 0.0, 1.0);
@@ -288,29 +287,30 @@ std::vector<ConfigProblem> check(const CalibrateOptions& o) {
   c.in_range("lag_history", o.lag_history, 0, 100000);
   return c.take();
 }
-std::vector<ConfigProblem> check(const Config& cfg) {
-  std::vector<ConfigProblem> all;
-  auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
-  append(check(cfg.model)); append(check(cfg.label)); append(check(cfg.network)); append(check(cfg.train));
-  append(check(cfg.sim));
+std::vector<ConfigProblem> check_simulation(const Config& cfg) {
+  std::vector<ConfigProblem> all = check(cfg.sim);
   // A reset must split the run for the labeler, so that no labeled window spans the jump.
   if (!(cfg.sim.reset_gap > cfg.label.max_gap))
     all.emplace_back("sim.reset_gap", "must exceed label.max_gap (" + Checker::num(cfg.label.max_gap) + "), got " +
                                           Checker::num(cfg.sim.reset_gap));
-  append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
-  append(check(cfg.calibrate));
-  if (cfg.planner.horizon != cfg.label.horizon) {
-    all.emplace_back("planner.horizon", "must equal label.horizon (" + std::to_string(cfg.label.horizon) +
-                                            "), the horizon the network predicts over; got " +
-                                            std::to_string(cfg.planner.horizon));
-  }
   return all;
 }
 
-void validate(const Config& c) {
-  const auto problems = check(c);
+std::vector<ConfigProblem> check(const Config& cfg) {
+  std::vector<ConfigProblem> all;
+  auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
+  append(check(cfg.model)); append(check(cfg.label)); append(check(cfg.network)); append(check(cfg.train));
+  append(check_simulation(cfg));
+  append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
+  append(check(cfg.calibrate));
+  return all;
+}
+
+void throw_first_problem(const std::vector<ConfigProblem>& problems) {
   if (!problems.empty()) throw Error({"", 0, 0, problems.front().first}, problems.front().second);
 }
+
+void validate(const Config& c) { throw_first_problem(check(c)); }
 
 std::string to_string(ErrorNorm v) { return word(v); }
 std::string to_string(CommandInterpolation v) { return word(v); }
@@ -397,7 +397,12 @@ class Reader {
   void finish() const {
     for (const auto& kv : node_) {
       const std::string key = kv.first.Scalar();
-      if (!seen_.count(key)) throw Error(at(file_, kv.first, name(key.c_str())), "unknown key");
+      if (seen_.count(key)) continue;
+      // Earlier versions had a second horizon key that had to equal label.horizon.
+      if (name(key.c_str()) == "planner.horizon")
+        throw Error(at(file_, kv.first, "planner.horizon"),
+                    "unknown key: the horizon is label.horizon, one key for the labels, the network and the planner");
+      throw Error(at(file_, kv.first, name(key.c_str())), "unknown key");
     }
   }
   /// Where a key's value is, for range errors found after reading.
@@ -499,10 +504,6 @@ Config parse_config(const std::string& yaml_text, const std::string& name) {
   ConfigReader reader(name, root);
   visit(config, reader);
   reader.finish();
-  // The planner scores over the network's horizon unless told otherwise.
-  if (!(root["planner"] && root["planner"].IsMap() && root["planner"]["horizon"])) {
-    config.planner.horizon = config.label.horizon;
-  }
   const auto problems = check(config);  // cross-section rules
   if (!problems.empty()) {
     const std::string& key = problems.front().first;

@@ -21,7 +21,6 @@ inline Config tiny_network_config() {
   c.network.lstm_hidden = 3;
   c.network.head_hidden = {5, 4};
   c.label.horizon = 4;
-  c.planner.horizon = 4;
   c.label.history_frames = 2;
   return c;
 }

@@ -30,7 +30,7 @@ TEST(Config, DefaultsAreThePapers) {
 }
 
 TEST(Config, ReadsKeysAndKeepsOtherDefaults) {
-  const Config c = parse_config("label: {horizon: 30, error_norm: position}\nplanner:\n  horizon: 30\n  noise_std: [0.2, 0.4]\n");
+  const Config c = parse_config("label: {horizon: 30, error_norm: position}\nplanner:\n  noise_std: [0.2, 0.4]\n");
   EXPECT_EQ(c.label.horizon, 30);
   EXPECT_EQ(c.label.error_norm, ErrorNorm::kPosition);
   EXPECT_DOUBLE_EQ(c.planner.noise_std[1], 0.4);
@@ -59,10 +59,10 @@ TEST(Config, WrongType) {
 
 TEST(Config, OutOfRange) {
   EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be > 0, got -1");
-  EXPECT_EQ(parse_config("label: {horizon: 10}\n").planner.horizon, 10);  // follows label.horizon
+  // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
-            "mepnav.yaml:2:20: field 'planner.horizon': must equal label.horizon (10), the horizon the network "
-            "predicts over; got 20");
+            "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "
+            "labels, the network and the planner");
 }
 
 TEST(Config, SyntaxError) {

@@ -8,14 +8,14 @@
 #include <sstream>
 
 #include "mepnav/error.hpp"
-#include "mepnav/sim/course.hpp"
+#include "mepnav/experiment/course.hpp"
 #include "mepnav/sim/world.hpp"
 #include "test_support.hpp"
 
 namespace {
 
-using mepnav::sim::CourseOptions;
-using mepnav::sim::CourseScorer;
+using mepnav::experiment::CourseOptions;
+using mepnav::experiment::CourseScorer;
 using Eigen::Vector2d;
 
 constexpr double kDt = 0.1;
@@ -145,10 +145,10 @@ TEST(CourseScorer, ResetMeansFailureAndCollisionsAreCounted) {
 
 TEST(CourseScorer, JsonHasEveryField) {
   CourseScorer s({{1, 0}}, CourseOptions{});
-  s.result().method = "goal-only";
+  s.result().method = mepnav::experiment::CourseMethod::kGoalOnly;
   s.update(0.0, {0, 0}, false, false, 0);
   s.update(0.1, {0.5, 0}, false, false, 0.5);
-  const auto j = nlohmann::json::parse(s.result().to_json());
+  const auto j = to_json(s.result());
   for (const char* k : {"method", "success", "waypoints_reached", "waypoints_total", "collisions", "resets", "time_s",
                         "path_length_m"})
     EXPECT_TRUE(j.contains(k)) << k;
@@ -161,7 +161,7 @@ TEST(CourseScorer, EmptyCourseIsAnError) { EXPECT_THROW(CourseScorer({}, CourseO
 
 TEST(GeometricObstacles, RigidObstaclesAndTallGrassOnly) {
   const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
-  const auto circles = mepnav::sim::geometric_obstacles(world, 0.3, 0.5);
+  const auto circles = mepnav::experiment::geometric_obstacles(world, 0.3, 0.5);
   ASSERT_GE(circles.size(), world.obstacles().size());
   // The first ones are the obstacles themselves.
   for (std::size_t i = 0; i < world.obstacles().size(); ++i) {
@@ -175,7 +175,7 @@ TEST(GeometricObstacles, RigidObstaclesAndTallGrassOnly) {
   for (std::size_t i = world.obstacles().size(); i < circles.size(); ++i)
     EXPECT_LT(std::hypot(circles[i].x - 4.0, circles[i].y - 3.0), 1.8 + 0.3);
   // With a threshold above the grass height only the obstacles remain.
-  EXPECT_EQ(mepnav::sim::geometric_obstacles(world, 1.0, 0.5).size(), world.obstacles().size());
+  EXPECT_EQ(mepnav::experiment::geometric_obstacles(world, 1.0, 0.5).size(), world.obstacles().size());
 }
 
 TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
@@ -184,12 +184,12 @@ TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
   mepnav::Config config;
   config.camera.image_width = 32;
   config.camera.image_height = 24;
-  mepnav::sim::CourseRequest req;
-  req.method = "goal-only";
+  mepnav::experiment::CourseRequest req;
+  req.method = mepnav::experiment::CourseMethod::kGoalOnly;
   req.out = tmp / "c";
   req.options.time_limit_s = 40;
   req.options.picture_every_s = 5;
-  const auto r = mepnav::sim::run_course(world, config, req);
+  const auto r = mepnav::experiment::run_course(world, config, req);
   EXPECT_EQ(r.waypoints_total, 2);
   EXPECT_LE(r.time_s, 40.0 + 1e-6);
   EXPECT_GT(r.path_length_m, 0.5);
@@ -207,12 +207,18 @@ TEST(RunCourse, BadRequests) {
   mepnav::test::TempDir tmp;
   const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
   mepnav::Config config;
-  mepnav::sim::CourseRequest req;
+  mepnav::experiment::CourseRequest req;
   req.out = tmp / "c";
-  req.method = "learned";  // without weights
-  EXPECT_THROW(mepnav::sim::run_course(world, config, req), mepnav::Error);
-  req.method = "teleport";
-  EXPECT_THROW(mepnav::sim::run_course(world, config, req), mepnav::Error);
+  req.method = mepnav::experiment::CourseMethod::kLearned;  // without weights
+  EXPECT_THROW(mepnav::experiment::run_course(world, config, req), mepnav::Error);
+}
+
+TEST(CourseMethod, NamesRoundTripAndUnknownNamesAreRefused) {
+  using mepnav::experiment::CourseMethod;
+  for (const CourseMethod m : mepnav::experiment::all_course_methods())
+    EXPECT_EQ(mepnav::experiment::parse_course_method(to_string(m)), m);
+  EXPECT_EQ(to_string(CourseMethod::kGoalOnly), "goal-only");
+  EXPECT_FALSE(mepnav::experiment::parse_course_method("teleport").has_value());
 }
 
 TEST(CourseCli, GeometricAndErrors) {

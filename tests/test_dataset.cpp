@@ -152,7 +152,6 @@ TEST(DatasetLoad, ReadsWhatTheLabelerWrites) {
   }
   mepnav::Config config;
   config.label.horizon = 5;
-  config.planner.horizon = 5;
   config.network.image_rows = 4;
   config.network.image_cols = 6;
   const mepnav::ModelErrorLabeler labeler(config.model, config.label);

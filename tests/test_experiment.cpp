@@ -7,7 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "mepnav/sim/experiment.hpp"
+#include "mepnav/experiment/experiment.hpp"
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
@@ -25,9 +25,9 @@ mepnav::Config tiny_config() {
 
 /// Both stages in worlds/tiny.yaml: two pretraining iterations, explore and one on-policy iteration of
 /// `minutes` each, and a course limited to `time_limit_s`.
-mepnav::sim::ExperimentOptions tiny_schedule(double minutes, double time_limit_s) {
+mepnav::experiment::ExperimentOptions tiny_schedule(double minutes, double time_limit_s) {
   const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
-  mepnav::sim::ExperimentOptions o;
+  mepnav::experiment::ExperimentOptions o;
   o.pretrain_world = tiny;
   o.world = tiny;
   o.pretrain_iterations = 2;
@@ -42,11 +42,11 @@ mepnav::sim::ExperimentOptions tiny_schedule(double minutes, double time_limit_s
 TEST(Experiment, TinyLoopWritesResultsAndReport) {
   mepnav::test::TempDir tmp;
   const mepnav::Config config = tiny_config();
-  mepnav::sim::ExperimentOptions o = tiny_schedule(0.4, 20);
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.4, 20);
   o.course.picture_every_s = 10;
   o.course_seeds = {0};
   std::ostringstream progress;
-  const auto r = mepnav::sim::run_experiment(config, o, tmp.path(), &progress);
+  const auto r = mepnav::experiment::run_experiment(config, o, tmp.path(), &progress);
 
   ASSERT_EQ(r.pretrain.size(), 2u);
   ASSERT_EQ(r.grassland.size(), 2u);
@@ -133,9 +133,9 @@ TEST(Experiment, TinyLoopWritesResultsAndReport) {
 // Same seed, same tables and course results (wall times aside), with 1 or 2 training threads.
 TEST(Experiment, SameSeedSameResults) {
   mepnav::test::TempDir a, b;
-  mepnav::sim::ExperimentOptions o = tiny_schedule(0.3, 15);
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 15);
   o.course.picture_every_s = 0;
-  o.baselines = {"geometric"};
+  o.baselines = {mepnav::experiment::CourseMethod::kGeometric};
   o.seed = 7;
   mepnav::Config c1 = tiny_config(), c2 = tiny_config();
   c2.train.threads = 1;
@@ -146,8 +146,8 @@ TEST(Experiment, SameSeedSameResults) {
       for (auto& r : *rows) r.erase("wall_s");
     return j;
   };
-  mepnav::sim::run_experiment(c1, o, a.path(), nullptr);
-  mepnav::sim::run_experiment(c2, o, b.path(), nullptr);
+  mepnav::experiment::run_experiment(c1, o, a.path(), nullptr);
+  mepnav::experiment::run_experiment(c2, o, b.path(), nullptr);
   std::ifstream ia(a / "results.json"), ib(b / "results.json");
   const auto ja = strip(nlohmann::json::parse(ia)), jb = strip(nlohmann::json::parse(ib));
   EXPECT_EQ(ja.dump(1), jb.dump(1));

@@ -384,7 +384,6 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
   log.dir = temp / "runs/r1";
   Config config;
   config.label.horizon = 5;
-  config.planner.horizon = 5;  // must agree (config cross-check)
   const ModelErrorLabeler labeler(config.model, config.label);
   std::vector<LabeledRun> runs{labeler.label(log, "runs/r1")};
   write_dataset(temp / "out/ds", runs, config, temp / "out/traj.csv");

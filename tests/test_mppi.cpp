@@ -30,10 +30,11 @@ struct FixedReward {
 
 using FixedPlanner = MppiPlanner<DubinsModelf, FixedReward>;
 
+constexpr int kSmallHorizon = 2;
+
 PlannerOptions small_options() {
   PlannerOptions o;
   o.samples = 3;
-  o.horizon = 2;
   o.noise_std = {0.5, 0.5};
   o.smoothing = 0.5;
   o.gamma = 50;
@@ -46,7 +47,7 @@ TEST(Mppi, FilterClipAndWeightsMatchHandValuesN3H2) {
   FixedReward reward;
   reward.values.resize(3);
   reward.values << 1.0f, 0.98f, 0.9f;
-  FixedPlanner planner(small_options(), paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner planner(small_options(), kSmallHorizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   planner.set_previous_action({0.4f, 0.2f});
   Eigen::ArrayXXf ev(3, 2), ew(3, 2);
   ev << 1, 2, -2, 0.5, 0.4, -1;  // standard normal draws; scaled by 0.5
@@ -103,11 +104,10 @@ TEST(Mppi, FilterClipAndWeightsMatchHandValuesN3H2) {
 TEST(Mppi, ShiftRepeatsTheLastEntry) {
   PlannerOptions o = small_options();
   o.samples = 4;
-  o.horizon = 3;
   o.smoothing = 1.0;  // no filtering: with zero noise the samples equal the shifted mean
   FixedReward reward;
   reward.values = Eigen::ArrayXf::Zero(4);
-  FixedPlanner planner(o, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner planner(o, 3, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   Eigen::ArrayXXf ev(4, 3), ew(4, 3);
   ev << 0.2, 0.4, 0.6, 0.2, 0.4, 0.6, 0.2, 0.4, 0.6, 0.2, 0.4, 0.6;
   ew = -ev;
@@ -133,7 +133,7 @@ TEST(Mppi, SamplesAreClippedToTheLimits) {
   m.v_max = 0.8;
   m.omega_max = 1.0;
   {
-    FixedPlanner planner(o, ControlLimits::from(m, false), DubinsModelf(m), reward);
+    FixedPlanner planner(o, kSmallHorizon, ControlLimits::from(m, false), DubinsModelf(m), reward);
     planner.plan({0, 0, 0}, {3, 0});
     EXPECT_EQ(planner.samples_v().minCoeff(), 0.0f);  // many samples hit the bound
     EXPECT_EQ(planner.samples_v().maxCoeff(), 0.8f);
@@ -142,14 +142,14 @@ TEST(Mppi, SamplesAreClippedToTheLimits) {
   }
   {
     o.allow_reverse = true;
-    FixedPlanner planner(o, ControlLimits::from(m, true), DubinsModelf(m), reward);
+    FixedPlanner planner(o, kSmallHorizon, ControlLimits::from(m, true), DubinsModelf(m), reward);
     const Eigen::Vector2f u = planner.plan({0, 0, 0}, {3, 0});
     EXPECT_EQ(planner.samples_v().minCoeff(), -0.8f);
     EXPECT_EQ(planner.samples_v().maxCoeff(), 0.8f);
     EXPECT_LE(std::fabs(u.x()), 0.8f);
   }
   // set_previous_action clips too.
-  FixedPlanner planner(small_options(), paper_limits(), DubinsModelf(m), reward);
+  FixedPlanner planner(small_options(), kSmallHorizon, paper_limits(), DubinsModelf(m), reward);
   planner.set_previous_action({-3.0f, 7.0f});
   EXPECT_EQ(planner.previous_action(), Eigen::Vector2f(0.0f, 1.0f));
 }
@@ -157,13 +157,12 @@ TEST(Mppi, SamplesAreClippedToTheLimits) {
 TEST(Mppi, NoiseHasTheConfiguredStandardDeviation) {
   PlannerOptions o;
   o.samples = 2000;
-  o.horizon = 50;
   o.smoothing = 1.0;
   o.noise_std = {0.3, 0.7};
   FixedReward reward;
   reward.values = Eigen::ArrayXf::Zero(2000);
   ControlLimits wide{-100.0f, 100.0f, 100.0f};
-  FixedPlanner planner(o, wide, DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner planner(o, 50, wide, DubinsModelf(ModelOptions{}), reward);
   planner.plan({0, 0, 0}, {3, 0});
   auto stats = [](const Eigen::ArrayXXf& a) {
     const double mean = a.mean();
@@ -178,7 +177,7 @@ TEST(Mppi, NoiseHasTheConfiguredStandardDeviation) {
 }
 
 MppiPlanner<DubinsModelf, CompositeReward> goal_planner(const Config& c) {
-  return {c.planner, ControlLimits::from(c.model, c.planner.allow_reverse), DubinsModelf(c.model),
+  return {c.planner, c.label.horizon, ControlLimits::from(c.model, c.planner.allow_reverse), DubinsModelf(c.model),
           make_paper_reward(c, nullptr)};
 }
 
@@ -212,7 +211,7 @@ TEST(Mppi, WeightsNeverDenormalAndNonFiniteRewardsAreDropped) {
   // gamma (R - max) = -50 * 1.7 = -85 for sample 1: exp would be 1.2e-37 (normal but tiny); -1e13
   // (a clamped traversability penalty) would underflow through the denormals.
   reward.values << 0.0f, -1.7f, -1e13f, nan, -inf;
-  FixedPlanner planner(o, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner planner(o, kSmallHorizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   planner.plan({0, 0, 0}, {1, 0});
   for (int i = 0; i < 5; ++i) EXPECT_NE(std::fpclassify(planner.weights()[i]), FP_SUBNORMAL);
   EXPECT_EQ(planner.weights()[0], 1.0f);
@@ -227,7 +226,7 @@ TEST(Mppi, WeightsNeverDenormalAndNonFiniteRewardsAreDropped) {
 
   // All rewards non-finite: the mean is left alone and the step is reported invalid.
   reward.values.setConstant(nan);
-  FixedPlanner bad(o, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner bad(o, kSmallHorizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   bad.plan({0, 0, 0}, {1, 0});
   EXPECT_FALSE(bad.stats().valid);
   EXPECT_EQ(bad.stats().dropped_samples, 5);
@@ -239,7 +238,7 @@ TEST(Mppi, IterationsRescoreEachTime) {
   o.iterations = 3;
   FixedReward reward;
   reward.values = Eigen::ArrayXf::Zero(3);
-  FixedPlanner planner(o, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  FixedPlanner planner(o, kSmallHorizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
   planner.plan({0, 0, 0}, {1, 0});
   EXPECT_EQ(planner.reward().calls, 3);
 }
@@ -264,7 +263,7 @@ struct PointModel {
 
 TEST(Mppi, AnyDynamicsWithTheBatchedRolloutInterface) {
   Config c;
-  MppiPlanner<PointModel, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false), PointModel{},
+  MppiPlanner<PointModel, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false), PointModel{},
                                                    make_paper_reward(c, nullptr));
   // Goal straight "up" (+y): for the point model that is reached with omega > 0, not by turning.
   Eigen::Vector2f u;

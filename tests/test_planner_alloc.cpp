@@ -56,7 +56,7 @@ TEST(PlannerAllocation, InterpositionWorks) {
 
 TEST(PlannerAllocation, PlanDoesNotAllocateAfterWarmUp) {
   const Config c;
-  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false),
+  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false),
                                                      DubinsModelf(c.model), make_paper_reward(c, nullptr));
   planner.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{{3, 0, 0.5}, {2, 2, 0.3}}, 0.3);
   planner.plan({0, 0, 0}, {5, 1});  // warm-up sizes the buffers

@@ -213,7 +213,7 @@ TEST(Safetensors, PyTorchFileForAnotherHorizonIsExplained) {
   Config cfg = test::tiny_network_config();
   ModelErrorNet<float> src(NetworkShape::from_config(cfg));
   write(dir / "w.safetensors", pytorch_style_file(src));
-  cfg.label.horizon = cfg.planner.horizon = 6;
+  cfg.label.horizon = 6;
   expect_load_error(dir / "w.safetensors", cfg, "label.horizon x network.lstm_hidden = 6 x 3", "head1.weight");
 }
 

@@ -9,6 +9,8 @@
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/sim/robot.hpp"
+#include "mepnav/sim/explore_driver.hpp"
+#include "mepnav/sim/navigate_driver.hpp"
 #include "mepnav/sim/simulation.hpp"
 #include "mepnav/sim/world.hpp"
 #include "test_support.hpp"
@@ -169,7 +171,7 @@ class ConstantDriver : public Driver {
  public:
   ConstantDriver(double v, double omega) : u_(v, omega) {}
   std::string name() const override { return "constant"; }
-  Eigen::Vector2d command(Simulation&) override { return u_; }
+  Eigen::Vector2d command(const Observation&) override { return u_; }
   void on_image(double, const cv::Mat&) override { ++images; }
   int images = 0;
 

@@ -28,7 +28,7 @@ Config cli_config() {
   c.network.action_embedding = 4;
   c.network.lstm_hidden = 4;
   c.network.head_hidden = {8};
-  c.label.horizon = c.planner.horizon = 5;
+  c.label.horizon = 5;
   c.train.epochs = 2;
   c.train.val_block = 2.0;
   c.train.threads = 2;

@@ -34,7 +34,6 @@ Config learning_config() {
   c.network.lstm_hidden = 16;
   c.network.head_hidden = {16, 8};
   c.label.horizon = 5;
-  c.planner.horizon = 5;
   c.label.history_frames = 2;
   c.train.val_block = 2.0;
   c.train.val_fraction = 0.2;
@@ -204,14 +203,14 @@ TEST(Trainer, Errors) {
   };
   expect_error(s.config, Dataset{}, req, "empty dataset");
   Config c = s.config;
-  c.label.horizon = c.planner.horizon = 4;
+  c.label.horizon = 4;
   expect_error(c, s.data, req, "horizon differs: the dataset has 5 action steps per sample but the configuration's label.horizon is 4");
   c = s.config;
   c.label.history_frames = 3;
   expect_error(c, s.data, req, "history differs");
   // --init weights for another horizon
   Config h4 = s.config;
-  h4.label.horizon = h4.planner.horizon = 4;
+  h4.label.horizon = 4;
   nn::ModelErrorNet<float> net4(nn::NetworkShape::from_config(h4));
   const std::string init = (s.dir / "h4.safetensors").string();
   nn::save_weights(net4, init);

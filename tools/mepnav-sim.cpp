@@ -21,9 +21,14 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/model_error_net.hpp"
-#include "mepnav/sim/course.hpp"
-#include "mepnav/sim/experiment.hpp"
+#include <nlohmann/json.hpp>
+
+#include "mepnav/experiment/course.hpp"
+#include "mepnav/experiment/experiment.hpp"
+#include "mepnav/random.hpp"
+#include "mepnav/sim/explore_driver.hpp"
 #include "mepnav/sim/map.hpp"
+#include "mepnav/sim/navigate_driver.hpp"
 #include "mepnav/sim/renderer.hpp"
 #include "mepnav/sim/simulation.hpp"
 #include "mepnav/sim/world.hpp"
@@ -95,7 +100,7 @@ void render_cmd(const RenderArgs& a) {
   char tail;
   if (std::sscanf(a.pose.c_str(), "%lf,%lf,%lf%c", &x, &y, &yaw, &tail) != 3)
     throw Error({"", 0, 0, "--pose"}, "expected x,y,yaw (metres, metres, radians), got '" + a.pose + "'");
-  sim::Renderer renderer(world, config.camera, sim::mix_seed(a.common.seed, 3), config.sim.view_range);
+  sim::Renderer renderer(world, config.camera, mix_seed(a.common.seed, 3), config.sim.view_range);
   cv::Mat frame;
   renderer.render(Eigen::Vector3d(x, y, yaw), frame);
   io::write_image_atomically(a.out, frame);
@@ -128,18 +133,18 @@ struct CourseArgs {
 void course_cmd(const CourseArgs& a) {
   const Config config = load_config_or_default(a.common.config);
   const sim::World world = sim::World::load(a.common.world);
-  sim::CourseRequest req;
-  req.method = a.method;
+  experiment::CourseRequest req;
+  req.method = *experiment::parse_course_method(a.method);  // CLI11 checked the name
   req.weights = a.weights;
   req.out = a.out;
   req.seed = a.common.seed;
   req.options.time_limit_s = a.time_limit;
-  req.progress = [](const sim::CourseResult& c, double t) {
-    std::cerr << "mepnav-sim course: " << c.method << " t=" << t << " s, waypoints " << c.waypoints_reached << "/"
+  req.progress = [](const experiment::CourseResult& c, double t) {
+    std::cerr << "mepnav-sim course: " << to_string(c.method) << " t=" << t << " s, waypoints " << c.waypoints_reached << "/"
               << c.waypoints_total << ", collisions " << c.collisions << "\n";
   };
-  const sim::CourseResult r = sim::run_course(world, config, req);
-  std::cout << r.to_json() << std::endl;
+  const experiment::CourseResult r = experiment::run_course(world, config, req);
+  std::cout << to_json(r).dump() << std::endl;
 }
 
 struct ExperimentArgs {
@@ -154,10 +159,11 @@ struct ExperimentArgs {
 void experiment_cmd(const ExperimentArgs& a) {
   Config config = load_config_or_default(a.config);
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
-  sim::ExperimentOptions options = a.quick ? sim::quick_schedule(worlds) : sim::full_schedule(worlds);
-  if (a.quick || a.small_network) sim::apply_quick_config(config);
+  experiment::ExperimentOptions options =
+      a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
+  if (a.quick || a.small_network) experiment::apply_quick_config(config);
   options.seed = a.seed;
-  const auto result = sim::run_experiment(config, options, a.out, &std::cerr);
+  const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
             << "}" << std::endl;
 }

@@ -31,7 +31,9 @@ enum class CommandInterpolation { kLinear, kHold };
 
 /// `label:` turning a run log into (image history, actions, tau) samples (paper Eq. 1).
 struct LabelOptions {
-  int horizon = 20;           ///< H: actions u_k..u_{k+H-1}, realized states xhat_k..xhat_{k+H}
+  /// H: actions u_k..u_{k+H-1}, realized states xhat_k..xhat_{k+H}. The one horizon key: the network
+  /// predicts over it and the planner plans over it.
+  int horizon = 20;
   int history_frames = 2;     ///< m+1 images: current and m older ones
   int history_spacing = 10;   ///< n: grid steps between history images (10 x 0.1 s = 1 s, paper)
   ErrorNorm error_norm = ErrorNorm::kPose;  ///< pose: sqrt(dx^2+dy^2+(w dyaw)^2); position: sqrt(dx^2+dy^2)
@@ -75,8 +77,7 @@ struct TrainOptions {
 
 /// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.
 struct PlannerOptions {
-  int samples = 128;                     ///< N
-  int horizon = 20;                      ///< H; in YAML defaults to label.horizon, must equal it
+  int samples = 128;                     ///< N (the horizon H is label.horizon: one key)
   std::array<double, 2> noise_std{0.5, 0.5};  ///< std of (v, omega) noise; paper's covariance diag(0.25, 0.25)
   double smoothing = 0.5;                ///< PDDM beta
   double gamma = 50.0;                   ///< reward weighting factor
@@ -191,11 +192,16 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o);
 std::vector<ConfigProblem> check(const SimOptions& o);
 std::vector<ConfigProblem> check(const CameraOptions& o);
 std::vector<ConfigProblem> check(const CalibrateOptions& o);
-/// All sections plus the cross-section rules (planner.horizon == label.horizon, ...).
+/// sim: plus its cross-section rule (sim.reset_gap > label.max_gap, so a reset splits the run).
+std::vector<ConfigProblem> check_simulation(const Config& c);
+/// All sections plus the cross-section rules (sim.reset_gap > label.max_gap, ...).
 std::vector<ConfigProblem> check(const Config& c);
 
 /// Throws mepnav::Error for the first problem of check(c) (no file location: for configs built in code).
 void validate(const Config& c);
+/// Throws mepnav::Error for the first of `problems` (nothing if empty): how a component validates
+/// just the sections it uses, e.g. throw_first_problem(check(config.model)).
+void throw_first_problem(const std::vector<ConfigProblem>& problems);
 
 /// Reads mepnav.yaml. Throws mepnav::Error naming file, line, column and key for YAML syntax errors,
 /// unknown sections or keys, wrong types and out-of-range values.

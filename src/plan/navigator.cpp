@@ -26,8 +26,11 @@ std::string to_string(NavStatus s) {
 
 namespace {
 
+// The sections the Navigator uses (the planner, its reward and the network's history), checked once
+// here; the others are not its business.
 const Config& validated(const Config& c) {
-  validate(c);
+  for (const auto& problems : {check(c.model), check(c.label), check(c.planner), check(c.reward), check(c.navigator)})
+    throw_first_problem(problems);
   return c;
 }
 
@@ -43,7 +46,7 @@ std::string seconds(double s) {
 Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predictor)
     : config_(validated(config)),
       predictor_(std::move(predictor)),
-      planner_(config_.planner, ControlLimits::from(config_.model, config_.planner.allow_reverse),
+      planner_(config_.planner, config_.label.horizon, ControlLimits::from(config_.model, config_.planner.allow_reverse),
                DubinsModel<double>(config_.model).cast<float>(), make_paper_reward(config_, predictor_.get())) {
   if (predictor_ && predictor_->history_frames() != config_.label.history_frames)
     throw Error({"", 0, 0, "label.history_frames"},

@@ -49,7 +49,7 @@ TraversabilityReward::TraversabilityReward(ErrorPredictor* predictor, const Rewa
       form_(reward.form) {
   if (!predictor_) throw Error("TraversabilityReward needs a predictor (got null)");
   if (predictor_->horizon() != horizon)
-    throw Error({"", 0, 0, "planner.horizon"}, "the predictor expects H = " + std::to_string(predictor_->horizon()) +
+    throw Error({"", 0, 0, "label.horizon"}, "the predictor expects H = " + std::to_string(predictor_->horizon()) +
                                                    " actions, the planner uses " + std::to_string(horizon));
 }
 
@@ -87,8 +87,8 @@ void ObstaclePenaltyReward::accumulate(const RolloutView& r, Eigen::ArrayXf& rew
 
 CompositeReward make_paper_reward(const Config& config, ErrorPredictor* predictor) {
   CompositeReward reward;
-  reward.emplace<GoalReward>(config.reward, config.model, config.planner.horizon);
-  if (predictor) reward.emplace<TraversabilityReward>(predictor, config.reward, config.model, config.planner.horizon);
+  reward.emplace<GoalReward>(config.reward, config.model, config.label.horizon);
+  if (predictor) reward.emplace<TraversabilityReward>(predictor, config.reward, config.model, config.label.horizon);
   return reward;
 }
 

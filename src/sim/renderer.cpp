@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "mepnav/sim/rng.hpp"
+#include "mepnav/random.hpp"
 
 namespace mepnav::sim {
 

@@ -10,15 +10,12 @@ namespace mepnav::sim {
 
 namespace {
 constexpr double kPi = 3.14159265358979323846;
-void throw_first(const std::vector<ConfigProblem>& problems) {
-  if (!problems.empty()) throw Error({"", 0, 0, problems.front().first}, problems.front().second);
-}
 }  // namespace
 
 SimRobot::SimRobot(const World& world, const ModelOptions& model, const SimOptions& options, std::uint64_t seed)
     : world_(world), model_(model), options_(options), rng_(mix_seed(seed, 1)) {
-  throw_first(check(model));
-  throw_first(check(options));
+  throw_first_problem(check(model));
+  throw_first_problem(check(options));
   delay_steps_ = static_cast<int>(std::lround(model.delay / model.dt));
   substeps_ = std::max(1, static_cast<int>(std::lround(model.dt / options.physics_dt)));
   set_pose(world.start());

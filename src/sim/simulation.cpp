@@ -13,35 +13,17 @@
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/angles.hpp"
-#include "mepnav/plan/navigator.hpp"
 
 namespace mepnav::sim {
 
 namespace {
+// The sections the simulation uses, checked once (the robot, renderer and drivers use these too).
 const Config& checked(const Config& c) {
-  validate(c);
+  for (const auto& problems : {check(c.model), check(c.label), check_simulation(c), check(c.camera)})
+    throw_first_problem(problems);
   return c;
 }
 }  // namespace
-
-std::string RunSummary::to_json() const {
-  std::ostringstream s;
-  s << "{\"driver\":\"" << driver << "\",\"minutes\":" << io::format_double(std::round(minutes * 1e4) / 1e4)
-    << ",\"goals_reached\":" << goals_reached << ",\"goals_given\":" << goals_given
-    << ",\"goals_timed_out\":" << goals_timed_out << ",\"collisions\":" << collisions << ",\"resets\":" << resets
-    << ",\"boundary_contacts\":" << boundary_contacts << ",\"planner_stops\":" << planner_stops
-    << ",\"steps\":" << steps << ",\"frames\":" << frames
-    << ",\"distance_m\":" << io::format_double(std::round(distance_m * 1e3) / 1e3) << "}";
-  return s.str();
-}
-
-Rect driver_region(const World& world, const std::string& name) {
-  if (!name.empty()) return world.region(name);
-  Rect r = world.bounds();
-  r.xmin += 1; r.ymin += 1; r.xmax -= 1; r.ymax -= 1;
-  if (!(r.xmin < r.xmax && r.ymin < r.ymax)) r = world.bounds();
-  return r;
-}
 
 // ---------------------------------------------------------------------------------------------
 Simulation::Simulation(const World& world, const Config& config, std::uint64_t seed)
@@ -125,6 +107,16 @@ void Simulation::finish_log(const RunSummary& summary) {
   logging_ = false;
 }
 
+Observation Simulation::observation() const {
+  Observation o;
+  o.t = t_;
+  o.odometry = odometry_;
+  o.image = image_.empty() ? nullptr : &image_;
+  o.image_t = image_t_;
+  o.bumper = robot_.in_contact();
+  return o;
+}
+
 StepEvents Simulation::step(Driver& driver) {
   const SimOptions& so = config_.sim;
   // 1. odometry
@@ -149,7 +141,7 @@ StepEvents Simulation::step(Driver& driver) {
     driver.on_image(t_, image_);
   }
   // 3. command
-  Eigen::Vector2d u = driver.command(*this);
+  Eigen::Vector2d u = driver.command(observation());
   if (!std::isfinite(u(0)) || !std::isfinite(u(1))) u.setZero();
   u(0) = std::clamp(u(0), -config_.model.v_max, config_.model.v_max);
   u(1) = std::clamp(u(1), -config_.model.omega_max, config_.model.omega_max);
@@ -163,7 +155,7 @@ StepEvents Simulation::step(Driver& driver) {
     gaps_ += so.reset_gap;
     t_ = static_cast<double>(steps_) * config_.model.dt + gaps_;
     next_image_t_ = t_;
-    driver.on_reset(*this);
+    driver.on_reset(observation());
   }
   return ev;
 }
@@ -193,194 +185,6 @@ RunSummary Simulation::run(Driver& driver, double minutes, const std::function<v
   }
   fill();
   return s;
-}
-
-// ---------------------------------------------------------------------------------------------
-ExploreDriver::ExploreDriver(const World& world, const Rect& region, const ModelOptions& model, std::uint64_t seed,
-                             double swerve_fraction)
-    : world_(world), region_(region), model_(model), rng_(mix_seed(seed, 4)), swerve_fraction_(swerve_fraction) {}
-
-void ExploreDriver::new_segment(Simulation& sim) {
-  const double t = sim.time();
-  const double pick = rng_.uniform();
-  if (pick < 0.40) {  // wander
-    mode_ = Mode::kWander;
-    u_ = Eigen::Vector2d(rng_.uniform(0.4, 1.0) * model_.v_max, rng_.uniform(-0.6, 0.6) * model_.omega_max);
-    segment_end_ = t + rng_.uniform(1.0, 4.0);
-  } else if (pick < 0.50) {  // straight at full speed
-    mode_ = Mode::kWander;
-    u_ = Eigen::Vector2d(model_.v_max, 0.0);
-    segment_end_ = t + rng_.uniform(1.0, 4.0);
-  } else if (pick < 0.60) {  // slow, sharp turn
-    mode_ = Mode::kWander;
-    u_ = Eigen::Vector2d(rng_.uniform(0.0, 0.25) * model_.v_max, (rng_.uniform() < 0.5 ? -1 : 1) * rng_.uniform(0.5, 1.0) * model_.omega_max);
-    segment_end_ = t + rng_.uniform(1.0, 3.0);
-  } else {  // aim at something: an obstacle (to drive into it or close by) or a terrain patch
-    mode_ = Mode::kTarget;
-    const auto& obstacles = world_.obstacles();
-    const auto& patches = world_.patches();
-    const Eigen::Vector2d here = sim.odometry().head<2>();
-    struct Candidate {
-      Eigen::Vector2d center;
-      double radius;  // obstacle radius, 0 for a terrain patch
-    };
-    std::vector<Candidate> near;
-    auto consider = [&](const Eigen::Vector2d& c, double radius) {
-      if ((c - here).norm() < 12.0 && region_.contains(c)) near.push_back({c, radius});
-    };
-    if (rng_.uniform() < 0.5) {
-      for (const auto& o : obstacles) consider(o.center, o.radius);
-    } else {
-      for (const auto& p : patches) {
-        if (p.is_circle) consider(p.center, 0.0);
-        else if (!p.polygon.empty()) {
-          Eigen::Vector2d c(0, 0);
-          for (const auto& v : p.polygon) c += v;
-          consider(c / static_cast<double>(p.polygon.size()), 0.0);
-        }
-      }
-    }
-    swerve_clearance_ = -1;
-    if (near.empty()) target_ = Eigen::Vector2d(rng_.uniform(region_.xmin, region_.xmax), rng_.uniform(region_.ymin, region_.ymax));
-    else {
-      const Candidate& picked = near[static_cast<std::size_t>(rng_.index(static_cast<int>(near.size())))];
-      target_ = picked.center;
-      // Half of the runs at an obstacle swerve away at the last moment, as a driver avoiding it
-      // would: the data then has shrubs close ahead with sequences that miss them (low tau) next
-      // to the pushes that hit them (high tau), the contrast the planner's ranking needs.
-      if (picked.radius > 0 && rng_.uniform() < swerve_fraction_) {
-        swerve_center_ = target_;
-        swerve_clearance_ = picked.radius + rng_.uniform(0.6, 2.5);  // from the centre to the robot's front
-      }
-    }
-    // Aim a little to the side sometimes, so that some passes graze or miss.
-    target_ += Eigen::Vector2d(rng_.normal(0, 0.5), rng_.normal(0, 0.5));
-    segment_end_ = t + rng_.uniform(3.0, 8.0);
-    u_ = Eigen::Vector2d(rng_.uniform(0.6, 1.0) * model_.v_max, 0.0);
-  }
-}
-
-Eigen::Vector2d ExploreDriver::command(Simulation& sim) {
-  const double t = sim.time();
-  const Eigen::Vector3d x = sim.odometry();
-  if (sim.robot().in_contact() && (mode_ == Mode::kWander || mode_ == Mode::kTarget)) {
-    // Keep pushing for a while (the data must show what hitting something does), then back off.
-    mode_ = Mode::kPush;
-    segment_end_ = t + rng_.uniform(0.5, 4.0);
-    u_ = Eigen::Vector2d(rng_.uniform(0.5, 1.0) * model_.v_max, rng_.uniform(-0.2, 0.2) * model_.omega_max);
-  }
-  if (mode_ == Mode::kTarget && swerve_clearance_ > 0 &&
-      (swerve_center_ - x.head<2>()).norm() - kHalfLength < swerve_clearance_) {
-    // Swerve: a fast turn to a random side for 1-2.5 s (the side may be the wrong one).
-    mode_ = Mode::kWander;
-    swerve_clearance_ = -1;
-    segment_end_ = t + rng_.uniform(1.0, 2.5);
-    u_ = Eigen::Vector2d(rng_.uniform(0.5, 1.0) * model_.v_max,
-                         (rng_.uniform() < 0.5 ? -1 : 1) * rng_.uniform(0.6, 1.0) * model_.omega_max);
-  }
-  if (t >= segment_end_) {
-    if (mode_ == Mode::kPush) {
-      mode_ = Mode::kBackOff;
-      segment_end_ = t + rng_.uniform(1.0, 2.0);
-      u_ = Eigen::Vector2d(-0.5 * model_.v_max, (rng_.uniform() < 0.5 ? -0.5 : 0.5) * model_.omega_max);
-    } else {
-      new_segment(sim);
-    }
-  }
-  Eigen::Vector2d u = u_;
-  // Back to the region when outside it (or near the world's edge), whatever the mode.
-  const Rect& b = world_.bounds();
-  const bool outside = !region_.contains(x.head<2>()) || x(0) < b.xmin + 1.5 || x(0) > b.xmax - 1.5 ||
-                       x(1) < b.ymin + 1.5 || x(1) > b.ymax - 1.5;
-  Eigen::Vector2d aim;
-  bool steer = false;
-  if (outside && mode_ != Mode::kBackOff && mode_ != Mode::kPush) {
-    aim = Eigen::Vector2d(0.5 * (region_.xmin + region_.xmax), 0.5 * (region_.ymin + region_.ymax));
-    steer = true;
-  } else if (mode_ == Mode::kTarget) {
-    aim = target_;
-    steer = true;
-    if ((target_ - x.head<2>()).norm() < 0.3) segment_end_ = t;  // reached: next segment
-  }
-  if (steer) {
-    const double bearing = std::atan2(aim(1) - x(1), aim(0) - x(0));
-    const double err = wrap_angle(bearing - x(2));
-    u(1) = std::clamp(1.5 * err, -model_.omega_max, model_.omega_max);
-    u(0) = std::fabs(err) > 1.2 ? 0.2 * model_.v_max : std::max(u_(0), 0.5 * model_.v_max);
-  }
-  return u;
-}
-
-void ExploreDriver::on_reset(Simulation& sim) {
-  mode_ = Mode::kWander;
-  segment_end_ = sim.time();
-}
-
-// ---------------------------------------------------------------------------------------------
-NavigateDriver::NavigateDriver(const World& world, const Rect& region, const Config& config,
-                               std::unique_ptr<ErrorPredictor> predictor, std::uint64_t seed)
-    : world_(world),
-      region_(region),
-      config_(config),
-      navigator_(std::make_unique<Navigator>(config, std::move(predictor))),
-      rng_(mix_seed(seed, 5)) {}
-
-NavigateDriver::~NavigateDriver() = default;
-
-void NavigateDriver::on_image(double t, const cv::Mat& bgr) { navigator_->push_image(t, bgr); }
-
-void NavigateDriver::new_goal(Simulation& sim) {
-  const Eigen::Vector2d here = sim.odometry().head<2>();
-  Eigen::Vector2d best = here;
-  double best_d = -1;
-  // Goals keep 2 m from the world's edge, which is an invisible wall.
-  Rect r = region_;
-  const Rect& b = world_.bounds();
-  r.xmin = std::max(r.xmin, b.xmin + 2); r.ymin = std::max(r.ymin, b.ymin + 2);
-  r.xmax = std::min(r.xmax, b.xmax - 2); r.ymax = std::min(r.ymax, b.ymax - 2);
-  if (!(r.xmin < r.xmax && r.ymin < r.ymax)) r = region_;
-  for (int attempt = 0; attempt < 200; ++attempt) {
-    const Eigen::Vector2d g(rng_.uniform(r.xmin, r.xmax), rng_.uniform(r.ymin, r.ymax));
-    bool clear = true;
-    for (const auto& o : world_.obstacles())
-      if ((o.center - g).norm() < o.radius + 0.8) { clear = false; break; }
-    if (!clear) continue;
-    const double d = (g - here).norm();
-    if (d >= config_.sim.min_goal_distance) { best = g; best_d = d; break; }
-    if (d > best_d) { best = g; best_d = d; }
-  }
-  goal_ = best;
-  goal_deadline_ = sim.time() + config_.sim.goal_time_limit;
-  ++given_;
-}
-
-Eigen::Vector2d NavigateDriver::command(Simulation& sim) {
-  if (given_ == 0) new_goal(sim);
-  const Eigen::Vector3d x = sim.odometry();
-  if ((goal_ - x.head<2>()).norm() < config_.navigator.goal_radius) {
-    ++reached_;
-    new_goal(sim);
-  } else if (sim.time() >= goal_deadline_) {
-    ++timed_out_;
-    new_goal(sim);
-  }
-  const NavCommand c = navigator_->command(sim.time(), x, goal_);
-  if (c.status == NavStatus::kOk) return Eigen::Vector2d(c.v, c.omega);
-  ++stops_;
-  return Eigen::Vector2d::Zero();
-}
-
-void NavigateDriver::on_reset(Simulation& sim) {
-  // A human carried the robot: the planner's warm start and the image history are stale.
-  navigator_->reset();
-  goal_deadline_ = std::max(goal_deadline_, sim.time() + 0.5 * config_.sim.goal_time_limit);
-}
-
-void NavigateDriver::add_counts(RunSummary& s) const {
-  s.goals_reached = reached_;
-  s.goals_given = given_;
-  s.goals_timed_out = timed_out_;
-  s.planner_stops = stops_;
 }
 
 }  // namespace mepnav::sim

@@ -11,7 +11,7 @@
 #include <sstream>
 
 #include "mepnav/error.hpp"
-#include "mepnav/sim/rng.hpp"
+#include "mepnav/random.hpp"
 
 namespace mepnav::sim {
 

@@ -21,6 +21,7 @@
 
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
+#include "mepnav/io/csv.hpp"
 #include "mepnav/nn/adam.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/nn/safetensors.hpp"
@@ -94,16 +95,6 @@ double evaluate(const Net& net, const Dataset& data, const std::vector<std::size
   double total = 0;
   for (double s : sse) total += s;
   return total / n;
-}
-
-std::string format_duration(double seconds) {
-  if (!std::isfinite(seconds) || seconds < 0) return "?";
-  const long s = std::lround(seconds);
-  std::ostringstream o;
-  if (s >= 3600) o << s / 3600 << "h" << std::setw(2) << std::setfill('0') << (s % 3600) / 60 << "m";
-  else if (s >= 60) o << s / 60 << "m" << std::setw(2) << std::setfill('0') << s % 60 << "s";
-  else o << s << "s";
-  return o.str();
 }
 
 void write_log_csv(const std::filesystem::path& path, const std::vector<EpochRecord>& log) {
@@ -377,7 +368,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
                                  static_cast<double>(tr.epochs - epoch) * n;
         *log << "epoch " << epoch << "/" << tr.epochs << " batch " << bi + 1 << "/" << batches << " loss "
              << std::setprecision(5) << sse / B << " " << std::setprecision(4) << rate << " samples/s ETA "
-             << format_duration(rate > 0 ? remaining / rate : -1) << " (if all epochs run)\n";
+             << io::format_duration(rate > 0 ? remaining / rate : -1) << " (if all epochs run)\n";
       }
     }
     EpochRecord rec;

@@ -9,7 +9,7 @@
 #include "mepnav/config.hpp"
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/sim/robot.hpp"
-#include "mepnav/sim/rng.hpp"
+#include "mepnav/random.hpp"
 #include "mepnav/sim/world.hpp"
 
 namespace {
@@ -20,8 +20,8 @@ void BM_OraclePredict128x20(benchmark::State& state) {
   mepnav::sim::SimRobot robot(w, config.model, config.sim, 1);
   robot.set_pose(Eigen::Vector3d(-1.2, 5.2, 1.5708));  // in the grass band, 1 m before the first shrub
   mepnav::sim::OraclePredictor oracle(config, &robot);
-  const int n = 128, h = config.planner.horizon;
-  mepnav::sim::Rng rng(5);
+  const int n = 128, h = config.label.horizon;
+  mepnav::Rng rng(5);
   Eigen::ArrayXXf v(n, h), omega(n, h);
   for (int i = 0; i < n; ++i)
     for (int t = 0; t < h; ++t) {

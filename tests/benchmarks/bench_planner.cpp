@@ -91,9 +91,8 @@ BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond)->C
 void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
   Config c;
   c.planner.samples = 2000;
-  c.planner.horizon = 56;
   c.label.horizon = 56;
-  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false),
+  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false),
                                                      DubinsModelf(c.model), make_paper_reward(c, nullptr));
   const Eigen::Vector3d x(0, 0, 0);
   const Eigen::Vector2d goal(10, 3);
@@ -107,7 +106,7 @@ BENCHMARK(BM_PlannerGoalOnlyN2000H56)->Unit(benchmark::kMicrosecond)->ComputeSta
 // Same planner at the paper's size, goal reward only (no Navigator).
 void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
   const Config c;
-  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, ControlLimits::from(c.model, false),
+  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false),
                                                      DubinsModelf(c.model), make_paper_reward(c, nullptr));
   const Eigen::Vector3d x(0, 0, 0);
   const Eigen::Vector2d goal(10, 3);

@@ -53,4 +53,8 @@ bool parse_finite_double(std::string_view text, double& value);
 /// numbers (run logs, labels.csv, weights metadata) and in messages, so values round-trip exactly.
 std::string format_double(double v);
 
+/// A duration for progress lines and reports: "45s", "3m07s", "1h12m"; "?" for a negative or
+/// non-finite value (an ETA not known yet).
+std::string format_duration(double seconds);
+
 }  // namespace mepnav::io

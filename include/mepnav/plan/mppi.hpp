@@ -20,7 +20,7 @@
 #include <utility>
 
 #include "mepnav/config.hpp"
-#include "mepnav/plan/random.hpp"
+#include "mepnav/random.hpp"
 #include "mepnav/plan/rollouts.hpp"
 
 namespace mepnav {
@@ -64,10 +64,12 @@ class MppiPlanner {
   using Array = Eigen::ArrayXXf;
   using Sequence = Eigen::Matrix<float, Eigen::Dynamic, 2>;  ///< (H, 2): row t = (v_t, omega_t)
 
-  MppiPlanner(const PlannerOptions& options, const ControlLimits& limits, Dynamics dynamics, Reward reward)
+  /// horizon: H, the number of actions per sequence (label.horizon in a Config).
+  MppiPlanner(const PlannerOptions& options, int horizon, const ControlLimits& limits, Dynamics dynamics,
+              Reward reward)
       : options_(options), limits_(limits), dynamics_(std::move(dynamics)), reward_(std::move(reward)) {
     n_ = options_.samples;
-    h_ = options_.horizon;
+    h_ = horizon;
     mu_.setZero(h_, 2);
     v_.resize(n_, h_);
     w_.resize(n_, h_);

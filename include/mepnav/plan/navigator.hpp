@@ -48,7 +48,7 @@ class Navigator {
 
   /// predictor may be null: then the planner uses the goal reward alone and images are not needed.
   /// Throws mepnav::Error when the config is invalid or the predictor's horizon or number of frames
-  /// disagree with planner.horizon / label.history_frames (construction is not the control loop).
+  /// disagree with label.horizon / label.history_frames (construction is not the control loop).
   Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predictor);
 
   /// Buffers a camera image taken at time t (seconds, same clock as command()). The image is copied.

@@ -14,7 +14,7 @@
 #include <deque>
 
 #include "mepnav/config.hpp"
-#include "mepnav/sim/rng.hpp"
+#include "mepnav/random.hpp"
 #include "mepnav/sim/world.hpp"
 
 namespace mepnav::sim {

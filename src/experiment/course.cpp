@@ -1,5 +1,6 @@
-#include "mepnav/sim/course.hpp"
+#include "mepnav/experiment/course.hpp"
 
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -14,29 +15,64 @@
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/navigator.hpp"
+#include "mepnav/experiment/shadow.hpp"
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/plan/overlay.hpp"
 #include "mepnav/sim/map.hpp"
 #include "mepnav/sim/simulation.hpp"
 
-namespace mepnav::sim {
+namespace mepnav::experiment {
 
-std::string CourseResult::to_json() const {
-  std::ostringstream s;
-  s << "{\"method\":\"" << method << "\",\"success\":" << (success ? "true" : "false")
-    << ",\"waypoints_reached\":" << waypoints_reached << ",\"waypoints_total\":" << waypoints_total
-    << ",\"collisions\":" << collisions << ",\"resets\":" << resets
-    << ",\"time_s\":" << io::format_double(std::round(time_s * 100) / 100)
-    << ",\"path_length_m\":" << io::format_double(std::round(path_length_m * 100) / 100) << ",\"end_reason\":\""
-    << end_reason << "\",\"seed\":" << seed;
-  auto optional = [&](const char* key, double value) {
-    if (std::isfinite(value)) s << ",\"" << key << "\":" << io::format_double(std::round(value * 1000) / 1000);
-  };
-  optional("oracle_rank_correlation", oracle_rank_correlation);
-  optional("oracle_rank_correlation_end", oracle_rank_correlation_end);
-  optional("oracle_regret_end", oracle_regret_end);
-  s << "}";
-  return s.str();
+using sim::MapFrame;
+using sim::Rect;
+using sim::Simulation;
+using sim::StepEvents;
+
+std::string to_string(CourseMethod m) {
+  switch (m) {
+    case CourseMethod::kLearned: return "learned";
+    case CourseMethod::kGoalOnly: return "goal-only";
+    case CourseMethod::kGeometric: return "geometric";
+    case CourseMethod::kOracle: return "oracle";
+  }
+  return "?";
+}
+
+const std::vector<CourseMethod>& all_course_methods() {
+  static const std::vector<CourseMethod> all{CourseMethod::kLearned, CourseMethod::kGoalOnly, CourseMethod::kGeometric,
+                                             CourseMethod::kOracle};
+  return all;
+}
+
+std::optional<CourseMethod> parse_course_method(const std::string& name) {
+  for (const CourseMethod m : all_course_methods())
+    if (to_string(m) == name) return m;
+  return std::nullopt;
+}
+
+nlohmann::json to_json(const CourseResult& c) {
+  nlohmann::json j = {{"method", to_string(c.method)}, {"success", c.success},
+                      {"waypoints_reached", c.waypoints_reached}, {"waypoints_total", c.waypoints_total},
+                      {"collisions", c.collisions}, {"resets", c.resets}, {"time_s", c.time_s},
+                      {"path_length_m", c.path_length_m}, {"end_reason", c.end_reason}, {"seed", c.seed}};
+  if (std::isfinite(c.oracle_rank_correlation)) j["oracle_rank_correlation"] = c.oracle_rank_correlation;
+  if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
+  if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
+  return j;
+}
+
+std::unique_ptr<ErrorPredictor> make_course_predictor(CourseMethod method, const std::string& weights,
+                                                      const Config& config) {
+  switch (method) {
+    case CourseMethod::kLearned:
+      if (weights.empty() || weights == "none")
+        throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
+      return load_error_predictor(weights, config);
+    case CourseMethod::kOracle: return std::make_unique<sim::OraclePredictor>(config);
+    case CourseMethod::kGoalOnly:
+    case CourseMethod::kGeometric: return nullptr;
+  }
+  return nullptr;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -157,27 +193,28 @@ void summarise_agreement(const std::vector<OracleAgreement>& records, CourseResu
 // Drives the Navigator to the scorer's current waypoint; for the geometric baseline it keeps the
 // penalty term's circles culled to those the rollouts can reach (the planner tests every circle for
 // every sample and step, so the whole map would cost N H |circles| per step).
-class CourseDriver : public Driver {
+class CourseDriver : public sim::Driver {
  public:
   CourseDriver(const Config& config, std::unique_ptr<ErrorPredictor> predictor, const CourseScorer& scorer)
-      : navigator_(config, std::move(predictor)), scorer_(scorer) {}
+      : navigator_(config, std::move(predictor)),
+        scorer_(scorer),
+        reach_(config.model.v_max * config.label.horizon * config.model.dt + 2.0) {}
   std::string name() const override { return "course"; }
   void on_image(double t, const cv::Mat& bgr) override { navigator_.push_image(t, bgr); }
-  Eigen::Vector2d command(Simulation& sim) override {
-    const Eigen::Vector3d x = sim.odometry();
+  Eigen::Vector2d command(const sim::Observation& obs) override {
+    const Eigen::Vector3d& x = obs.odometry;
     if (penalty_) {
-      const double reach = sim.config().model.v_max * sim.config().planner.horizon * sim.config().model.dt + 2.0;
       near_.clear();
       for (const Circle& c : all_circles_)
-        if (std::hypot(c.x - x(0), c.y - x(1)) < reach + c.radius) near_.push_back(c);
+        if (std::hypot(c.x - x(0), c.y - x(1)) < reach_ + c.radius) near_.push_back(c);
       penalty_->set_circles(near_);
     }
-    last_ = navigator_.command(sim.time(), x, scorer_.current_waypoint());
+    last_ = navigator_.command(obs.t, x, scorer_.current_waypoint());
     planned_ = last_.ok();
     if (!last_.ok()) ++stops_;
     return Eigen::Vector2d(last_.v, last_.omega);
   }
-  void on_reset(Simulation&) override { navigator_.reset(); }
+  void on_reset(const sim::Observation&) override { navigator_.reset(); }
   void add_penalty(std::vector<Circle> circles, double robot_radius, double penalty) {
     all_circles_ = std::move(circles);
     penalty_ = navigator_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, robot_radius, float(penalty));
@@ -189,6 +226,7 @@ class CourseDriver : public Driver {
  private:
   Navigator navigator_;
   const CourseScorer& scorer_;
+  double reach_;  // m, circles farther than this (plus their radius) cannot touch a rollout
   ObstaclePenaltyReward* penalty_ = nullptr;
   std::vector<Circle> all_circles_, near_;
   NavCommand last_;
@@ -200,31 +238,24 @@ class CourseDriver : public Driver {
 
 CourseResult run_course(const World& world, const Config& config, const CourseRequest& request) {
   namespace fs = std::filesystem;
-  const std::string& method = request.method;
-  if (method != "learned" && method != "goal-only" && method != "geometric" && method != "oracle")
-    throw Error({"", 0, 0, "--method"}, "expected learned, goal-only, geometric or oracle, got '" + method + "'");
+  const CourseMethod method = request.method;
   if (world.waypoints().empty()) throw Error({world.source(), 0, 0, "waypoints"}, "the world has no course (no waypoints)");
-  std::unique_ptr<ErrorPredictor> predictor;
-  ShadowedPredictor* shadow = nullptr;  // learned: the network with the oracle beside it
-  OraclePredictor* oracle = nullptr;    // oracle: the oracle alone
-  if (method == "learned") {
-    if (request.weights.empty() || request.weights == "none")
-      throw Error({"", 0, 0, "--weights"}, "the learned method needs weights (a .safetensors file)");
-    auto s = std::make_unique<ShadowedPredictor>(load_error_predictor(request.weights, config), config);
+  std::unique_ptr<ErrorPredictor> predictor = make_course_predictor(method, request.weights, config);
+  ShadowedPredictor* shadow = nullptr;    // learned: the network with the oracle beside it
+  sim::OraclePredictor* oracle = nullptr;  // oracle: the oracle alone
+  if (method == CourseMethod::kLearned) {
+    auto s = std::make_unique<ShadowedPredictor>(std::move(predictor), config);
     shadow = s.get();
     predictor = std::move(s);
-  }
-  if (method == "oracle") {
-    auto o = std::make_unique<OraclePredictor>(config);
-    oracle = o.get();
-    predictor = std::move(o);
+  } else if (method == CourseMethod::kOracle) {
+    oracle = static_cast<sim::OraclePredictor*>(predictor.get());
   }
   fs::create_directories(request.out);
   CourseScorer scorer(world.waypoints(), request.options);
   scorer.result().method = method;
   scorer.result().seed = request.seed;
   CourseDriver driver(config, std::move(predictor), scorer);
-  if (method == "geometric") {
+  if (method == CourseMethod::kGeometric) {
     const double robot_radius = 0.5 * std::hypot(config.sim.robot_length, config.sim.robot_width);
     driver.add_penalty(geometric_obstacles(world, request.options.geometric_height, request.options.geometric_cell),
                        robot_radius, request.options.geometric_penalty);
@@ -233,7 +264,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   if (oracle) oracle->attach(&sim.robot());
   if (shadow) shadow->attach(&sim.robot(), [&sim] { return sim.time(); });
   std::ostringstream notes;
-  notes << "course_method: \"" << method << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
+  notes << "course_method: \"" << to_string(method) << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
   sim.start_log(request.out / "run", notes.str());
 
   std::vector<Eigen::Vector2d> path{sim.pose().head<2>()};
@@ -260,8 +291,8 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
       next_progress += 10.0;
     }
   }
-  RunSummary summary;
-  summary.driver = "course-" + method;
+  sim::RunSummary summary;
+  summary.driver = "course-" + to_string(method);
   summary.minutes = sim.time() / 60.0;
   summary.collisions = sim.robot().collisions();
   summary.resets = sim.robot().resets();
@@ -274,6 +305,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   sim.finish_log(summary);
 
   CourseResult result = scorer.result();
+  result.path = path;
   if (shadow) summarise_agreement(shadow->records(), result, request.out / "oracle_agreement.csv");
   const cv::Mat map = draw_course_map(world, {path}, {cv::Scalar(200, 40, 0)});
   io::write_image_atomically(request.out / "course.png", map);
@@ -282,8 +314,8 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   csv << "x,y\n";
   for (const auto& p : path) csv << io::format_double(p.x()) << "," << io::format_double(p.y()) << "\n";
   io::write_file_atomically(request.out / "trajectory.csv", csv.str());
-  io::write_file_atomically(request.out / "course.json", result.to_json() + "\n");
+  io::write_file_atomically(request.out / "course.json", to_json(result).dump() + "\n");
   return result;
 }
 
-}  // namespace mepnav::sim
+}  // namespace mepnav::experiment

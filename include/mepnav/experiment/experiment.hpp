@@ -4,6 +4,9 @@
 // Table I, the five-waypoint grassland course with an optional retraining on the first attempt's
 // data and a second attempt, and the goal-only and geometric baselines on the same course and seeds.
 //
+// The pieces: on_policy.hpp (collect, label, train: one Table-I row per iteration), course.hpp (one
+// attempt), report.hpp (results.json, report.md); run_experiment composes them.
+//
 // Output directory layout (everything below OUT):
 //   pretrain/iter_K/{run,dataset,weights.safetensors,...}   trees world, K = 1..pretrain_iterations
 //   grassland/explore/{run,dataset,weights.safetensors}     explore in the train region
@@ -19,9 +22,10 @@
 #include <vector>
 
 #include "mepnav/config.hpp"
-#include "mepnav/sim/course.hpp"
+#include "mepnav/experiment/course.hpp"
+#include "mepnav/experiment/report.hpp"
 
-namespace mepnav::sim {
+namespace mepnav::experiment {
 
 /// The schedule. full_schedule() is the paper's (issue 7 section 1); quick_schedule() the same steps
 /// with fewer minutes.
@@ -37,7 +41,7 @@ struct ExperimentOptions {
   bool retrain_after_course = true;     ///< step 3: retrain with the first attempt's data, second attempt
   /// step 4; "oracle" is not a baseline but the upper bound: the same planner and reward with the
   /// simulator's own noise-free tau (sim/oracle.hpp)
-  std::vector<std::string> baselines{"goal-only", "geometric", "oracle"};
+  std::vector<CourseMethod> baselines{CourseMethod::kGoalOnly, CourseMethod::kGeometric, CourseMethod::kOracle};
   std::vector<std::uint64_t> course_seeds{0};  ///< every course attempt and baseline runs once per seed
   CourseOptions course;                 ///< scoring and time limit
   std::uint64_t seed = 0;               ///< base seed of every simulation (mixed with the step)
@@ -52,41 +56,6 @@ ExperimentOptions quick_schedule(const std::filesystem::path& worlds_dir);
 /// layers, fewer epochs. Applied on top of the user's config.
 void apply_quick_config(Config& config);
 
-/// One row of a Table-I-like table (one data-collection iteration and the training after it).
-struct IterationRow {
-  std::string stage;          ///< "pretrain" or "grassland"
-  int iteration = 0;          ///< 1-based within the stage; 0 = grassland explore
-  std::string driver;         ///< explore | navigate
-  std::string weights_used;   ///< weights driving this iteration ("none" for explore)
-  int goals_reached = 0, goals_given = 0, goals_timed_out = 0;
-  int collisions = 0, resets = 0;
-  double minutes = 0;         ///< simulated minutes of this iteration's data
-  double total_minutes = 0;   ///< minutes of data the training after it used
-  std::size_t samples = 0;    ///< labeled samples of this iteration
-  std::size_t train_samples = 0, validation_samples = 0;  ///< of the training after it
-  double validation_loss = 0;      ///< best validation MSE (m^2) of that training
-  double constant_mean_mse = 0;    ///< MSE of predicting the train mean tau (the baseline to beat)
-  int epochs = 0, best_epoch = 0;
-  double wall_s = 0;          ///< wall time of collect + label + train
-};
-
-struct CourseAttempt {
-  std::string attempt;  ///< "learned", "learned-retrained", "goal-only", "geometric"
-  std::string dir;      ///< relative to OUT
-  std::uint64_t seed_index = 0;  ///< the entry of course_seeds (result.seed is the simulator seed made from it)
-  CourseResult result;
-};
-
-struct ExperimentResult {
-  std::vector<IterationRow> pretrain, grassland;
-  std::vector<CourseAttempt> courses;
-  double wall_s = 0;
-  std::string final_weights;  ///< relative to OUT
-  std::string config_yaml;    ///< the configuration used (to_yaml), after the quick settings
-  /// results.json: {"quick":..,"wall_s":..,"pretrain":[rows],"grassland":[rows],"courses":[...],"options":{..}}
-  std::string to_json(const ExperimentOptions& options) const;
-};
-
 /// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
 /// grassland/..., course/...) is deleted and rebuilt; nothing else in out is touched.
 /// progress: progress lines (step, simulated minutes, goals, collisions, ETA), e.g. &std::cerr.
@@ -94,9 +63,4 @@ struct ExperimentResult {
 ExperimentResult run_experiment(const Config& config, const ExperimentOptions& options,
                                 const std::filesystem::path& out, std::ostream* progress);
 
-/// report.md for a finished experiment (written by run_experiment too). With `out` (the experiment's
-/// directory), pictures that do not exist there are left out of the report.
-std::string experiment_report(const ExperimentResult& result, const ExperimentOptions& options,
-                              const std::filesystem::path& out = {});
-
-}  // namespace mepnav::sim
+}  // namespace mepnav::experiment

@@ -12,7 +12,7 @@
 // Collisions (new contacts with rigid obstacles) are counted but do not end the course: the paper
 // counts them separately from success.
 //
-// Methods (run_course):
+// Methods (CourseMethod, run_course; make_course_predictor is the one factory):
 //   learned   : the Navigator with the network (paper Eq. 6: goal + traversability);
 //   goal-only : the Navigator without a predictor (goal reward only);
 //   geometric : goal reward + ObstaclePenaltyReward built from the TRUE world, where everything taller
@@ -27,24 +27,35 @@
 #include <deque>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include <nlohmann/json_fwd.hpp>
 #include <opencv2/core/mat.hpp>
-
-#include <limits>
 
 #include "mepnav/config.hpp"
 #include "mepnav/nn/error_predictor.hpp"
 #include "mepnav/plan/rewards.hpp"
 #include "mepnav/sim/world.hpp"
 
-namespace mepnav::sim {
+namespace mepnav::experiment {
+
+using sim::World;
+
+enum class CourseMethod { kLearned, kGoalOnly, kGeometric, kOracle };
+/// "learned", "goal-only", "geometric", "oracle" (the names of the CLI and of the outputs).
+std::string to_string(CourseMethod m);
+/// The method named `name`, or nullopt for an unknown name.
+std::optional<CourseMethod> parse_course_method(const std::string& name);
+/// Every method, in the order above.
+const std::vector<CourseMethod>& all_course_methods();
 
 /// The result of one course attempt (DIR/course.json).
 struct CourseResult {
-  std::string method;          ///< learned | goal-only | geometric | oracle
+  CourseMethod method = CourseMethod::kLearned;
   bool success = false;        ///< all waypoints in order within the time limit, not stuck
   int waypoints_reached = 0;   ///< in order
   int waypoints_total = 0;
@@ -60,9 +71,13 @@ struct CourseResult {
   double oracle_rank_correlation_end = std::numeric_limits<double>::quiet_NaN();  ///< Spearman, last 5 s
   /// m, oracle tau of the network's favourite candidate minus the best oracle tau, last 5 s
   double oracle_regret_end = std::numeric_limits<double>::quiet_NaN();
-  /// One JSON object with the fields above (the oracle fields only when finite).
-  std::string to_json() const;
+  /// The realized (true) position after every control step, the start first (world frame). Not
+  /// serialised; run_course also writes it as DIR/trajectory.csv.
+  std::vector<Eigen::Vector2d> path;
 };
+/// The one serialisation of a CourseResult (course.json, results.json, evaluation.json): every field
+/// above but the path, values unrounded, the oracle fields only when finite.
+nlohmann::json to_json(const CourseResult& r);
 
 struct CourseOptions {
   double reach_radius = 1.0;    ///< m, a waypoint is reached within this distance (true position)
@@ -110,7 +125,7 @@ std::vector<Circle> geometric_obstacles(const World& world, double height, doubl
 
 /// What run_course needs besides the world.
 struct CourseRequest {
-  std::string method = "learned";  ///< learned | goal-only | geometric | oracle
+  CourseMethod method = CourseMethod::kLearned;
   std::string weights;             ///< learned: weights.safetensors (required); others: ignored
   std::filesystem::path out;       ///< output directory: course.json, run/ (run log), course.png, plan_*.png
   std::uint64_t seed = 0;
@@ -122,13 +137,20 @@ struct CourseRequest {
 /// Drives the course once from the world's start and writes into request.out:
 ///   course.json  (CourseResult), run/ (the run log, labelable like any other),
 ///   course.png   (top-down: world, regions, waypoints, trajectory), plan_NNN.png (camera frames with
-///   sampled (red) and chosen (blue) trajectories). Throws mepnav::Error for an unknown method, a
-///   learned method without weights, a world without waypoints.
+///   sampled (red) and chosen (blue) trajectories). Throws mepnav::Error for a learned method without
+///   weights, a world without waypoints.
 CourseResult run_course(const World& world, const Config& config, const CourseRequest& request);
+
+/// The predictor a method plans with: learned = the network of `weights`, oracle = the simulator's
+/// exact tau (sim::OraclePredictor, attached to the robot by run_course), goal-only and geometric = none
+/// (goal reward alone; geometric adds its penalty term). Throws mepnav::Error for a learned method
+/// without weights or weights that do not load.
+std::unique_ptr<ErrorPredictor> make_course_predictor(CourseMethod method, const std::string& weights,
+                                                      const Config& config);
 
 /// Draws a top-down picture of the world with its regions and waypoints and the given trajectories
 /// (world points; one colour each, BGR), like the paper's Fig. 7.
 cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen::Vector2d>>& paths,
                         const std::vector<cv::Scalar>& colors, double scale = 12.0);
 
-}  // namespace mepnav::sim
+}  // namespace mepnav::experiment
