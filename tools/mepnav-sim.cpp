@@ -4,6 +4,8 @@
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR]   (docs/experiment.md)
+//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--quick]] [--arms ...]
+//                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
 
@@ -19,6 +21,7 @@
 #include "cli_common.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/experiment/evaluation.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/sim/course.hpp"
@@ -162,6 +165,52 @@ void experiment_cmd(const ExperimentArgs& a) {
             << "}" << std::endl;
 }
 
+struct EvaluateArgs {
+  Common common;
+  std::string out;
+  std::string weights;
+  std::string train_seeds;
+  bool quick = false;
+  std::string arms = "learned,goal-only,geometric,oracle";
+  std::vector<std::string> named_arms;
+  std::string seeds = "0-19";
+  double time_limit = 0;
+  int threads = 0;
+  std::string worlds;
+  std::string reference;
+};
+
+void evaluate_cmd(const EvaluateArgs& a) {
+  Config config = load_config_or_default(a.common.config);
+  if (a.quick) sim::apply_quick_config(config);
+  const sim::World world = sim::World::load(a.common.world);
+  experiment::EvaluationRequest req;
+  const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
+  req.schedule = a.quick ? sim::quick_schedule(worlds) : sim::full_schedule(worlds);
+  req.config = config;
+  std::stringstream list(a.arms);
+  for (std::string m; std::getline(list, m, ',');)
+    if (!m.empty()) req.arms.push_back(experiment::standard_arm(m));
+  for (const auto& spec : a.named_arms) req.arms.push_back(experiment::parse_arm(spec, config));
+  req.course_seeds = experiment::parse_seed_list(a.seeds, "--seeds");
+  bool weights_needed = false;
+  for (const auto& arm : req.arms) weights_needed = weights_needed || arm.uses_weights();
+  if (!a.weights.empty() && a.weights != "none") req.weights = a.weights;
+  // The default protocol: three training seeds when an arm needs weights and none were given.
+  if (!a.train_seeds.empty()) req.train_seeds = experiment::parse_seed_list(a.train_seeds, "--train-seeds");
+  else if (weights_needed && req.weights.empty()) req.train_seeds = {0, 1, 2};
+  req.course = req.schedule.course;
+  req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
+  if (a.time_limit > 0) req.course.time_limit_s = a.time_limit;
+  req.seed = a.common.seed;
+  req.threads = a.threads;
+  req.reference = a.reference;
+  req.progress = &std::cerr;
+  const auto r = experiment::evaluate(world, req, a.out);
+  std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/evaluation.md\",\"attempts\":"
+            << r.attempts.size() << ",\"wall_s\":" << r.wall_s << "}" << std::endl;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -209,11 +258,32 @@ int main(int argc, char** argv) {
   experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");
   experiment_sub->add_option("--worlds", experiment.worlds, "directory with trees.yaml and grassland.yaml; default: ./worlds (run from the repository root)");
 
+  EvaluateArgs evaluate;
+  auto* evaluate_sub = app.add_subcommand(
+      "evaluate", "the evaluation protocol: every arm over many course seeds (and training seeds); evaluation.json/.md");
+  add_common(evaluate_sub, evaluate.common);
+  evaluate_sub->add_option("--out", evaluate.out, "output directory (evaluation.json, evaluation.md)")->required();
+  evaluate_sub->add_option("--weights", evaluate.weights, "weights.safetensors for the learned arms");
+  evaluate_sub->add_option("--train-seeds", evaluate.train_seeds,
+                           "train the learned arms' weights with the experiment schedule once per seed, e.g. 0,1,2 "
+                           "(default when an arm needs weights and --weights is not given)");
+  evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
+  evaluate_sub->add_option("--arms", evaluate.arms, "comma-separated methods: learned, goal-only, geometric, oracle")
+      ->default_val("learned,goal-only,geometric,oracle");
+  evaluate_sub->add_option("--arm", evaluate.named_arms,
+                           "a named arm NAME=METHOD[:FILE.yaml | :section.key=value,...] (keys over --config); repeatable");
+  evaluate_sub->add_option("--seeds", evaluate.seeds, "course seeds, e.g. 0-19 or 0,3,5")->default_val("0-19");
+  evaluate_sub->add_option("--time-limit", evaluate.time_limit, "seconds per attempt; default 600 (300 with --quick)");
+  evaluate_sub->add_option("--threads", evaluate.threads, "worker threads; 0 = all cores")->default_val(0);
+  evaluate_sub->add_option("--worlds", evaluate.worlds, "training: directory with trees.yaml and grassland.yaml; default ./worlds");
+  evaluate_sub->add_option("--reference", evaluate.reference, "arm the others are compared with; default learned, else the first");
+
   return mepnav::cli::run(app, argc, argv, [&] {
     if (run_sub->parsed()) run_cmd(run);
     else if (render_sub->parsed()) render_cmd(render);
     else if (map_sub->parsed()) map_cmd(map);
     else if (course_sub->parsed()) course_cmd(course);
     else if (experiment_sub->parsed()) experiment_cmd(experiment);
+    else if (evaluate_sub->parsed()) evaluate_cmd(evaluate);
   });
 }

@@ -1,0 +1,173 @@
+// The evaluation protocol (issue 11 item 1; docs/experiment.md, "Evaluation protocol"): every claim
+// about navigation rests on many seeds. evaluate() runs the world's course (sim::run_course) for each
+// arm over a range of course seeds, optionally for networks trained from several training seeds (the
+// experiment schedule run once per training seed, without its course step), on a small thread pool,
+// and summarises each arm: success k/n with the 95% Wilson interval, collisions per attempt with a
+// percentile bootstrap interval, waypoints reached, the share past the first obstacle, time, path
+// length, and the exact McNemar test of each arm against the reference arm on the same seeds.
+//
+// Seeds: course seed s is simulated with sim::mix_seed(request.seed, 1000 + s) for EVERY arm and every
+// training seed (the seed run_experiment gives its course seed s), so arms differ on a course seed only
+// by their method, and training seeds only by their weights. Arms that use no weights (goal-only,
+// geometric, oracle) are deterministic given the course seed, so they run once per course seed and
+// are paired with every training seed's learned attempt on that seed.
+//
+// Output directory layout (everything below OUT):
+//   evaluation.json, evaluation.md
+//   train_seed_T/...                     the experiment schedule's outputs for training seed T
+//   attempts/ARM/seedS/                  course outputs (course.json, run/, course.png, trajectory.csv)
+//   attempts/ARM/trainT_seedS/           the same for arms with weights from training seed T
+//   attempts/ARM/given_seedS/            the same with the given weights file
+//
+// Threads: each attempt owns its World reference (read-only), Simulation, Navigator and predictor;
+// nothing in run_course is shared between attempts except the const World and the output directory
+// tree (every attempt writes its own directory; temporary names carry a process-wide counter), so
+// attempts run concurrently. Results are stored by job index, so they do not depend on the number of
+// threads or their timing.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <iosfwd>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mepnav/config.hpp"
+#include "mepnav/experiment/statistics.hpp"
+#include "mepnav/sim/course.hpp"
+#include "mepnav/sim/experiment.hpp"
+#include "mepnav/sim/world.hpp"
+
+namespace mepnav::experiment {
+
+/// One arm: a name (the column of the tables), a course method, and optionally its own configuration
+/// (e.g. another planning horizon); without one it uses the request's configuration.
+struct Arm {
+  std::string name;    ///< unique within a request
+  std::string method;  ///< learned | goal-only | geometric | oracle
+  std::optional<Config> config;
+  /// Whether the arm needs weights (learned).
+  bool uses_weights() const { return method == "learned"; }
+};
+
+/// The arm named after its method ("learned", "goal-only", "geometric", "oracle"). Throws
+/// mepnav::Error (field --arms) for an unknown method.
+Arm standard_arm(const std::string& method);
+
+/// A named arm from "NAME=METHOD" (the request's configuration), "NAME=METHOD:FILE.yaml" (FILE's
+/// keys over the base configuration) or "NAME=METHOD:section.key=value,section.key=value" (inline
+/// keys over the base). An override that sets label.horizon and not planner.horizon moves the
+/// planner's horizon with it (as parse_config does). Throws mepnav::Error naming --arm for a
+/// malformed spec, and the file/spec, line and key for a bad configuration key or value.
+Arm parse_arm(const std::string& spec, const Config& base);
+
+/// `base` with the keys of the YAML text `overlay` (sections of keys, like mepnav.yaml) replaced;
+/// `source` names the overlay in errors. Unknown sections or keys are errors.
+Config config_with_overlay(const Config& base, const std::string& overlay, const std::string& source);
+
+/// Seeds from "A-B" (inclusive), "A,B,C" or a mix ("0-4,9"). Throws mepnav::Error naming `field`
+/// for anything else (empty, negative, B < A, duplicates).
+std::vector<std::uint64_t> parse_seed_list(const std::string& text, const std::string& field);
+
+struct EvaluationRequest {
+  Config config;                   ///< base configuration (already with the quick settings, if wanted)
+  std::vector<Arm> arms;           ///< in table order
+  std::vector<std::uint64_t> course_seeds;  ///< default protocol: 0..19
+  /// Weights of the arms that use them: either a given file ...
+  std::string weights;
+  /// ... or networks trained by `schedule` once per training seed T (schedule.seed = T and
+  /// config.train.seed = T; the schedule's course step is skipped). Default protocol: 0, 1, 2.
+  std::vector<std::uint64_t> train_seeds;
+  sim::ExperimentOptions schedule;  ///< sim::quick_schedule or sim::full_schedule (training only)
+  sim::CourseOptions course;        ///< scoring and time limit of every attempt
+  std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
+  int threads = 0;                  ///< worker threads; 0 = std::thread::hardware_concurrency()
+  /// The arm the others are compared with (McNemar); empty = "learned" if there is such an arm, else
+  /// the first arm.
+  std::string reference;
+  int bootstrap_resamples = 10000;
+  std::uint64_t bootstrap_seed = 0;
+  std::ostream* progress = nullptr;  ///< one line per finished training and attempt (and the schedule's own)
+};
+
+/// "Past the first obstacle" (the issue's "got past the first shrubs"): the first obstacle is the
+/// rigid obstacle whose circle, inflated by the robot's half-diagonal, touches the straight line from
+/// the start to waypoint 1 nearest the start; an attempt is past it when it reached waypoint 1 or its
+/// true position got further along that line than the obstacle's far edge (projection > centre's
+/// projection + radius). A course whose first leg no obstacle blocks has none; then "past" = reached
+/// waypoint 1.
+struct FirstObstacle {
+  int index = -1;          ///< into World::obstacles(); -1 = the first leg is not blocked
+  double along_m = 0;      ///< the far edge's distance along the first leg from the start
+};
+FirstObstacle first_obstacle(const sim::World& world, double robot_radius);
+/// The largest projection (m) on the first leg of the given positions (the start's is 0).
+double first_leg_progress(const sim::World& world, const std::vector<Eigen::Vector2d>& path);
+
+struct AttemptRecord {
+  std::string arm, method;
+  std::string weights_from;          ///< "" (no weights), "given", or "train seed T"
+  std::int64_t train_seed = -1;      ///< -1 unless weights came from a training seed
+  std::uint64_t course_seed = 0;     ///< the entry of course_seeds; result.seed is the simulator seed
+  std::string dir;                   ///< relative to OUT
+  sim::CourseResult result;
+  double first_leg_progress_m = 0;   ///< see FirstObstacle
+  bool past_first_obstacle = false;
+  double wall_s = 0;
+};
+
+struct ArmSummary {
+  std::string arm, method;
+  int attempts = 0, successes = 0;
+  Interval success_interval;              ///< Wilson 95%
+  double collisions_mean = 0;             ///< per attempt
+  Interval collisions_interval;           ///< percentile bootstrap 95% of the mean
+  double waypoints_mean = 0;
+  int waypoints_total = 0;
+  int past_first_obstacle = 0;            ///< attempts
+  double time_mean_s = 0, path_mean_m = 0;                      ///< all attempts
+  double success_time_mean_s = 0, success_path_mean_m = 0;      ///< successful attempts (NaN if none)
+  /// Against the reference arm on the same (training seed, course seed) pairs; for the reference
+  /// itself pairs = 0 and p = NaN.
+  PairedCounts paired;                    ///< a = this arm, b = the reference
+  int pairs = 0;
+  double mcnemar_p = 0;
+};
+
+struct TrainingRecord {
+  std::uint64_t train_seed = 0;
+  std::string dir;       ///< relative to OUT
+  std::string weights;   ///< relative to OUT
+  double wall_s = 0;
+};
+
+struct EvaluationResult {
+  std::string world;                       ///< the world's source file
+  FirstObstacle first_obstacle;
+  std::string reference;                   ///< the arm the McNemar tests compare with
+  std::vector<TrainingRecord> trainings;
+  std::vector<AttemptRecord> attempts;     ///< ordered by arm (request order), training seed, course seed
+  std::vector<ArmSummary> arms;            ///< request order
+  int threads = 0;
+  double wall_s = 0;
+  /// evaluation.json: {world, reference, first_obstacle, threads, wall_s, options, trainings,
+  /// arms: [summaries], attempts: [records with their CourseResult]}.
+  std::string to_json(const EvaluationRequest& request) const;
+  /// evaluation.md: the summary table, per-training-seed success, and one row per course seed.
+  std::string to_markdown(const EvaluationRequest& request) const;
+};
+
+/// The summaries of `attempts` (pure; evaluate() calls it). Pairs an arm's attempt with the
+/// reference's attempt of the same course seed and training seed, where an arm without weights stands
+/// for every training seed.
+std::vector<ArmSummary> summarise(const std::vector<Arm>& arms, const std::vector<AttemptRecord>& attempts,
+                                  const std::string& reference, int bootstrap_resamples, std::uint64_t bootstrap_seed);
+
+/// Runs the protocol into out (created; the training and attempt directories it uses are rebuilt)
+/// and writes evaluation.json and evaluation.md. Throws mepnav::Error for bad requests (no arms,
+/// duplicate arm names, arms with weights but neither weights nor training seeds, no course seeds,
+/// an unknown reference) and rethrows the first failure of a training or attempt (in job order).
+EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& request, const std::filesystem::path& out);
+
+}  // namespace mepnav::experiment
