@@ -204,6 +204,24 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   const std::string md = read(tmp / "evaluation.md");
   EXPECT_NE(md.find("## Success per training seed"), std::string::npos) << md;
   EXPECT_NE(md.find("| 1 | 0 |"), std::string::npos) << md;  // the row of training seed 1, course seed 0
+
+  // The same weights given as a file: the same attempt, bit for bit.
+  ex::EvaluationRequest given = r;
+  given.train_seeds.clear();
+  given.weights = (tmp / result.trainings[0].weights).string();
+  given.arms = {ex::standard_arm("learned")};
+  given.progress = nullptr;
+  mepnav::test::TempDir tmp2;
+  const auto again = ex::evaluate(world, given, tmp2.path());
+  ASSERT_EQ(again.attempts.size(), 1u);
+  EXPECT_EQ(again.attempts[0].weights_from, "given");
+  EXPECT_EQ(again.attempts[0].dir, "attempts/learned/given_seed0");
+  EXPECT_EQ(again.attempts[0].result.to_json(), result.attempts[0].result.to_json());
+  // A weights file that does not exist fails before any attempt runs.
+  given.weights = (tmp2 / "missing.safetensors").string();
+  mepnav::test::TempDir tmp3;
+  EXPECT_THROW(ex::evaluate(world, given, tmp3.path()), mepnav::Error);
+  EXPECT_FALSE(std::filesystem::exists(tmp3 / "attempts/learned/given_seed0"));
 }
 
 // Pairing with training seeds: a learned arm's attempt (t, s) meets the baseline's attempt of seed s.

@@ -23,6 +23,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/yaml.hpp"
+#include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/sim/rng.hpp"
 
 namespace mepnav::experiment {
@@ -534,6 +535,10 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   validate(request.config);
   for (const auto& a : request.arms)
     if (a.config) validate(*a.config);
+  // Given weights must load with every learned arm's configuration before anything runs.
+  if (weights_needed && !request.weights.empty())
+    for (const auto& a : request.arms)
+      if (a.uses_weights()) load_error_predictor(request.weights, a.config ? *a.config : request.config);
 
   EvaluationResult result;
   result.world = world.source();
@@ -594,6 +599,8 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   std::vector<AttemptJob> attempt_jobs = jobs_without;
   attempt_jobs.insert(attempt_jobs.end(), jobs_with.begin(), jobs_with.end());
   const std::size_t n_jobs = n_train + attempt_jobs.size();
+  // The shared parents (attempts/ARM) exist before the workers start: no two threads race to make one.
+  for (const auto& arm : request.arms) fs::create_directories(out / "attempts" / arm.name);
 
   // Training: several trainings in parallel each get one trainer thread (the trainer's result does
   // not depend on its thread count, test_experiment's SameSeedSameResults), a lone one the
