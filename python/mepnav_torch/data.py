@@ -1,0 +1,248 @@
+"""mepnav datasets (directories written by mepnav-label) as a torch Dataset, with mepnav's
+preprocessing and its train/validation split (docs/training.md, "Data").
+
+Preprocessing, the one place it is written down for Python (docs/network.md, "Input";
+src/nn/image_input.cpp does the same in C++):
+  1. cv2.imread(path, cv2.IMREAD_COLOR): 8-bit BGR (grey becomes B = G = R);
+  2. resized to network.image_rows x network.image_cols with cv2.INTER_AREA, unless it already has
+     that size;
+  3. reordered to RGB, channels first: uint8 (3, rows, cols), planes R, G, B (cached per file);
+  4. per sample, the m+1 frames (image_0 = current first) are stacked along channels and scaled in
+     float32 as x / 127.5 - 1: channel 3 f + k is colour k of frame f.
+Actions stay raw (v m/s, omega rad/s; the network divides by v_max, omega_max itself), float32 as
+parsed from labels.csv. The tensors are bit for bit those of mepnav's Dataset::fill_batch (tested).
+"""
+import csv
+import math
+import os
+
+import numpy as np
+import torch
+
+from .config import MepnavConfig
+from .errors import MepnavError
+from .mt19937_64 import MT19937_64
+
+_FLOAT_MAX = float(np.finfo(np.float32).max)
+
+
+def preprocess_frame(bgr, rows, cols):
+    """Steps 2-3 above: an 8-bit BGR image (H, W, 3) -> uint8 (3, rows, cols), planes R, G, B."""
+    import cv2
+    if bgr.shape[0] != rows or bgr.shape[1] != cols:
+        bgr = cv2.resize(bgr, (cols, rows), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB).transpose(2, 0, 1))
+
+
+def frames_to_input(frames_chw):
+    """Step 4: a list of uint8 (3, rows, cols) frames, current first -> float32 (3(m+1), rows, cols)."""
+    x = np.concatenate(frames_chw, 0).astype(np.float32)
+    return x / np.float32(127.5) - np.float32(1.0)
+
+
+def _count_indexed(columns, prefix):
+    n = 0
+    while f"{prefix}{n}" in columns:
+        n += 1
+    return n
+
+
+class MepnavDataset(torch.utils.data.Dataset):
+    """Samples of one or more dataset directories, in file order (directory by directory).
+
+    item i -> (images float32 (3(m+1), rows, cols), actions float32 (H, 2), tau float32 (),
+               deviations float32 (H,): e_1..e_H of labels.csv, or NaN when the file has none)
+    With config.network.output == "per_step" the e_1..e_H columns (SPEC-SHARED S1) are required.
+    """
+
+    def __init__(self, directories, config: MepnavConfig):
+        if isinstance(directories, (str, os.PathLike)):
+            directories = [directories]
+        if not directories:
+            raise MepnavError("no dataset directory given")
+        self.config = config
+        H, F = config.horizon, config.history_frames
+        rows, cols = config.network.image_rows, config.network.image_cols
+        self.run_names, run_ids = [], {}
+        runs, segments, times, taus, actions, devs, image_index = [], [], [], [], [], [], []
+        paths, path_ids, first_ref = [], {}, []
+        for directory in directories:
+            directory = os.fspath(directory)
+            if not os.path.isdir(directory):
+                raise MepnavError("dataset directory not found", directory)
+            labels = os.path.join(directory, "labels.csv")
+            if not os.path.exists(labels):
+                raise MepnavError("missing labels.csv (expected a directory written by mepnav-label)", labels)
+            with open(labels, newline="") as f:
+                table = list(csv.reader(f))
+            if not table:
+                raise MepnavError("empty file: no header", labels)
+            header = [h.strip() for h in table[0]]
+            col = {name: i for i, name in enumerate(header)}
+            rows_ = table[1:]
+            if not rows_:
+                raise MepnavError("empty dataset: labels.csv has a header but no samples", labels)
+
+            def need(name):
+                if name not in col:
+                    raise MepnavError("missing column", labels, 1, field=name)
+                return col[name]
+            c_run, c_seg, c_t, c_tau = need("run"), need("segment"), need("t"), need("tau")
+            h = _count_indexed(col, "v_")
+            if h == 0:
+                need("v_0")
+            if h != H:
+                raise MepnavError(f"horizon differs: labels.csv has {h} action steps (v_0..v_{h - 1}) but the "
+                                  f"configuration's label.horizon is {H}", labels, 1)
+            m = _count_indexed(col, "image_")
+            if m == 0:
+                need("image_0")
+            if m != F:
+                raise MepnavError(f"history differs: labels.csv has {m} images per sample (image_0..image_{m - 1}) "
+                                  f"but the configuration's label.history_frames is {F}", labels, 1)
+            c_v = [need(f"v_{k}") for k in range(H)]
+            c_w = [need(f"omega_{k}") for k in range(H)]
+            c_img = [need(f"image_{k}") for k in range(F)]
+            has_e = "e_1" in col
+            if config.network.output == "per_step" and not has_e:
+                raise MepnavError("missing column (network.output per_step trains on the per-step deviations "
+                                  "e_1..e_H; relabel with a mepnav-label that writes them)", labels, 1, field="e_1")
+            c_e = [need(f"e_{j}") for j in range(1, H + 1)] if has_e else []
+
+            for r, row in enumerate(rows_):
+                line = r + 2
+
+                def text(c):
+                    if c >= len(row):
+                        raise MepnavError("missing value (row shorter than the header)", labels, line, c + 1,
+                                          header[c])
+                    return row[c].strip()
+
+                def number(c, as_float32=True):
+                    s = text(c)
+                    if not s:
+                        raise MepnavError("empty value, expected a number", labels, line, c + 1, header[c])
+                    try:
+                        v = float(s)
+                    except ValueError:
+                        v = math.nan
+                    if not math.isfinite(v):
+                        raise MepnavError(f"expected a finite number, got '{s}'", labels, line, c + 1, header[c])
+                    if as_float32 and abs(v) > _FLOAT_MAX:
+                        raise MepnavError(f"value {s} is outside the range of float", labels, line, c + 1, header[c])
+                    return v
+                run = text(c_run)
+                if not run:
+                    raise MepnavError("empty run id", labels, line, c_run + 1, "run")
+                seg = number(c_seg, False)
+                if seg < 0 or seg != math.floor(seg) or seg > 2**31 - 1:
+                    raise MepnavError(f"expected a non-negative integer, got '{text(c_seg)}'", labels, line,
+                                      c_seg + 1, "segment")
+                tau = number(c_tau)
+                if tau < 0:
+                    raise MepnavError(f"tau is a norm and must be >= 0, got {text(c_tau)}", labels, line,
+                                      c_tau + 1, "tau")
+                if run not in run_ids:
+                    run_ids[run] = len(self.run_names)
+                    self.run_names.append(run)
+                runs.append(run_ids[run])
+                segments.append(int(seg))
+                times.append(number(c_t, False))
+                taus.append(tau)
+                actions.append([(number(c_v[k]), number(c_w[k])) for k in range(H)])
+                devs.append([number(c) for c in c_e] if has_e else [math.nan] * H)
+                ids = []
+                for k, c in enumerate(c_img):
+                    p = text(c)
+                    if not p:
+                        raise MepnavError("empty image path", labels, line, c + 1, header[c])
+                    full = os.path.normpath(os.path.abspath(p if os.path.isabs(p) else os.path.join(directory, p)))
+                    if full not in path_ids:
+                        path_ids[full] = len(paths)
+                        paths.append(full)
+                        first_ref.append((labels, line, c + 1, header[c], p))
+                    ids.append(path_ids[full])
+                image_index.append(ids)
+
+        self.run = np.asarray(runs, np.int64)
+        self.segment = np.asarray(segments, np.int64)
+        self.t = np.asarray(times, np.float64)
+        self.tau = torch.tensor(np.asarray(taus, np.float32))
+        self.actions = torch.tensor(np.asarray(actions, np.float32).reshape(-1, H, 2))
+        self.deviations = torch.tensor(np.asarray(devs, np.float32).reshape(-1, H))
+        self.image_index = np.asarray(image_index, np.int64).reshape(-1, F)
+        self.image_paths = paths
+        self.pixels = np.zeros((len(paths), 3, rows, cols), np.uint8)
+        self._decode(first_ref, rows, cols)
+
+    def _decode(self, first_ref, rows, cols):
+        import cv2
+        for i, path in enumerate(self.image_paths):
+            labels, line, column, field, written = first_ref[i]
+            shown = f"'{written}'" + (f" ({path})" if written != path else "")
+            if not os.path.isfile(path):
+                raise MepnavError(f"image {shown}: file not found", labels, line, column, field)
+            image = cv2.imread(path, cv2.IMREAD_COLOR)
+            if image is None or image.size == 0:
+                raise MepnavError(f"image {shown}: cannot decode image (not a PNG/JPEG OpenCV can read, or "
+                                  "truncated)", labels, line, column, field)
+            self.pixels[i] = preprocess_frame(image, rows, cols)
+
+    def __len__(self):
+        return len(self.tau)
+
+    def images(self, i):
+        return torch.from_numpy(frames_to_input([self.pixels[k] for k in self.image_index[i]]))
+
+    def __getitem__(self, i):
+        return self.images(i), self.actions[i], self.tau[i], self.deviations[i]
+
+    def split(self, val_fraction=None, seed=None, block_seconds=None):
+        """mepnav's Dataset::split, the same indices for the same data and seed (docs/training.md,
+        "Split"): groups (run, segment), contiguous blocks of block_seconds from each group's first t,
+        blocks shuffled with mt19937_64(seed) (Fisher-Yates as mepnav writes it), greedily to validation
+        while that brings the count closer to round(val_fraction N). Returns (train, validation), both
+        ascending lists of sample indices."""
+        tr = self.config.train
+        val_fraction = tr.val_fraction if val_fraction is None else val_fraction
+        seed = tr.seed if seed is None else seed
+        block_seconds = tr.val_block if block_seconds is None else block_seconds
+        if not (0.0 <= val_fraction < 1.0):
+            raise MepnavError(f"must be in [0, 1), got {val_fraction}", field="train.val_fraction")
+        groups = {}
+        for i in range(len(self)):
+            groups.setdefault((int(self.run[i]), int(self.segment[i])), []).append(i)
+        blocks = []
+        for key in sorted(groups):
+            members = sorted(groups[key], key=lambda i: self.t[i])  # stable, as std::stable_sort
+            t_first, current = self.t[members[0]], None
+            for i in members:
+                j = math.floor((self.t[i] - t_first) / block_seconds + 1e-9)
+                if j != current:
+                    blocks.append([])
+                    current = j
+                blocks[-1].append(i)
+        order = list(range(len(blocks)))
+        rng = MT19937_64(seed)
+        for k in range(len(order), 1, -1):
+            j = rng() % k
+            order[k - 1], order[j] = order[j], order[k - 1]
+        target = math.floor(val_fraction * len(self) + 0.5)  # std::round, halves away from zero
+        in_val, count = [False] * len(blocks), 0
+        for k in order:
+            with_block = count + len(blocks[k])
+            if abs(with_block - target) < abs(count - target):
+                in_val[k], count = True, with_block
+        if count == 0 and val_fraction > 0 and len(blocks) >= 2:
+            in_val[order[0]] = True
+        train = sorted(i for k, b in enumerate(blocks) if not in_val[k] for i in b)
+        validation = sorted(i for k, b in enumerate(blocks) if in_val[k] for i in b)
+        return train, validation
+
+    def batch(self, indices):
+        """Samples `indices`, in that order, as stacked tensors (images, actions, tau, deviations): the
+        layout of mepnav's Batch (images NCHW, actions (B, H, 2) raw, tau (B,))."""
+        idx = list(indices)
+        images = torch.stack([self.images(i) for i in idx]) if idx else torch.zeros(
+            (0, 3 * self.config.history_frames, self.config.network.image_rows, self.config.network.image_cols))
+        return images, self.actions[idx], self.tau[idx], self.deviations[idx]
