@@ -45,3 +45,28 @@ if(MEPNAV_INSTALL)
     COMMAND ${CMAKE_COMMAND} --build ${MEPNAV_EXAMPLES_BUILD} --target run_examples)
   set_tests_properties(package.examples_run PROPERTIES FIXTURES_REQUIRED mepnav_examples_built)
 endif()
+
+# The PyTorch side (python/mepnav_torch, docs/scaling.md). Debian's python3-torch lives in /usr/bin's
+# python3, so that one is preferred; without torch the tests exit 77 and ctest reports them skipped
+# (scripts/install-deps.sh --with-python installs it).
+find_program(MEPNAV_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+find_program(MEPNAV_PYTHON NAMES python3)
+if(TARGET test_python_dataset)
+  target_compile_definitions(test_python_dataset PRIVATE MEPNAV_PYTHON="${MEPNAV_PYTHON}")
+endif()
+if(MEPNAV_PYTHON AND MEPNAV_BUILD_TOOLS)
+  function(mepnav_python_test name)
+    add_test(NAME python.${name}
+      COMMAND ${MEPNAV_PYTHON} ${PROJECT_SOURCE_DIR}/python/tests/run.py ${ARGN})
+    set_tests_properties(python.${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600
+      ENVIRONMENT "MEPNAV_TOOLS_DIR=${PROJECT_BINARY_DIR};OMP_NUM_THREADS=1")
+  endfunction()
+  mepnav_python_test(parity test_parity)
+  mepnav_python_test(ddp test_ddp)
+  mepnav_python_test(errors test_errors)
+  mepnav_python_test(per_step test_per_step PerStep.test_head_per_step_and_tau_is_the_max)
+  # Skips until mepnav's config accepts network.output (SPEC-SHARED S2), then compares.
+  mepnav_python_test(per_step_parity test_per_step PerStep.test_mepnav_predicts_the_same)
+  # torchrun's two processes and the trainers share the machine's cores with the rest of the suite.
+  set_tests_properties(python.ddp PROPERTIES PROCESSORS 2)
+endif()

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""ctest entry for the Python tests: `run.py MODULE` runs python/tests/MODULE.py with unittest.
+"""ctest entry for the Python tests: `run.py MODULE [CLASS.TEST ...]` runs python/tests/MODULE.py (or
+the named tests of it) with unittest.
 
 Exit 77 (ctest SKIP_RETURN_CODE) when torch, numpy, cv2 or yaml cannot be imported (install them with
 scripts/install-deps.sh --with-python) or when every test of the module skipped; else unittest's code."""
@@ -24,7 +25,10 @@ def main():
         print(f"SKIP: python modules missing: {', '.join(missing)} (scripts/install-deps.sh --with-python)")
         return 77
     module = importlib.import_module(sys.argv[1])
-    suite = unittest.defaultTestLoader.loadTestsFromModule(module)
+    if len(sys.argv) > 2:
+        suite = unittest.defaultTestLoader.loadTestsFromNames(sys.argv[2:], module)
+    else:
+        suite = unittest.defaultTestLoader.loadTestsFromModule(module)
     result = unittest.TextTestRunner(verbosity=2).run(suite)
     if not result.wasSuccessful():
         return 1

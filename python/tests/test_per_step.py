@@ -1,0 +1,54 @@
+"""network.output: per_step (SPEC-SHARED S2) in PyTorch, and against mepnav once mepnav's config accepts
+network.output (detected: until then the parity test skips and says why)."""
+import numpy as np
+import torch
+
+import common
+from mepnav_torch.config import config_from_dict
+from mepnav_torch.model import ModelErrorNet
+from mepnav_torch.predict import predict
+from mepnav_torch.weights import save_weights
+from test_parity import TOLERANCE, mepnav_predict
+
+
+class PerStep(common.TempDirTest):
+    def test_head_per_step_and_tau_is_the_max(self):
+        cfg = config_from_dict({"network": dict(common.TINY_NETWORK, output="per_step"), "label": {"horizon": 4}})
+        model = ModelErrorNet(cfg).initialize(1).eval()
+        self.assertEqual(tuple(model.state_dict()["head1.weight"].shape), (5, 3))  # [head_hidden[0], lstm_hidden]
+        images = torch.rand(3, 6, 12, 16) * 2 - 1
+        actions = torch.as_tensor(common.random_actions(3, 4, seed=2))
+        steps = model(images, actions, outputs=True)
+        self.assertEqual(tuple(steps.shape), (3, 4))
+        torch.testing.assert_close(model(images, actions), steps.max(dim=1).values)
+        # step t is the head on the LSTM output h_t alone
+        h0, c0 = model.encode(images)
+        out, _ = model.lstm(model.act2(torch.relu(model.act1(actions / actions.new_tensor(model.scale)))), (h0, c0))
+        torch.testing.assert_close(steps[:, 2], model.head(out[:, 2]).squeeze(1))
+
+    def test_mepnav_predicts_the_same(self):
+        network = dict(common.TINY_NETWORK, output="per_step")
+        config = common.write_config(self.path("mepnav.yaml"), network)
+        cfg = config_from_dict({"network": network, "label": {"horizon": 4}})
+        model = ModelErrorNet(cfg).initialize(2).eval()
+        weights = self.path("w.safetensors")
+        save_weights(model, weights)
+        data = common.write_dataset(self.path("ds"), runs=1, samples_per_run=5)
+        images = [f"{data}/images/run_0_frame_0004.png", f"{data}/images/run_0_frame_0002.png"]
+        actions = common.random_actions(16, 4, seed=3)
+        common.write_actions(self.path("a.csv"), actions)
+        out = common.run([common.tool("mepnav-predict"), "--weights", weights, "--images", *images, "--actions",
+                          self.path("a.csv"), "--config", config], check=False)
+        if out.returncode != 0 and "output" in out.stderr and "unknown" in out.stderr.lower():
+            self.skipTest("this mepnav build does not accept network.output yet: " + out.stderr.strip())
+        self.assertEqual(out.returncode, 0, out.stderr)
+        ours = np.array([float(x) for x in out.stdout.split()])
+        theirs = predict(model, images, actions).numpy()
+        err = common.max_relative_error(ours, theirs)
+        print(f"per_step: max relative error {err:.3g}")
+        self.assertLessEqual(err, TOLERANCE)
+
+
+if __name__ == "__main__":
+    import unittest
+    unittest.main()
