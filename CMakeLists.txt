@@ -41,6 +41,8 @@ find_package(Threads REQUIRED)
 
 # The library: header-mostly; src/ holds the non-template parts, one .cpp per header that needs one.
 file(GLOB_RECURSE MEPNAV_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp)
+# The ONNX exporter is its own library (below): only mepnav-export and its test need libonnx/protobuf.
+list(FILTER MEPNAV_SOURCES EXCLUDE REGEX "/src/nn/onnx_export\\.cpp$")
 add_library(mepnav ${MEPNAV_SOURCES})
 add_library(mepnav::mepnav ALIAS mepnav)
 target_include_directories(mepnav PUBLIC
@@ -58,6 +60,18 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
 endif()
 set_target_properties(mepnav PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME mepnav)
 
+# ONNX export (docs/scaling.md) with Debian's libonnx-dev + libprotobuf-dev; optional, so a machine
+# without them still builds everything else (mepnav-export and test_onnx_export are then left out).
+find_package(Protobuf QUIET)
+find_package(ONNX QUIET CONFIG)
+if(Protobuf_FOUND AND TARGET onnx AND TARGET onnx_proto)
+  add_library(mepnav_onnx ${PROJECT_SOURCE_DIR}/src/nn/onnx_export.cpp)
+  add_library(mepnav::onnx ALIAS mepnav_onnx)
+  target_link_libraries(mepnav_onnx PUBLIC mepnav::mepnav PRIVATE onnx onnx_proto)
+else()
+  message(STATUS "ONNX export disabled: libonnx-dev / libprotobuf-dev not found (scripts/install-deps.sh)")
+endif()
+
 if(MEPNAV_BUILD_TOOLS)
   find_package(CLI11 REQUIRED)
   # One thin main per CLI: tools/mepnav-NAME.cpp becomes the executable mepnav-NAME.
@@ -65,8 +79,14 @@ if(MEPNAV_BUILD_TOOLS)
   set(MEPNAV_TOOLS "")
   foreach(src ${MEPNAV_TOOL_SOURCES})
     get_filename_component(name ${src} NAME_WE)
+    if(name STREQUAL "mepnav-export" AND NOT TARGET mepnav_onnx)
+      continue()
+    endif()
     add_executable(${name} ${src} ${PROJECT_SOURCE_DIR}/tools/cli_common.hpp)
     target_link_libraries(${name} PRIVATE mepnav::mepnav CLI11::CLI11)
+    if(name STREQUAL "mepnav-export")
+      target_link_libraries(${name} PRIVATE mepnav::onnx)
+    endif()
     list(APPEND MEPNAV_TOOLS ${name})
   endforeach()
   # Writes the example run shipped in examples/data/example_run (not installed).

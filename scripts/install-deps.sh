@@ -1,8 +1,17 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages mepnav builds with, only those that are missing.
+#   --with-python  also the PyTorch side (python/mepnav_torch, docs/scaling.md) and its tests:
+#                  python3-torch, python3-numpy, python3-opencv, python3-yaml
 set -euo pipefail
 packages=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libceres-dev libyaml-cpp-dev
-          libcli11-dev nlohmann-json3-dev libgtest-dev libbenchmark-dev)
+          libcli11-dev nlohmann-json3-dev libgtest-dev libbenchmark-dev
+          libonnx-dev libprotobuf-dev protobuf-compiler)
+for arg in "$@"; do
+  case "$arg" in
+    --with-python) packages+=(python3 python3-torch python3-numpy python3-opencv python3-yaml) ;;
+    *) echo "install-deps.sh: unknown option '$arg' (known: --with-python)" >&2; exit 2 ;;
+  esac
+done
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
