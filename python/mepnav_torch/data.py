@@ -242,7 +242,9 @@ class MepnavDataset(torch.utils.data.Dataset):
     def batch(self, indices):
         """Samples `indices`, in that order, as stacked tensors (images, actions, tau, deviations): the
         layout of mepnav's Batch (images NCHW, actions (B, H, 2) raw, tau (B,))."""
-        idx = list(indices)
-        images = torch.stack([self.images(i) for i in idx]) if idx else torch.zeros(
-            (0, 3 * self.config.history_frames, self.config.network.image_rows, self.config.network.image_cols))
-        return images, self.actions[idx], self.tau[idx], self.deviations[idx]
+        idx = np.asarray(list(indices), np.int64)
+        frames = self.pixels[self.image_index[idx]]  # (B, m+1, 3, rows, cols) uint8, current frame first
+        b, f, _, rows, cols = frames.shape
+        images = frames.reshape(b, 3 * f, rows, cols).astype(np.float32) / np.float32(127.5) - np.float32(1.0)
+        t = torch.from_numpy(idx)
+        return torch.from_numpy(images), self.actions[t], self.tau[t], self.deviations[t]

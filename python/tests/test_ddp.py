@@ -66,7 +66,7 @@ class DistributedTraining(common.TempDirTest):
         self.assertEqual((info["processes"], info["epochs_run"], info["train_samples"], info["validation_samples"]),
                          (2, 2, 50, 10))  # 6 blocks of 10; 7 batches, the last of 2 (one per rank)
         diff, scale = max_difference(one, two)
-        print(f"1 vs 2 processes after 2 epochs (12 Adam steps): max |w1 - w2| = {diff:.3g} (|w| up to {scale:.3g})")
+        print(f"1 vs 2 processes after 2 epochs (14 Adam steps, the last of each epoch on 2 samples): max |w1 - w2| = {diff:.3g} (|w| up to {scale:.3g})")
         self.assertLessEqual(diff, 1e-5)
         # and differs from the initial weights, so the comparison is not of two untrained files
         init = self.initial_weights(TRAIN["seed"])
@@ -79,7 +79,13 @@ class DistributedTraining(common.TempDirTest):
                           "--goal", "5,1", "--config", self.config])
         command = json.loads(out.stdout)
         self.assertEqual(command["status"], "ok", out.stdout)
-        self.assertGreater(command["v"], 0.0)
+        self.assertTrue(0.0 <= command["v"] <= 0.8 and -1.0 <= command["omega"] <= 1.0, out.stdout)
+        self.assertGreater(command["effective_samples"], 0.0, out.stdout)
+        # and it refuses weights for another network, naming the file
+        bad = common.run([common.tool("mepnav-plan"), "--weights", two, "--images", *images, "--state", "0,0,0",
+                          "--goal", "5,1"], check=False)
+        self.assertEqual(bad.returncode, 1)
+        self.assertIn(two, bad.stderr)
 
     def test_same_recipe_as_mepnav_train(self):
         """From the same initial weights, mepnav-train and mepnav_torch.train draw the same split and the
