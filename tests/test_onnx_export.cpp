@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
 #include "mepnav/nn/image_input.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/nn/onnx_export.hpp"
@@ -57,9 +58,10 @@ std::string serialize(const onnx::ModelProto& m) {
 }
 
 // Keeps the nodes `keep` says, the initializers they read, and the given inputs / outputs.
+using Outputs = std::vector<std::pair<std::string, std::vector<std::int64_t>>>;
+
 onnx::ModelProto subgraph(const onnx::ModelProto& full, const std::vector<bool>& keep,
-                          const std::set<std::string>& inputs, const std::string& output,
-                          const std::vector<std::int64_t>& output_dims) {
+                          const std::set<std::string>& inputs, const Outputs& outputs) {
   onnx::ModelProto m = full;
   onnx::GraphProto* g = m.mutable_graph();
   g->clear_node();
@@ -76,12 +78,46 @@ onnx::ModelProto subgraph(const onnx::ModelProto& full, const std::vector<bool>&
     if (used.count(t.name())) *g->add_initializer() = t;
   for (const auto& in : full.graph().input())
     if (inputs.count(in.name())) *g->add_input() = in;
-  auto* out = g->add_output();
-  out->set_name(output);
-  auto* type = out->mutable_type()->mutable_tensor_type();
-  type->set_elem_type(onnx::TensorProto::FLOAT);
-  for (auto d : output_dims) type->mutable_shape()->add_dim()->set_dim_value(d);
+  for (const auto& [name, dims] : outputs) {
+    auto* out = g->add_output();
+    out->set_name(name);
+    auto* type = out->mutable_type()->mutable_tensor_type();
+    type->set_elem_type(onnx::TensorProto::FLOAT);
+    for (auto d : dims) type->mutable_shape()->add_dim()->set_dim_value(d);
+  }
   return m;
+}
+
+// Part A of the cut described at the top: the nodes init2's output depends on.
+std::vector<bool> image_branch_nodes(const onnx::ModelProto& full) {
+  const int nodes = full.graph().node_size();
+  std::vector<bool> in_a(static_cast<std::size_t>(nodes), false);
+  std::set<std::string> needed{"init2"};
+  for (int i = nodes - 1; i >= 0; --i) {
+    const auto& n = full.graph().node(i);
+    if (!std::any_of(n.output().begin(), n.output().end(), [&](const std::string& o) { return needed.count(o) > 0; }))
+      continue;
+    in_a[static_cast<std::size_t>(i)] = true;
+    for (const auto& in : n.input()) needed.insert(in);
+  }
+  return in_a;
+}
+
+// Part B for N sequences: every node not in part A, init2's output a constant, N fixed.
+std::string sequence_part(const onnx::ModelProto& full, const std::vector<bool>& in_a, const std::vector<float>& h0c0,
+                          int N, const Outputs& outputs) {
+  std::vector<bool> in_b(in_a.size());
+  for (std::size_t i = 0; i < in_a.size(); ++i) in_b[i] = !in_a[i];
+  onnx::ModelProto b = subgraph(full, in_b, {"actions"}, outputs);
+  auto* h = b.mutable_graph()->add_initializer();
+  h->set_name("init2");
+  h->set_data_type(onnx::TensorProto::FLOAT);
+  h->add_dims(1);
+  h->add_dims(static_cast<std::int64_t>(h0c0.size()));
+  h->set_raw_data(std::string(reinterpret_cast<const char*>(h0c0.data()), h0c0.size() * sizeof(float)));
+  // cv::dnn works on fixed shapes: N is set for each run (the graph's dynamic N is checked separately).
+  b.mutable_graph()->mutable_input(0)->mutable_type()->mutable_tensor_type()->mutable_shape()->mutable_dim(0)->set_dim_value(N);
+  return serialize(b);
 }
 
 cv::Mat blob(const std::vector<int>& dims, const float* data) {
@@ -225,18 +261,8 @@ TEST_P(OnnxExport, OpenCvDnnPredictsWhatMepnavPredicts) {
   }
   if (whole) return;
 
-  // Part A: the nodes init2's output depends on.
-  const int nodes = full.graph().node_size();
-  std::vector<bool> in_a(static_cast<std::size_t>(nodes), false);
-  std::set<std::string> needed{"init2"};
-  for (int i = nodes - 1; i >= 0; --i) {
-    const auto& n = full.graph().node(i);
-    if (!std::any_of(n.output().begin(), n.output().end(), [&](const std::string& o) { return needed.count(o) > 0; }))
-      continue;
-    in_a[static_cast<std::size_t>(i)] = true;
-    for (const auto& in : n.input()) needed.insert(in);
-  }
-  const std::string a_bytes = serialize(subgraph(full, in_a, {"images"}, "init2", {1, 2 * hidden}));
+  const std::vector<bool> in_a = image_branch_nodes(full);
+  const std::string a_bytes = serialize(subgraph(full, in_a, {"images"}, {{"init2", {1, 2 * hidden}}}));
   cv::dnn::Net part_a = cv::dnn::readNetFromONNX(a_bytes.data(), a_bytes.size());
   part_a.setInput(images, "images");
   const std::vector<float> h0c0 = values(part_a.forward("init2"));
@@ -248,20 +274,8 @@ TEST_P(OnnxExport, OpenCvDnnPredictsWhatMepnavPredicts) {
               GetParam().c_str(), err_a);
   EXPECT_LE(err_a, 1e-5);
 
-  // Part B: all other nodes; init2's output is now a constant (cv::dnn's own part-A result).
-  std::vector<bool> in_b(in_a.size());
-  for (std::size_t i = 0; i < in_a.size(); ++i) in_b[i] = !in_a[i];
   for (int N : {1, 16, 37}) {
-    onnx::ModelProto b = subgraph(full, in_b, {"actions"}, "tau", {N});
-    auto* h = b.mutable_graph()->add_initializer();
-    h->set_name("init2");
-    h->set_data_type(onnx::TensorProto::FLOAT);
-    h->add_dims(1);
-    h->add_dims(2 * hidden);
-    h->set_raw_data(std::string(reinterpret_cast<const char*>(h0c0.data()), h0c0.size() * sizeof(float)));
-    // cv::dnn works on fixed shapes: N is set for each run (the graph's dynamic N is checked above).
-    b.mutable_graph()->mutable_input(0)->mutable_type()->mutable_tensor_type()->mutable_shape()->mutable_dim(0)->set_dim_value(N);
-    const std::string b_bytes = serialize(b);
+    const std::string b_bytes = sequence_part(full, in_a, h0c0, N, {{"tau", {N}}});
     cv::dnn::Net part_b = cv::dnn::readNetFromONNX(b_bytes.data(), b_bytes.size());
     std::vector<float> actions;
     const auto ref = fx.mepnav_tau(N, 11 + N, actions);
@@ -278,6 +292,96 @@ TEST_P(OnnxExport, OpenCvDnnPredictsWhatMepnavPredicts) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Networks, OnnxExport, ::testing::Values("default", "quick"));
+
+// network.output per_step (SPEC-SHARED S2): the head on each LSTM output h_t, tau~ = max_t. The reference
+// is mepnav's own LSTM outputs (the planning path's head_in) through the head layers written out here.
+TEST(OnnxExportPerStep, OpenCvDnnPredictsTheHeadOnEveryLstmOutput) {
+  const mepnav::Config c = quick_config();
+  Fixture fx(c, 9);
+  const auto& n = c.network;
+  const int H = c.label.horizon, hidden = n.lstm_hidden;
+  mepnav::nn::SafetensorsFile tensors;
+  mepnav::nn::add_parameters(fx.net, tensors);
+  auto& head1 = tensors.tensors.at("head1.weight");
+  head1.shape = {n.head_hidden[0], hidden};
+  head1.data.resize(static_cast<std::size_t>(n.head_hidden[0] * hidden));
+  std::mt19937_64 rng(4);
+  const double bound = std::sqrt(6.0 / hidden);
+  for (float& w : head1.data) w = static_cast<float>(bound * (2.0 * double(rng() >> 11) / 9007199254740992.0 - 1.0));
+
+  mepnav::nn::OnnxExportOptions options;
+  options.per_step = true;
+  const onnx::ModelProto full = parse(mepnav::nn::onnx_model_bytes(fx.net.shape(), tensors, "per_step", options));
+  ASSERT_EQ(full.graph().output_size(), 2);
+  EXPECT_EQ(full.graph().output(1).name(), "steps");
+  const std::vector<bool> in_a = image_branch_nodes(full);
+  const std::string a_bytes = serialize(subgraph(full, in_a, {"images"}, {{"init2", {1, 2 * hidden}}}));
+  cv::dnn::Net part_a = cv::dnn::readNetFromONNX(a_bytes.data(), a_bytes.size());
+  part_a.setInput(blob({1, fx.net.input_channels(), n.image_rows, n.image_cols}, fx.image.data()), "images");
+  const std::vector<float> h0c0 = values(part_a.forward("init2"));
+
+  const int N = 16;
+  std::vector<float> actions;
+  fx.mepnav_tau(N, 21, actions);  // fills actions; the paper head's tau is not used
+  Eigen::ArrayXXf v(N, H), w(N, H);
+  for (int i = 0; i < N; ++i)
+    for (int t = 0; t < H; ++t) {
+      v(i, t) = actions[static_cast<std::size_t>((i * H + t) * 2)];
+      w(i, t) = actions[static_cast<std::size_t>((i * H + t) * 2 + 1)];
+    }
+  ModelErrorNet<float>::Workspace ws;
+  fx.net.encode_image(fx.image.data(), ws);
+  std::vector<float> unused(N);
+  fx.net.predict_sequences(v, w, ws, unused.data());
+  std::vector<float> ref_steps(static_cast<std::size_t>(N * H)), ref_tau(N, -1e30f);
+  const int layers = static_cast<int>(n.head_hidden.size()) + 1;
+  for (int j = 0; j < N; ++j)
+    for (int t = 0; t < H; ++t) {
+      std::vector<double> z(static_cast<std::size_t>(hidden));
+      for (int k = 0; k < hidden; ++k) z[static_cast<std::size_t>(k)] = ws.head_in(t * hidden + k, j);
+      for (int l = 1; l <= layers; ++l) {
+        const auto& W = tensors.tensors.at("head" + std::to_string(l) + ".weight");
+        const auto& b = tensors.tensors.at("head" + std::to_string(l) + ".bias");
+        std::vector<double> y(static_cast<std::size_t>(W.shape[0]));
+        for (std::size_t o = 0; o < y.size(); ++o) {
+          double acc = b.data[o];
+          for (std::size_t i = 0; i < z.size(); ++i) acc += double(W.data[o * z.size() + i]) * z[i];
+          y[o] = (l < layers && acc < 0) ? acc * n.leaky_slope : acc;
+        }
+        z = y;
+      }
+      ref_steps[static_cast<std::size_t>(j * H + t)] = static_cast<float>(z[0]);
+      ref_tau[static_cast<std::size_t>(j)] = std::max(ref_tau[static_cast<std::size_t>(j)], static_cast<float>(z[0]));
+    }
+
+  const std::string b_bytes = sequence_part(full, in_a, h0c0, N, {{"tau", {N}}, {"steps", {N, H}}});
+  cv::dnn::Net part_b = cv::dnn::readNetFromONNX(b_bytes.data(), b_bytes.size());
+  part_b.setInput(blob({N, H, 2}, actions.data()), "actions");
+  std::vector<cv::Mat> outs;
+  part_b.forward(outs, std::vector<cv::String>{"tau", "steps"});
+  ASSERT_EQ(outs.size(), 2u);
+  const double err_tau = max_relative_error(values(outs[0]), ref_tau);
+  const double err_steps = max_relative_error(values(outs[1]), ref_steps);
+  std::printf("per_step quick network, parts A + B in cv::dnn, N = %d: max relative error tau~ %.3g, e~_t %.3g\n", N,
+              err_tau, err_steps);
+  EXPECT_LE(err_tau, 1e-5);
+  EXPECT_LE(err_steps, 1e-5);
+  // the steps differ along the horizon, so the max is a real choice
+  EXPECT_GT(std::abs(ref_steps[0] - ref_steps[H - 1]), 1e-4f);
+
+  // paper-shaped tensors for a per_step export: one line naming the tensor
+  mepnav::nn::SafetensorsFile paper;
+  mepnav::nn::add_parameters(fx.net, paper);
+  try {
+    mepnav::nn::onnx_model_bytes(fx.net.shape(), paper, "paper.safetensors", options);
+    ADD_FAILURE() << "expected an error";
+  } catch (const mepnav::Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("paper.safetensors"), std::string::npos) << what;
+    EXPECT_NE(what.find("head1.weight"), std::string::npos) << what;
+    EXPECT_NE(what.find("per_step"), std::string::npos) << what;
+  }
+}
 
 TEST(OnnxExportCli, WritesAFileAndRejectsWeightsThatDoNotFit) {
   mepnav::test::TempDir dir;

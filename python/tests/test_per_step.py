@@ -1,5 +1,7 @@
 """network.output: per_step (SPEC-SHARED S2) in PyTorch, and against mepnav once mepnav's config accepts
 network.output (detected: until then the parity test skips and says why)."""
+import os
+
 import numpy as np
 import torch
 
@@ -25,6 +27,27 @@ class PerStep(common.TempDirTest):
         h0, c0 = model.encode(images)
         out, _ = model.lstm(model.act2(torch.relu(model.act1(actions / actions.new_tensor(model.scale)))), (h0, c0))
         torch.testing.assert_close(steps[:, 2], model.head(out[:, 2]).squeeze(1))
+
+    def test_mepnav_export_takes_torch_per_step_weights(self):
+        """mepnav-export recognises a per_step file by its metadata and writes the per_step graph
+        (numbers checked in test_onnx_export); weights for another horizon are one line naming the file."""
+        cfg = config_from_dict({"network": dict(common.TINY_NETWORK, output="per_step"), "label": {"horizon": 4}})
+        weights = self.path("w.safetensors")
+        save_weights(ModelErrorNet(cfg).initialize(4), weights)
+        # mepnav's config has no network.output on this branch: the file's metadata decides the head
+        config = common.write_config(self.path("mepnav.yaml"), common.TINY_NETWORK)
+        out = common.run([common.tool("mepnav-export"), "--weights", weights, "--onnx", self.path("m.onnx"),
+                          "--config", config])
+        self.assertIn("per_step head", out.stderr)
+        self.assertGreater(os.path.getsize(self.path("m.onnx")), 1000)
+        other = common.write_config(self.path("h5.yaml"), common.TINY_NETWORK, horizon=5)
+        bad = common.run([common.tool("mepnav-export"), "--weights", weights, "--onnx", self.path("bad.onnx"),
+                          "--config", other], check=False)
+        self.assertEqual(bad.returncode, 1)
+        self.assertEqual(len(bad.stderr.strip().splitlines()), 1, bad.stderr)
+        self.assertIn(weights, bad.stderr)
+        self.assertIn("horizon", bad.stderr)
+        self.assertFalse(os.path.exists(self.path("bad.onnx")))
 
     def test_mepnav_predicts_the_same(self):
         network = dict(common.TINY_NETWORK, output="per_step")

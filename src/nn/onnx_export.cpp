@@ -17,13 +17,12 @@ namespace {
 // Builds the graph node by node; every name is unique and says which layer it belongs to.
 class GraphBuilder {
  public:
-  GraphBuilder(onnx::GraphProto* graph, const ModelErrorNet<float>& net) : g_(graph), net_(net) {}
+  GraphBuilder(onnx::GraphProto* graph, const SafetensorsFile& params) : g_(graph), params_(params) {}
 
   // A parameter of the network as an initializer (PyTorch layout = ONNX layout, row-major).
   std::string parameter(const std::string& name) {
-    const ParameterInfo& p = info(name);
-    const float* data = net_.parameters().data() + p.offset;
-    return tensor(name, p.shape, std::vector<float>(data, data + p.size));
+    const SafetensorsTensor& p = info(name);
+    return tensor(name, p.shape, p.data);
   }
   std::string tensor(const std::string& name, const std::vector<std::int64_t>& shape, const std::vector<float>& values) {
     onnx::TensorProto* t = g_->add_initializer();
@@ -74,10 +73,10 @@ class GraphBuilder {
     a->set_type(onnx::AttributeProto::STRING);
     a->set_s(v);
   }
-  const ParameterInfo& info(const std::string& name) const {
-    const ParameterInfo* p = net_.layout().find(name);
-    if (!p) throw Error("ONNX export: the network has no parameter '" + name + "'");
-    return *p;
+  const SafetensorsTensor& info(const std::string& name) const {
+    auto it = params_.tensors.find(name);
+    if (it == params_.tensors.end()) throw Error("ONNX export: the network has no parameter '" + name + "'");
+    return it->second;
   }
   // y = x W^T + b for a 2-D x (Gemm, transB = 1: W stays in PyTorch's [out, in] layout).
   std::string gemm(const std::string& x, const std::string& layer) {
@@ -88,8 +87,8 @@ class GraphBuilder {
   // y = x (W diag(1 / input_scale))^T + b over the last axis of an N-D x (MatMul with the scaled W^T
   // stored, then Add). input_scale empty: no scaling.
   std::string linear_last_axis(const std::string& x, const std::string& layer, const std::vector<double>& input_scale = {}) {
-    const ParameterInfo& w = info(layer + ".weight");
-    const float* data = net_.parameters().data() + w.offset;
+    const SafetensorsTensor& w = info(layer + ".weight");
+    const float* data = w.data.data();
     const std::int64_t out = w.shape[0], in = w.shape[1];
     std::vector<float> wt(static_cast<std::size_t>(in * out));
     for (std::int64_t o = 0; o < out; ++o)
@@ -109,7 +108,7 @@ class GraphBuilder {
 
  private:
   onnx::GraphProto* g_;
-  const ModelErrorNet<float>& net_;
+  const SafetensorsFile& params_;
 };
 
 void add_input(onnx::GraphProto* g, const std::string& name, const std::vector<std::int64_t>& dims,
@@ -141,10 +140,38 @@ std::vector<float> onnx_gate_order(const float* src, std::int64_t hidden, std::i
 }  // namespace
 
 std::string onnx_model_bytes(const ModelErrorNet<float>& net, const OnnxExportOptions& options) {
-  if (options.opset < 13)
-    throw Error("ONNX export: opset " + std::to_string(options.opset) + " is not supported (13 or later)");
-  const NetworkShape& shape = net.shape();
+  if (options.per_step)
+    throw Error("ONNX export: a ModelErrorNet has the paper's head; export a per_step network from its tensors");
+  SafetensorsFile tensors;
+  add_parameters(net, tensors);
+  return onnx_model_bytes(net.shape(), tensors, "<network>", options);
+}
+
+std::string onnx_model_bytes(const NetworkShape& shape, const SafetensorsFile& tensors, const std::string& source,
+                             const OnnxExportOptions& options) {
+  // 13..17: Slice takes its axes as an input (>= 10), ReduceMax its axes as an attribute (< 18).
+  if (options.opset < 13 || options.opset > 17)
+    throw Error("ONNX export: opset " + std::to_string(options.opset) + " is not supported (13 to 17)");
   const NetworkOptions& n = shape.network;
+  {
+    // The tensors the network needs: ModelErrorNet's layout, with head1 per the head form.
+    const ModelErrorNet<float> layout_only(shape);
+    for (const auto& p : layout_only.layout().entries()) {
+      std::vector<std::int64_t> want = p.shape;
+      if (options.per_step && p.name == "head1.weight") want[1] = n.lstm_hidden;
+      auto it = tensors.tensors.find(p.name);
+      if (it == tensors.tensors.end())
+        throw Error(SourceLocation{source, 0, 0, p.name}, "missing tensor (the configured network needs shape " +
+                                                              shape_to_string(want) + ")");
+      if (it->second.shape != want)
+        throw Error(SourceLocation{source, 0, 0, p.name},
+                    "shape " + shape_to_string(it->second.shape) + " but the configured network" +
+                        (options.per_step ? " (network.output per_step)" : "") + " needs " + shape_to_string(want));
+    }
+    for (const auto& [name, t] : tensors.tensors)
+      if (!layout_only.layout().find(name))
+        throw Error(SourceLocation{source, 0, 0, name}, "unexpected tensor (not a parameter of the configured network)");
+  }
   const std::int64_t H = shape.horizon, hidden = n.lstm_hidden, E = n.action_embedding;
 
   onnx::ModelProto model;
@@ -160,12 +187,13 @@ std::string onnx_model_bytes(const ModelErrorNet<float>& net, const OnnxExportOp
     p->set_value(v);
   };
   for (const auto& [k, v] : weights_metadata(shape)) add_meta(k, v);
+  add_meta("output", options.per_step ? "per_step" : "paper");
 
   onnx::GraphProto* g = model.mutable_graph();
   g->set_name("mepnav_model_error_net");
-  add_input(g, "images", {1, net.input_channels(), n.image_rows, n.image_cols});
+  add_input(g, "images", {1, 3 * shape.history_frames, n.image_rows, n.image_cols});
   add_input(g, "actions", {0, H, 2}, "N");
-  GraphBuilder b(g, net);
+  GraphBuilder b(g, tensors);
 
   // ---- image branch: once per history ----
   std::string x = "images";
@@ -209,15 +237,11 @@ std::string onnx_model_bytes(const ModelErrorNet<float>& net, const OnnxExportOp
   auto* tr = b.node("Transpose", {x}, "lstm/input");  // ONNX LSTM (layout 0): [H, N, E]
   GraphBuilder::attribute(tr, "perm", std::vector<std::int64_t>{1, 0, 2});
 
-  const float* params = net.parameters().data();
-  const ParameterInfo& wih = b.info("lstm.weight_ih_l0");
-  const ParameterInfo& whh = b.info("lstm.weight_hh_l0");
-  const ParameterInfo& bih = b.info("lstm.bias_ih_l0");
-  const ParameterInfo& bhh = b.info("lstm.bias_hh_l0");
-  const std::string W = b.tensor("lstm/W", {1, 4 * hidden, E}, onnx_gate_order(params + wih.offset, hidden, E));
-  const std::string R = b.tensor("lstm/R", {1, 4 * hidden, hidden}, onnx_gate_order(params + whh.offset, hidden, hidden));
-  std::vector<float> bias = onnx_gate_order(params + bih.offset, hidden, 1);
-  const std::vector<float> bias_hh = onnx_gate_order(params + bhh.offset, hidden, 1);
+  const std::string W = b.tensor("lstm/W", {1, 4 * hidden, E}, onnx_gate_order(b.info("lstm.weight_ih_l0").data.data(), hidden, E));
+  const std::string R =
+      b.tensor("lstm/R", {1, 4 * hidden, hidden}, onnx_gate_order(b.info("lstm.weight_hh_l0").data.data(), hidden, hidden));
+  std::vector<float> bias = onnx_gate_order(b.info("lstm.bias_ih_l0").data.data(), hidden, 1);
+  const std::vector<float> bias_hh = onnx_gate_order(b.info("lstm.bias_hh_l0").data.data(), hidden, 1);
   bias.insert(bias.end(), bias_hh.begin(), bias_hh.end());
   const std::string B = b.tensor("lstm/B", {1, 8 * hidden}, bias);
   auto* lstm = b.node("LSTM", {"lstm/input", W, R, B, "", initial_h, initial_c}, "lstm/Y");  // [H, 1, N, hidden]
@@ -229,18 +253,38 @@ std::string onnx_model_bytes(const ModelErrorNet<float>& net, const OnnxExportOp
   x = b.node("Reshape", {"lstm/Y", b.int64s("lstm/Y/shape", {H, -1, hidden})}, "lstm/Y/squeezed")->output(0);
   auto* back = b.node("Transpose", {x}, "lstm/outputs");                       // [N, H, hidden]
   GraphBuilder::attribute(back, "perm", std::vector<std::int64_t>{1, 0, 2});
-  x = b.node("Reshape", {"lstm/outputs", b.int64s("head/in_shape", {-1, H * hidden})}, "head/in")->output(0);
   const int layers = static_cast<int>(n.head_hidden.size()) + 1;
-  for (int k = 1; k <= layers; ++k) {
-    x = b.gemm(x, "head" + std::to_string(k));
-    if (k < layers) x = b.leaky(x, static_cast<float>(n.leaky_slope));
+  auto add_output = [&](const std::string& name, bool with_steps) {
+    auto* out = g->add_output();
+    out->set_name(name);
+    auto* t = out->mutable_type()->mutable_tensor_type();
+    t->set_elem_type(onnx::TensorProto::FLOAT);
+    t->mutable_shape()->add_dim()->set_dim_param("N");
+    if (with_steps) t->mutable_shape()->add_dim()->set_dim_value(H);
+  };
+  if (!options.per_step) {
+    // paper: row j = [h_1, ..., h_H] of sequence j (mepnav's head_in), then the head -> [N, 1] -> [N]
+    x = b.node("Reshape", {"lstm/outputs", b.int64s("head/in_shape", {-1, H * hidden})}, "head/in")->output(0);
+    for (int k = 1; k <= layers; ++k) {
+      x = b.gemm(x, "head" + std::to_string(k));
+      if (k < layers) x = b.leaky(x, static_cast<float>(n.leaky_slope));
+    }
+    b.node("Reshape", {x, b.int64s("tau_shape", {-1})}, "tau");
+    add_output("tau", false);
+  } else {
+    // per_step: the head over the last axis of [N, H, hidden] -> [N, H, 1] -> "steps" [N, H] -> max
+    x = "lstm/outputs";
+    for (int k = 1; k <= layers; ++k) {
+      x = b.linear_last_axis(x, "head" + std::to_string(k));
+      if (k < layers) x = b.leaky(x, static_cast<float>(n.leaky_slope));
+    }
+    b.node("Reshape", {x, b.int64s("steps_shape", {-1, H})}, "steps");
+    auto* max = b.node("ReduceMax", {"steps"}, "tau");
+    GraphBuilder::attribute(max, "axes", std::vector<std::int64_t>{1});
+    GraphBuilder::attribute(max, "keepdims", std::int64_t{0});
+    add_output("tau", false);
+    add_output("steps", true);
   }
-  b.node("Reshape", {x, b.int64s("tau_shape", {-1})}, "tau");
-  auto* out = g->add_output();
-  out->set_name("tau");
-  auto* t = out->mutable_type()->mutable_tensor_type();
-  t->set_elem_type(onnx::TensorProto::FLOAT);
-  t->mutable_shape()->add_dim()->set_dim_param("N");
 
   try {
     onnx::checker::check_model(model);
@@ -254,6 +298,11 @@ std::string onnx_model_bytes(const ModelErrorNet<float>& net, const OnnxExportOp
 
 void export_onnx(const ModelErrorNet<float>& net, const std::string& path, const OnnxExportOptions& options) {
   io::write_file_atomically(path, onnx_model_bytes(net, options), true);
+}
+
+void export_onnx(const NetworkShape& shape, const SafetensorsFile& tensors, const std::string& source,
+                 const std::string& path, const OnnxExportOptions& options) {
+  io::write_file_atomically(path, onnx_model_bytes(shape, tensors, source, options), true);
 }
 
 }  // namespace mepnav::nn
