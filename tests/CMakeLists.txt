@@ -70,6 +70,7 @@ if(MEPNAV_PYTHON AND MEPNAV_BUILD_TOOLS)
   mepnav_python_test(parity test_parity)
   mepnav_python_test(ddp test_ddp)
   mepnav_python_test(errors test_errors)
+  mepnav_python_test(dataset test_dataset)
   mepnav_python_test(per_step test_per_step PerStep.test_head_per_step_and_tau_is_the_max
     PerStep.test_mepnav_export_takes_torch_per_step_weights)
   # Skips until mepnav's config accepts network.output (SPEC-SHARED S2), then compares.

@@ -40,6 +40,40 @@ def frames_to_input(frames_chw):
     return x / np.float32(127.5) - np.float32(1.0)
 
 
+# mepnav stores std::filesystem::last_write_time; libstdc++'s file clock counts from 2174-01-01, which
+# is 6437664000 s after the Unix epoch of os.stat's st_mtime_ns (checked against a mepnav-written cache).
+FILE_CLOCK_EPOCH_NS = 6437664000 * 10**9
+_CACHE_MAGIC, _CACHE_VERSION = b"MEPNAVIC", 1
+
+
+def read_image_cache_index(path, rows, cols):
+    """mepnav's image cache file: "MEPNAVIC" | u32 version | u32 rows | u32 cols | u64 count, count x
+    {u32 length | path | u64 size | i64 mtime}, then count x 3 x rows x cols bytes (little-endian).
+    Returns (memory-mapped pixels (count, 3, rows, cols), {relative path: (size, mtime, slot)}) or None."""
+    import struct
+    try:
+        with open(path, "rb") as f:
+            head = f.read(28)
+            if len(head) < 28 or head[:8] != _CACHE_MAGIC:
+                return None
+            version, r, c, count = struct.unpack("<IIIQ", head[8:])
+            if version != _CACHE_VERSION or (r, c) != (rows, cols):
+                return None
+            entries, offset = {}, 28
+            for slot in range(count):
+                (length,) = struct.unpack("<I", f.read(4))
+                key = f.read(length).decode()
+                size, mtime = struct.unpack("<Qq", f.read(16))
+                entries[key] = (size, mtime, slot)
+                offset += 20 + length
+        if os.path.getsize(path) != offset + count * 3 * rows * cols:
+            return None
+        mapped = np.memmap(path, np.uint8, "r", offset, (count, 3, rows, cols)) if count else np.zeros((0, 3, rows, cols), np.uint8)
+        return mapped, entries
+    except (OSError, struct.error, UnicodeDecodeError):
+        return None
+
+
 def _count_indexed(columns, prefix):
     n = 0
     while f"{prefix}{n}" in columns:
@@ -55,7 +89,7 @@ class MepnavDataset(torch.utils.data.Dataset):
     With config.network.output == "per_step" the e_1..e_H columns (SPEC-SHARED S1) are required.
     """
 
-    def __init__(self, directories, config: MepnavConfig):
+    def __init__(self, directories, config: MepnavConfig, use_image_cache=True):
         if isinstance(directories, (str, os.PathLike)):
             directories = [directories]
         if not directories:
@@ -65,7 +99,7 @@ class MepnavDataset(torch.utils.data.Dataset):
         rows, cols = config.network.image_rows, config.network.image_cols
         self.run_names, run_ids = [], {}
         runs, segments, times, taus, actions, devs, image_index = [], [], [], [], [], [], []
-        paths, path_ids, first_ref = [], {}, []
+        paths, path_ids, first_ref, image_dir = [], {}, [], []
         for directory in directories:
             directory = os.fspath(directory)
             if not os.path.isdir(directory):
@@ -161,6 +195,7 @@ class MepnavDataset(torch.utils.data.Dataset):
                         path_ids[full] = len(paths)
                         paths.append(full)
                         first_ref.append((labels, line, c + 1, header[c], p))
+                        image_dir.append(directory)
                     ids.append(path_ids[full])
                 image_index.append(ids)
 
@@ -172,12 +207,57 @@ class MepnavDataset(torch.utils.data.Dataset):
         self.deviations = torch.tensor(np.asarray(devs, np.float32).reshape(-1, H))
         self.image_index = np.asarray(image_index, np.int64).reshape(-1, F)
         self.image_paths = paths
-        self.pixels = np.zeros((len(paths), 3, rows, cols), np.uint8)
-        self._decode(first_ref, rows, cols)
+        # The decoded images in blocks of consecutive image indices, one per directory (the images a
+        # directory names first are consecutive): a directory whose mepnav image cache holds all of them,
+        # in order and current, is the memory-mapped cache itself (shared by every process on the
+        # machine through the page cache); any other is decoded into memory.
+        self._block_start, self._blocks = [], []
+        self.cache_hits = 0
+        for d in dict.fromkeys(image_dir):
+            members = [i for i, x in enumerate(image_dir) if x == d]
+            start, stop = members[0], members[-1] + 1
+            assert members == list(range(start, stop))
+            block, hits, cache = None, np.zeros(stop - start, bool), None
+            if use_image_cache:
+                block, hits, cache = self._from_cache(d, start, stop, rows, cols)
+            if block is None:
+                block = np.zeros((stop - start, 3, rows, cols), np.uint8)
+                self._decode(first_ref, rows, cols, start, stop, block, hits, cache)
+            self.cache_hits += int(hits.sum())
+            self._block_start.append(start)
+            self._blocks.append(block)
 
-    def _decode(self, first_ref, rows, cols):
+    def _from_cache(self, directory, start, stop, rows, cols):
+        """mepnav's on-disk image cache (DIR/image_cache_RxC.bin, docs/training.md "Image cache"): an
+        entry counts when the image file's size and modification time still match, as mepnav decides.
+        Returns (the memory-mapped block when every image is there in order, else None; hits; (mapped
+        file, slot per image) for the hits). Never an error: what is unusable is decoded."""
+        hits = np.zeros(stop - start, bool)
+        index = read_image_cache_index(os.path.join(directory, f"image_cache_{rows}x{cols}.bin"), rows, cols)
+        if index is None:
+            return None, hits, None
+        mapped, entries = index
+        base, slots = os.path.abspath(directory), []
+        for k in range(start, stop):
+            e = entries.get(os.path.relpath(self.image_paths[k], base))
+            try:
+                st = os.stat(self.image_paths[k])
+            except OSError:
+                e = None
+            ok = e is not None and st.st_size == e[0] and st.st_mtime_ns - FILE_CLOCK_EPOCH_NS == e[1]
+            hits[k - start] = ok
+            slots.append(e[2] if ok else -1)
+        if hits.all() and slots == list(range(len(slots))) and len(mapped) == len(slots):
+            return mapped, hits, None
+        return None, hits, (mapped, slots)
+
+    def _decode(self, first_ref, rows, cols, start, stop, block, hits, cache):
         import cv2
-        for i, path in enumerate(self.image_paths):
+        for i in range(start, stop):
+            if hits[i - start]:
+                block[i - start] = cache[0][cache[1][i - start]]
+                continue
+            path = self.image_paths[i]
             labels, line, column, field, written = first_ref[i]
             shown = f"'{written}'" + (f" ({path})" if written != path else "")
             if not os.path.isfile(path):
@@ -186,13 +266,25 @@ class MepnavDataset(torch.utils.data.Dataset):
             if image is None or image.size == 0:
                 raise MepnavError(f"image {shown}: cannot decode image (not a PNG/JPEG OpenCV can read, or "
                                   "truncated)", labels, line, column, field)
-            self.pixels[i] = preprocess_frame(image, rows, cols)
+            block[i - start] = preprocess_frame(image, rows, cols)
+
+    def frames(self, image_ids):
+        """uint8 (len, 3, rows, cols) of the given image indices."""
+        ids = np.asarray(image_ids, np.int64).reshape(-1)
+        which = np.searchsorted(self._block_start, ids, side="right") - 1
+        if len(self._blocks) == 1:
+            return np.asarray(self._blocks[0][ids])
+        out = np.empty((len(ids),) + self._blocks[0].shape[1:], np.uint8)
+        for b in np.unique(which):
+            sel = which == b
+            out[sel] = self._blocks[b][ids[sel] - self._block_start[b]]
+        return out
 
     def __len__(self):
         return len(self.tau)
 
     def images(self, i):
-        return torch.from_numpy(frames_to_input([self.pixels[k] for k in self.image_index[i]]))
+        return torch.from_numpy(frames_to_input(list(self.frames(self.image_index[i]))))
 
     def __getitem__(self, i):
         return self.images(i), self.actions[i], self.tau[i], self.deviations[i]
@@ -243,8 +335,9 @@ class MepnavDataset(torch.utils.data.Dataset):
         """Samples `indices`, in that order, as stacked tensors (images, actions, tau, deviations): the
         layout of mepnav's Batch (images NCHW, actions (B, H, 2) raw, tau (B,))."""
         idx = np.asarray(list(indices), np.int64)
-        frames = self.pixels[self.image_index[idx]]  # (B, m+1, 3, rows, cols) uint8, current frame first
-        b, f, _, rows, cols = frames.shape
+        f = self.image_index.shape[1]
+        frames = self.frames(self.image_index[idx])  # (B (m+1), 3, rows, cols) uint8, current frame first
+        b, rows, cols = len(idx), frames.shape[2], frames.shape[3]
         images = frames.reshape(b, 3 * f, rows, cols).astype(np.float32) / np.float32(127.5) - np.float32(1.0)
         t = torch.from_numpy(idx)
         return torch.from_numpy(images), self.actions[t], self.tau[t], self.deviations[t]
