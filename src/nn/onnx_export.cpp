@@ -158,7 +158,9 @@ std::string onnx_model_bytes(const NetworkShape& shape, const SafetensorsFile& t
     const ModelErrorNet<float> layout_only(shape);
     for (const auto& p : layout_only.layout().entries()) {
       std::vector<std::int64_t> want = p.shape;
-      if (options.per_step && p.name == "head1.weight") want[1] = n.lstm_hidden;
+      // head1's input width says the head form (S2): H x lstm_hidden (paper) or lstm_hidden (per_step),
+      // whatever form the layout was built for.
+      if (p.name == "head1.weight") want[1] = options.per_step ? n.lstm_hidden : shape.horizon * n.lstm_hidden;
       auto it = tensors.tensors.find(p.name);
       if (it == tensors.tensors.end())
         throw Error(SourceLocation{source, 0, 0, p.name}, "missing tensor (the configured network needs shape " +
