@@ -102,7 +102,7 @@ class Trainer:
             for i in range(n - 1, 0, -1):  # mepnav's Fisher-Yates, the same draws
                 j = rng() % (i + 1)
                 order[i], order[j] = order[j], order[i]
-            loss_sum = 0.0
+            loss_sum, last_report, seen = 0.0, time.time(), 0
             model.train()
             for b in range(batches):
                 idx = order[b * B:(b + 1) * B]
@@ -120,6 +120,13 @@ class Trainer:
                 if self.world > 1:
                     dist.all_reduce(batch_sse)
                 loss_sum += batch_sse.item() / (len(idx) * steps)
+                seen += len(idx)
+                now = time.time()
+                if self.rank == 0 and (now - last_report >= 1.0 or b + 1 == batches):
+                    last_report = now
+                    print(f"epoch {epoch}/{tr.epochs} batch {b + 1}/{batches} loss "
+                          f"{batch_sse.item() / (len(idx) * steps):.5g} {seen / (now - t0):.4g} samples/s",
+                          file=self.log)
             model.eval()
             train_loss = loss_sum / batches
             val = self.evaluate(model, validation) if validation else train_loss
