@@ -87,6 +87,9 @@ class MepnavDataset(torch.utils.data.Dataset):
     item i -> (images float32 (3(m+1), rows, cols), actions float32 (H, 2), tau float32 (),
                deviations float32 (H,): e_1..e_H of labels.csv, or NaN when the file has none)
     With config.network.output == "per_step" the e_1..e_H columns (SPEC-SHARED S1) are required.
+    Other columns (x0, y0, yaw0, source, ...) are ignored. With use_image_cache, a directory's mepnav
+    image cache (image_cache_RxC.bin) is used where current (memory-mapped when whole); `cache_hits`
+    counts the images taken from caches.
     """
 
     def __init__(self, directories, config: MepnavConfig, use_image_cache=True):
