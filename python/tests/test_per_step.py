@@ -28,6 +28,33 @@ class PerStep(common.TempDirTest):
         out, _ = model.lstm(model.act2(torch.relu(model.act1(actions / actions.new_tensor(model.scale)))), (h0, c0))
         torch.testing.assert_close(steps[:, 2], model.head(out[:, 2]).squeeze(1))
 
+    def test_training_per_step_fits_the_deviations(self):
+        """train.py with network.output per_step: the loss is the mean over samples and steps of
+        (e~_t - e_t)^2; the best validation MSE it records is that loss of the weights it wrote."""
+        import json
+        import sys
+        from mepnav_torch.data import MepnavDataset
+        from mepnav_torch.weights import load_weights
+        data = common.write_dataset(self.path("ds"), runs=2, samples_per_run=30, deviations=True, seed=5)
+        network = dict(common.TINY_NETWORK, output="per_step")
+        config = common.write_config(self.path("mepnav.yaml"), network,
+                                     train={"epochs": 3, "batch": 8, "lr": 3e-3, "val_block": 1.0, "val_fraction": 0.2})
+        weights = self.path("w.safetensors")
+        common.run([sys.executable, "-m", "mepnav_torch.train", "--data", data, "--out", weights, "--config", config,
+                    "--device", "cpu", "--threads", "1"])
+        cfg = config_from_dict({"network": network, "label": {"horizon": 4},
+                                "train": {"val_block": 1.0, "val_fraction": 0.2}})
+        model = ModelErrorNet(cfg).eval()
+        info = json.loads(load_weights(model, weights)["training"])
+        ds = MepnavDataset([data], cfg)
+        _, validation = ds.split()
+        images, actions, _, deviations = ds.batch(validation)
+        with torch.no_grad():
+            mse = float(((model(images, actions, outputs=True) - deviations) ** 2).mean())
+        print(f"per_step training: best validation MSE {info['best_validation_mse']:.6g} (recomputed {mse:.6g})")
+        self.assertAlmostEqual(mse, info["best_validation_mse"], delta=1e-6 * max(1.0, mse))
+        self.assertEqual(info["validation_samples"], len(validation))
+
     def test_mepnav_export_takes_torch_per_step_weights(self):
         """mepnav-export recognises a per_step file by its metadata and writes the per_step graph
         (numbers checked in test_onnx_export); weights for another horizon are one line naming the file."""
