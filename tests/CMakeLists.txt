@@ -71,6 +71,7 @@ if(MEPNAV_PYTHON AND MEPNAV_BUILD_TOOLS)
   mepnav_python_test(ddp test_ddp)
   mepnav_python_test(errors test_errors)
   mepnav_python_test(dataset test_dataset)
+  mepnav_python_test(resume test_resume)
   mepnav_python_test(per_step test_per_step PerStep.test_head_per_step_and_tau_is_the_max
     PerStep.test_mepnav_export_takes_torch_per_step_weights PerStep.test_training_per_step_fits_the_deviations)
   # Skips until mepnav's config accepts network.output (SPEC-SHARED S2), then compares.

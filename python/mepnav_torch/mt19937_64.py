@@ -15,6 +15,15 @@ class MT19937_64:
             mt[i] = (6364136223846793005 * (mt[i - 1] ^ (mt[i - 1] >> 62)) + i) & _MASK
         self._mt, self._i = mt, _N
 
+    def getstate(self):
+        return list(self._mt), self._i
+
+    def setstate(self, state):
+        mt, i = state
+        if len(mt) != _N or not 0 <= i <= _N:
+            raise ValueError("not an MT19937_64 state")
+        self._mt, self._i = list(mt), int(i)
+
     def _twist(self):
         mt = self._mt
         for i in range(_N):

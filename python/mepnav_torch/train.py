@@ -20,6 +20,7 @@ over ranks, so each step's gradient is the gradient of the global batch mean, wh
 one process up to float summation order (tested: 2 processes vs 1 on CPU). Rank 0 writes the outputs.
 """
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -64,7 +65,18 @@ class Trainer:
         steps = self.config.horizon if model.per_step else 1
         return sse.item() / (len(indices) * steps)
 
-    def run(self, out, init=None):
+    def identity(self):
+        """What a checkpoint must match to be resumed: the data size and every setting of the result."""
+        cfg = self.config
+        return {"samples": len(self.data), "train": dataclasses.asdict(cfg.train), "network": cfg.network.to_json(),
+                "horizon": cfg.horizon, "history_frames": cfg.history_frames, "v_max": cfg.v_max,
+                "omega_max": cfg.omega_max}
+
+    def run(self, out, init=None, resume=False, stop_after=0):
+        """Trains and writes `out` (rank 0). After every epoch rank 0 also writes OUT.torch-checkpoint
+        (weights, best weights, Adam state, the shuffling generator, the log); resume=True continues
+        from it exactly (same weights as an uninterrupted run, tested). stop_after=K stops after epoch K
+        as an interruption would (for time-limited jobs): checkpoint written, `out` not."""
         cfg, tr = self.config, self.config.train
         if len(self.data) == 0:
             raise MepnavError("empty dataset: no samples to train on")
@@ -88,15 +100,35 @@ class Trainer:
         mean_tau = float(self.data.tau[train].double().mean())
         ref = validation if validation else train
         constant_mse = float(((self.data.tau[ref].double() - mean_tau) ** 2).mean())
-        if self.rank == 0:
-            print(f"mepnav_torch.train: {len(self.data)} samples ({len(train)} train, {len(validation)} validation), "
-                  f"{sum(p.numel() for p in model.parameters())} parameters, {self.world} process(es) on "
-                  f"{self.device}", file=self.log)
         best, best_val, best_epoch, prev_val, plateau, records = None, math.inf, 0, math.nan, 0, []
         n, B = len(train), tr.batch
         batches = (n + B - 1) // B
         epochs_run, plateau_stop = 0, False
-        for epoch in range(1, tr.epochs + 1):
+        checkpoint = out + ".torch-checkpoint"
+        if resume:
+            if not os.path.exists(checkpoint):
+                raise MepnavError("no checkpoint to resume from (written after each epoch of a run with this --out)",
+                                  checkpoint)
+            state = torch.load(checkpoint, map_location="cpu")
+            if state.get("identity") != self.identity():
+                diff = sorted(k for k in self.identity() if state.get("identity", {}).get(k) != self.identity()[k])
+                raise MepnavError(f"a checkpoint of a different run ({', '.join(diff)} differ); delete it or use "
+                                  "another --out", checkpoint)
+            model.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            rng.setstate(state["rng"])
+            best, best_val, best_epoch = state["best"], state["best_val"], state["best_epoch"]
+            prev_val, plateau, records = state["prev_val"], state["plateau"], state["records"]
+            epochs_run, plateau_stop = state["epochs_run"], state["plateau_stop"]
+            if self.rank == 0:
+                print(f"mepnav_torch.train: resuming after epoch {epochs_run}", file=self.log)
+        if self.rank == 0:
+            print(f"mepnav_torch.train: {len(self.data)} samples ({len(train)} train, {len(validation)} validation), "
+                  f"{sum(p.numel() for p in model.parameters())} parameters, {self.world} process(es) on "
+                  f"{self.device}", file=self.log)
+        for epoch in range(epochs_run + 1, tr.epochs + 1):
+            if plateau_stop:
+                break
             t0 = time.time()
             order = list(train)
             for i in range(n - 1, 0, -1):  # mepnav's Fisher-Yates, the same draws
@@ -143,6 +175,17 @@ class Trainer:
                       f"{constant_mse:.5g}), {seconds:.3g} s" + (", plateau: stopping" if plateau_stop else ""),
                       file=self.log)
                 write_log(os.path.join(os.path.dirname(os.path.abspath(out)), "train_log.csv"), records)
+                state = {"identity": self.identity(), "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                         "optimizer": opt.state_dict(), "rng": rng.getstate(), "best": best, "best_val": best_val,
+                         "best_epoch": best_epoch, "prev_val": prev_val, "plateau": plateau, "records": records,
+                         "epochs_run": epochs_run, "plateau_stop": plateau_stop}
+                torch.save(state, checkpoint + ".tmp")
+                os.replace(checkpoint + ".tmp", checkpoint)
+            if stop_after and epoch >= stop_after and not plateau_stop and epoch < tr.epochs:
+                if self.rank == 0:
+                    print(f"mepnav_torch.train: stopped after epoch {epoch} (--stop-after); --resume continues",
+                          file=self.log)
+                return model, None
             if plateau_stop:
                 break
         if best is not None:
@@ -176,6 +219,9 @@ def main(argv=None):
     p.add_argument("--init", default="", help="start from these weights (mepnav- or torch-written)")
     p.add_argument("--device", default="auto", help="auto (cuda when available), cpu, cuda, cuda:N")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads per process (0: torch's default)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run exactly from OUT.torch-checkpoint")
+    p.add_argument("--stop-after", type=int, default=0, metavar="K",
+                   help="stop after epoch K as an interruption would (checkpoint written, --out not); for time-limited jobs")
     args = p.parse_args(argv)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -193,7 +239,7 @@ def main(argv=None):
             dist.init_process_group(backend="nccl" if want_cuda else "gloo")
         config = load_config(args.config)
         data = MepnavDataset(args.data, config)
-        Trainer(config, data, device, rank, world).run(args.out, args.init or None)
+        Trainer(config, data, device, rank, world).run(args.out, args.init or None, args.resume, args.stop_after)
     except MepnavError as e:
         print(f"mepnav_torch.train: {e}", file=sys.stderr)
         return 2
