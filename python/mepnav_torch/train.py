@@ -49,8 +49,9 @@ def squared_error_sum(net, per_step, images, actions, tau, deviations):
 
 
 class Trainer:
-    def __init__(self, config, dataset, device, rank=0, world=1, log=sys.stderr):
-        self.config, self.data, self.device, self.rank, self.world, self.log = config, dataset, device, rank, world, log
+    def __init__(self, config, dataset, device, rank=0, world=1, log=None):
+        self.config, self.data, self.device, self.rank, self.world = config, dataset, device, rank, world
+        self.log = log if log is not None else sys.stderr
 
     def evaluate(self, model, indices, chunk=256):
         """MSE over `indices` (shared out over ranks, summed with all_reduce)."""

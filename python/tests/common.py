@@ -41,6 +41,24 @@ def run(cmd, env=None, check=True):
     return out
 
 
+class Completed:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def train(args, check=True):
+    """python -m mepnav_torch.train ARGS in this process (saves a torch import per run)."""
+    import contextlib
+    import io
+    from mepnav_torch import train as trainer
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = trainer.main([str(a) for a in args])
+    if check and rc != 0:
+        raise AssertionError(f"mepnav_torch.train {' '.join(map(str, args))} failed ({rc}):\n{err.getvalue()}")
+    return Completed(rc, out.getvalue(), err.getvalue())
+
+
 def write_config(path, network=None, horizon=4, history_frames=2, train=None):
     doc = {"label": {"horizon": horizon, "history_frames": history_frames},
            "planner": {"horizon": horizon, "samples": 16},

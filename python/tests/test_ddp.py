@@ -48,7 +48,7 @@ class DistributedTraining(common.TempDirTest):
         if init:
             args += ["--init", init]
         if processes == 1:
-            cmd = [sys.executable, "-m", "mepnav_torch.train"] + args
+            return common.train(args)
         else:
             cmd = torchrun() + ["--standalone", "--nnodes", "1", "--nproc_per_node", str(processes),
                                 "-m", "mepnav_torch.train"] + args

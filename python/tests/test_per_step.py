@@ -32,7 +32,6 @@ class PerStep(common.TempDirTest):
         """train.py with network.output per_step: the loss is the mean over samples and steps of
         (e~_t - e_t)^2; the best validation MSE it records is that loss of the weights it wrote."""
         import json
-        import sys
         from mepnav_torch.data import MepnavDataset
         from mepnav_torch.weights import load_weights
         data = common.write_dataset(self.path("ds"), runs=2, samples_per_run=30, deviations=True, seed=5)
@@ -40,8 +39,7 @@ class PerStep(common.TempDirTest):
         config = common.write_config(self.path("mepnav.yaml"), network,
                                      train={"epochs": 3, "batch": 8, "lr": 3e-3, "val_block": 1.0, "val_fraction": 0.2})
         weights = self.path("w.safetensors")
-        common.run([sys.executable, "-m", "mepnav_torch.train", "--data", data, "--out", weights, "--config", config,
-                    "--device", "cpu", "--threads", "1"])
+        common.train(["--data", data, "--out", weights, "--config", config, "--device", "cpu", "--threads", "1"])
         cfg = config_from_dict({"network": network, "label": {"horizon": 4},
                                 "train": {"val_block": 1.0, "val_fraction": 0.2}})
         model = ModelErrorNet(cfg).eval()

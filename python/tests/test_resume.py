@@ -1,7 +1,6 @@
 """train.py --stop-after / --resume: an interrupted and resumed run equals an uninterrupted one bit for
 bit; a checkpoint of another run is refused in one line."""
 import os
-import sys
 
 import numpy as np
 
@@ -14,9 +13,8 @@ TRAIN = {"epochs": 3, "batch": 8, "lr": 1e-3, "val_block": 1.0, "val_fraction": 
 class Resume(common.TempDirTest):
     def train(self, directory, config, *extra, check=True):
         os.makedirs(self.path(directory), exist_ok=True)
-        return common.run([sys.executable, "-m", "mepnav_torch.train", "--data", self.data, "--out",
-                           self.path(directory, "w.safetensors"), "--config", config, "--device", "cpu",
-                           "--threads", "1", *extra], check=check)
+        return common.train(["--data", self.data, "--out", self.path(directory, "w.safetensors"), "--config", config,
+                             "--device", "cpu", "--threads", "1", *extra], check=check)
 
     def test_interrupted_and_resumed_equals_uninterrupted(self):
         self.data = common.write_dataset(self.path("ds"), runs=2, samples_per_run=30, seed=3)
