@@ -110,8 +110,11 @@ class MepnavDataset(torch.utils.data.Dataset):
             labels = os.path.join(directory, "labels.csv")
             if not os.path.exists(labels):
                 raise MepnavError("missing labels.csv (expected a directory written by mepnav-label)", labels)
-            with open(labels, newline="") as f:
-                table = list(csv.reader(f))
+            try:
+                with open(labels, newline="") as f:
+                    table = list(csv.reader(f))
+            except (OSError, UnicodeDecodeError, csv.Error) as e:
+                raise MepnavError(f"cannot read: {e}", labels) from None
             if not table:
                 raise MepnavError("empty file: no header", labels)
             header = [h.strip() for h in table[0]]

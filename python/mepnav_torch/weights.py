@@ -101,16 +101,27 @@ def check_metadata(config: MepnavConfig, path, metadata):
         if key not in metadata:
             raise MepnavError("missing in a mepnav weights file", path, field=f"__metadata__.{key}")
         return metadata[key]
+
+    def number(key):
+        try:
+            return float(get(key))
+        except ValueError:
+            raise MepnavError(f"is not a number: '{get(key)}'", path, field=f"__metadata__.{key}") from None
     for key, want, name in (("horizon", config.horizon, "label.horizon"),
                             ("history_frames", config.history_frames, "label.history_frames")):
-        if float(get(key)) != want:
+        if number(key) != want:
             raise MepnavError(f"the weights were trained with {key} {get(key)} but {name} is {want}", path,
                               field=f"__metadata__.{key}")
     for key, want, name in (("v_max", config.v_max, "model.v_max"), ("omega_max", config.omega_max, "model.omega_max")):
-        if abs(float(get(key)) - want) > 1e-9 * max(1.0, abs(want)):
+        if abs(number(key) - want) > 1e-9 * max(1.0, abs(want)):
             raise MepnavError(f"the weights were trained with {key} {get(key)} but {name} is {format_number(want)} "
                               "(actions are divided by it inside the network)", path, field=f"__metadata__.{key}")
-    stored = json.loads(get("network"))
+    try:
+        stored = json.loads(get("network"))
+    except json.JSONDecodeError:
+        stored = None
+    if not isinstance(stored, dict):
+        raise MepnavError("is not a JSON object", path, field="__metadata__.network")
     stored.setdefault("output", metadata.get("output", "paper"))  # files from before network.output
     want = json.loads(config.network.to_json())
     for key, value in want.items():
