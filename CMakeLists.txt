@@ -80,7 +80,11 @@ if(MEPNAV_NATIVE)
   target_compile_options(mepnav_core PUBLIC -march=native)
 endif()
 mepnav_add_module(label DEPENDS mepnav::core)
-mepnav_add_module(nn DEPENDS mepnav::core)
+# The ONNX exporter (src/nn/onnx_export.cpp) is its own library below: only mepnav-export and its test
+# need libonnx/protobuf.
+file(GLOB MEPNAV_NN_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/nn/*.cpp)
+list(FILTER MEPNAV_NN_SOURCES EXCLUDE REGEX "/src/nn/onnx_export\\.cpp$")
+mepnav_add_module(nn SOURCES ${MEPNAV_NN_SOURCES} DEPENDS mepnav::core)
 mepnav_add_module(train DEPENDS mepnav::nn)
 mepnav_add_module(plan DEPENDS mepnav::nn)
 mepnav_add_module(calib DEPENDS mepnav::label Ceres::ceres)
@@ -92,6 +96,19 @@ add_library(mepnav::mepnav ALIAS mepnav)
 target_link_libraries(mepnav INTERFACE ${MEPNAV_MODULES})
 set_target_properties(mepnav PROPERTIES EXPORT_NAME mepnav)
 
+# ONNX export (docs/scaling.md) with Debian's libonnx-dev + libprotobuf-dev; optional, so a machine
+# without them still builds everything else (mepnav-export and test_onnx_export are then left out).
+# Not part of mepnav::mepnav and not installed.
+find_package(Protobuf QUIET)
+find_package(ONNX QUIET CONFIG)
+if(Protobuf_FOUND AND TARGET onnx AND TARGET onnx_proto)
+  add_library(mepnav_onnx ${PROJECT_SOURCE_DIR}/src/nn/onnx_export.cpp)
+  add_library(mepnav::onnx ALIAS mepnav_onnx)
+  target_link_libraries(mepnav_onnx PUBLIC mepnav::nn PRIVATE onnx onnx_proto)
+else()
+  message(STATUS "ONNX export disabled: libonnx-dev / libprotobuf-dev not found (scripts/install-deps.sh)")
+endif()
+
 if(MEPNAV_BUILD_TOOLS)
   find_package(CLI11 REQUIRED)
   # One thin main per CLI: tools/mepnav-NAME.cpp becomes the executable mepnav-NAME.
@@ -99,8 +116,14 @@ if(MEPNAV_BUILD_TOOLS)
   set(MEPNAV_TOOLS "")
   foreach(src ${MEPNAV_TOOL_SOURCES})
     get_filename_component(name ${src} NAME_WE)
+    if(name STREQUAL "mepnav-export" AND NOT TARGET mepnav_onnx)
+      continue()
+    endif()
     add_executable(${name} ${src} ${PROJECT_SOURCE_DIR}/tools/cli_common.hpp)
     target_link_libraries(${name} PRIVATE mepnav::mepnav CLI11::CLI11)
+    if(name STREQUAL "mepnav-export")
+      target_link_libraries(${name} PRIVATE mepnav::onnx)
+    endif()
     list(APPEND MEPNAV_TOOLS ${name})
   endforeach()
   # Writes the example run shipped in examples/data/example_run (not installed).
