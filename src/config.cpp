@@ -36,11 +36,13 @@ template <class V> void visit(NetworkOptions& o, V& v) {
   v("image_embedding", o.image_embedding); v("init_hidden", o.init_hidden);
   v("action_hidden", o.action_hidden); v("action_embedding", o.action_embedding);
   v("lstm_hidden", o.lstm_hidden); v("head_hidden", o.head_hidden); v("leaky_slope", o.leaky_slope);
+  v("output", o.output);
 }
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
   v("min_delta", o.min_delta); v("val_fraction", o.val_fraction);
   v("val_block", o.val_block); v("image_cache", o.image_cache); v("seed", o.seed); v("threads", o.threads);
+  v("loss", o.loss); v("loss_scale", o.loss_scale); v("quantile", o.quantile);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("horizon", o.horizon); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
@@ -49,6 +51,7 @@ template <class V> void visit(PlannerOptions& o, V& v) {
 template <class V> void visit(RewardOptions& o, V& v) {
   v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
   v("max_exponent", o.max_exponent); v("goal_lower_clip", o.goal_lower_clip);
+  v("ensemble_kappa", o.ensemble_kappa);
 }
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius);
@@ -92,6 +95,13 @@ const std::map<std::string, TraversabilityForm> kForms{
 const std::map<std::string, RobustLoss> kLosses{
     {"cauchy", RobustLoss::kCauchy}, {"huber", RobustLoss::kHuber}, {"none", RobustLoss::kNone}};
 
+const std::map<std::string, NetworkOutput> kOutputs{{"paper", NetworkOutput::kPaper},
+                                                    {"per_step", NetworkOutput::kPerStep}};
+const std::map<std::string, TrainLoss> kTrainLosses{
+    {"mse", TrainLoss::kMse}, {"weighted", TrainLoss::kWeighted}, {"quantile", TrainLoss::kQuantile}};
+
+const std::map<std::string, NetworkOutput>& words(NetworkOutput*) { return kOutputs; }
+const std::map<std::string, TrainLoss>& words(TrainLoss*) { return kTrainLosses; }
 const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
 const std::map<std::string, RobustLoss>& words(RobustLoss*) { return kLosses; }
 const std::map<std::string, CommandInterpolation>& words(CommandInterpolation*) { return kInterpolations; }
@@ -202,6 +212,8 @@ std::vector<ConfigProblem> check(const TrainOptions& o) {
   c.in_range("val_fraction", o.val_fraction, 0.0, 0.9);
   c.in_range("val_block", o.val_block, 1e-3, 1e9);
   c.in_range("threads", o.threads, 0, 1024);
+  c.in_range("loss_scale", o.loss_scale, 1e-9, 1e9);
+  if (!(o.quantile > 0.0 && o.quantile < 1.0)) c.add("quantile", "must be in (0, 1), got " + Checker::num(o.quantile));
   return c.take();
 }
 std::vector<ConfigProblem> check(const PlannerOptions& o) {
@@ -223,6 +235,7 @@ std::vector<ConfigProblem> check(const RewardOptions& o) {
   c.non_negative("sigma", o.sigma);
   c.finite("sigma", o.sigma);
   c.in_range("max_exponent", o.max_exponent, 0.0, 80.0);
+  c.in_range("ensemble_kappa", o.ensemble_kappa, 0.0, 1e6);
   return c.take();
 }
 std::vector<ConfigProblem> check(const NavigatorOptions& o) {
@@ -316,6 +329,8 @@ std::string to_string(ErrorNorm v) { return word(v); }
 std::string to_string(CommandInterpolation v) { return word(v); }
 std::string to_string(TraversabilityForm v) { return word(v); }
 std::string to_string(RobustLoss v) { return word(v); }
+std::string to_string(NetworkOutput v) { return word(v); }
+std::string to_string(TrainLoss v) { return word(v); }
 
 // ---- YAML reading ----
 namespace {
@@ -533,6 +548,7 @@ std::string to_json(const NetworkOptions& o) {
     void operator()(const char* key, int v) { out[key] = v; }
     void operator()(const char* key, double v) { out[key] = v; }
     void operator()(const char* key, const std::vector<int>& v) { out[key] = v; }
+    void operator()(const char* key, NetworkOutput v) { out[key] = word(v); }
   } writer;
   NetworkOptions copy = o;
   visit(copy, writer);

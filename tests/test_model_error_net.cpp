@@ -2,6 +2,7 @@
 // save/load round trip, the ErrorPredictor adapter.
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <random>
 
@@ -84,8 +85,11 @@ TEST(ModelErrorNet, InitializationIsSeededAndBounded) {
   }
 }
 
-TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) {
-  const Config cfg = test::tiny_network_config();
+// loss = sum_k w_k out_k over the head outputs (K per sample: 1 for paper, H for per_step), so that
+// d loss / d out = w and every output carries its own random weight.
+void whole_network_gradient_check(NetworkOutput output) {
+  Config cfg = test::tiny_network_config();
+  cfg.network.output = output;
   const auto shape = NetworkShape::from_config(cfg);
   ModelErrorNet<double> net(shape);
   std::mt19937_64 rng(11);
@@ -97,12 +101,19 @@ TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) {
   for (std::size_t i = 0; i < actions.size(); ++i)
     actions[i] = (i % 2 == 0) ? std::uniform_real_distribution<double>(0, 0.8)(rng)
                               : std::uniform_real_distribution<double>(-1, 1)(rng);
-  const std::vector<double> w{0.7, -1.3};  // loss = w . tau
+  const int K = net.outputs_per_sample();
+  ASSERT_EQ(K, output == NetworkOutput::kPerStep ? T : 1);
+  const std::vector<double> w = random_values<double>(rng, static_cast<std::size_t>(K) * B, -1.5, 1.5);
   ModelErrorNet<double>::Workspace ws;
   auto loss = [&] {
     std::vector<double> tau(B);
     net.forward(images.data(), actions.data(), B, ws, tau.data());
-    return w[0] * tau[0] + w[1] * tau[1];
+    const auto& out = net.outputs(ws);
+    EXPECT_EQ(out.rows(), K);
+    EXPECT_EQ(out.cols(), B);
+    double l = 0;
+    for (int i = 0; i < K * B; ++i) l += w[static_cast<std::size_t>(i)] * out.data()[i];
+    return l;
   };
   loss();
   std::vector<double> grad(net.layout().size(), 0.0);
@@ -112,7 +123,10 @@ TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) {
 
   auto numeric = [&](std::vector<double>& x) {
     std::vector<double> g(x.size());
-    const double h = 1e-6;
+    // per_step sums H x B weighted outputs: a larger loss against small gradients in the lower layers,
+    // so at h = 1e-6 the difference quotient's rounding error (~ eps |L| / h) reaches 1e-5 relative
+    // (it scaled as 1 / h when measured); at 1e-4 rounding and the O(h^2) truncation both stay < 1e-6.
+    const double h = output == NetworkOutput::kPerStep ? 1e-4 : 1e-6;
     for (std::size_t i = 0; i < x.size(); ++i) {
       const double s = x[i];
       x[i] = s + h;
@@ -155,7 +169,15 @@ TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) {
   EXPECT_LT(rel(a_actions, g_actions), 1e-6);
 }
 
-void check_planning_equals_per_sample(const Config& cfg, int N, int per_sample_checks) {
+TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) { whole_network_gradient_check(NetworkOutput::kPaper); }
+
+// The per-step head (network.output: per_step): the same check w.r.t. every parameter tensor, the
+// images and the actions, with a separate weight on each of the H outputs of each sample.
+TEST(ModelErrorNet, WholeNetworkGradientCheckDoublePerStep) { whole_network_gradient_check(NetworkOutput::kPerStep); }
+
+void check_planning_equals_per_sample(Config cfg, int N, int per_sample_checks,
+                                      NetworkOutput output = NetworkOutput::kPaper) {
+  cfg.network.output = output;
   ModelErrorNet<float> net(NetworkShape::from_config(cfg));
   net.initialize(3);
   std::mt19937_64 rng(12);
@@ -193,6 +215,10 @@ void check_planning_equals_per_sample(const Config& cfg, int N, int per_sample_c
     net.forward(image.data(), actions.data(), 1, ws, &one);
     max_diff = std::max(max_diff, std::abs(double(one) - tau[k]));
     max_abs = std::max(max_abs, std::abs(double(one)));
+    if (net.per_step()) {
+      // tau~ is the largest per-step output, on both paths.
+      EXPECT_EQ(one, net.outputs(ws).col(0).maxCoeff());
+    }
   }
   EXPECT_GT(max_abs, 1e-4);  // the outputs are not trivially zero
   EXPECT_LT(max_diff, 1e-5 * std::max(1.0, max_abs));
@@ -208,9 +234,86 @@ TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathDefaultNetwork) {
   check_planning_equals_per_sample(Config{}, 128, 6);
 }
 
-TEST(ModelErrorPredictor, WarmPredictDoesNotAllocate) {
-  ModelErrorPredictor p(std::make_shared<ModelErrorNet<float>>(NetworkShape::from_config(Config{})));
-  Eigen::ArrayXXf v = (Eigen::ArrayXXf::Random(128, 20) + 1) * 0.4f, omega = Eigen::ArrayXXf::Random(128, 20);
+TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathPerStep) {
+  check_planning_equals_per_sample(test::tiny_network_config(), 9, 9, NetworkOutput::kPerStep);
+  check_planning_equals_per_sample(Config{}, 128, 6, NetworkOutput::kPerStep);
+}
+
+// The paper head is unchanged by the per_step option: outputs of a fixed network on fixed inputs,
+// recorded with the build before network.output existed (commit cfbccc9; printed with %a). In float
+// the outputs were bit-identical when this test was written; the tolerance only leaves room for
+// reordered arithmetic in faster layer kernels.
+double u01(std::mt19937_64& r) { return static_cast<double>(r() >> 11) * 0x1.0p-53; }
+template <class S>
+void paper_head_golden(const Config& cfg, int B, int N, const std::vector<double>& want_forward,
+                       const std::vector<double>& want_plan, double tolerance) {
+  ModelErrorNet<S> net(NetworkShape::from_config(cfg));
+  net.initialize(3);
+  std::mt19937_64 rng(21);
+  for (const auto& p : net.layout().entries())
+    if (p.name.find("bias") != std::string::npos)
+      for (std::size_t i = 0; i < p.size; ++i) net.parameters()[p.offset + i] = S(0.2 * u01(rng) - 0.1);
+  const int T = net.horizon();
+  std::vector<S> images(net.image_size() * B), actions(std::size_t(B) * T * 2);
+  for (auto& x : images) x = S(2 * u01(rng) - 1);
+  for (std::size_t i = 0; i < actions.size(); ++i) actions[i] = i % 2 ? S(2 * u01(rng) - 1) : S(0.8 * u01(rng));
+  typename ModelErrorNet<S>::Workspace ws;
+  std::vector<S> tau(B);
+  net.forward(images.data(), actions.data(), B, ws, tau.data());
+  for (int b = 0; b < B; ++b) EXPECT_NEAR(tau[b], want_forward[b], tolerance * std::abs(want_forward[b])) << b;
+  Eigen::Array<S, -1, -1> v(N, T), w(N, T);
+  for (int i = 0; i < N; ++i)
+    for (int t = 0; t < T; ++t) {
+      v(i, t) = S(0.8 * u01(rng));
+      w(i, t) = S(2 * u01(rng) - 1);
+    }
+  net.encode_image(images.data(), ws);
+  std::vector<S> out(N);
+  net.predict_sequences(v, w, ws, out.data());
+  for (int i = 0; i < N; ++i) EXPECT_NEAR(out[i], want_plan[i], tolerance * std::abs(want_plan[i])) << i;
+}
+
+TEST(ModelErrorNet, PaperHeadOutputsUnchanged) {
+  paper_head_golden<double>(test::tiny_network_config(), 3, 5,
+                            {0x1.7d1f7a146a31cp-2, 0x1.cc12f38dbccfcp-3, 0x1.8d849a617f519p-2},
+                            {0x1.281cc46531862p-3, 0x1.fb496a5b0d961p-3, 0x1.436c309b05ee1p-2, 0x1.b238eaa0cf8adp-2,
+                             0x1.ef4c55a3508efp-3},
+                            1e-12);
+  paper_head_golden<float>(test::tiny_network_config(), 3, 5, {0x1.7d1f7cp-2, 0x1.cc12fcp-3, 0x1.8d849cp-2},
+                           {0x1.281cc2p-3, 0x1.fb496cp-3, 0x1.436c2ep-2, 0x1.b238e8p-2, 0x1.ef4c54p-3}, 2e-6);
+  paper_head_golden<float>(Config{}, 2, 4, {-0x1.a6929cp-4, 0x1.da2938p-7},
+                           {-0x1.e9ff76p-5, -0x1.1087b6p-3, -0x1.a1f5b8p-7, -0x1.cf9714p-4}, 2e-5);
+}
+
+// e~_t predicts e_t, the deviation t steps in, which depends on u_0..u_{t-1} only: changing u_k leaves
+// e~_1..e~_k unchanged and changes e~_{k+1}.
+TEST(ModelErrorNet, PerStepOutputsAreCausal) {
+  Config cfg = test::tiny_network_config();
+  cfg.network.output = NetworkOutput::kPerStep;
+  ModelErrorNet<double> net(NetworkShape::from_config(cfg));
+  std::mt19937_64 rng(5);
+  net.parameters() = random_values<double>(rng, net.layout().size(), -0.5, 0.5);
+  const int T = net.horizon();
+  const auto image = random_values<double>(rng, net.image_size(), -1, 1);
+  auto actions = random_values<double>(rng, static_cast<std::size_t>(T) * 2, -0.8, 0.8);
+  ModelErrorNet<double>::Workspace ws;
+  double tau = 0;
+  net.forward(image.data(), actions.data(), 1, ws, &tau);
+  const Eigen::VectorXd before = net.outputs(ws).col(0);
+  ASSERT_EQ(before.size(), T);
+  EXPECT_EQ(tau, before.maxCoeff());
+  const int k = 2;
+  actions[k * 2] += 0.3;
+  net.forward(image.data(), actions.data(), 1, ws, &tau);
+  const Eigen::VectorXd after = net.outputs(ws).col(0);
+  for (int t = 0; t < k; ++t) EXPECT_EQ(after[t], before[t]) << t;
+  EXPECT_NE(after[k], before[k]);
+}
+
+void expect_warm_predict_does_not_allocate(const Config& cfg) {
+  ModelErrorPredictor p(std::make_shared<ModelErrorNet<float>>(NetworkShape::from_config(cfg)));
+  const int H = cfg.label.horizon;
+  Eigen::ArrayXXf v = (Eigen::ArrayXXf::Random(128, H) + 1) * 0.4f, omega = Eigen::ArrayXXf::Random(128, H);
   Eigen::ArrayXf tau;
   p.predict(v, omega, tau);  // warms the workspace for N = 128
   g_mallocs = 0;
@@ -225,6 +328,16 @@ TEST(ModelErrorPredictor, WarmPredictDoesNotAllocate) {
   p.predict(v2, omega2, tau);
   g_count_mallocs = false;
   EXPECT_GT(g_mallocs.load(), 0);
+}
+
+TEST(ModelErrorPredictor, WarmPredictDoesNotAllocate) { expect_warm_predict_does_not_allocate(Config{}); }
+
+TEST(ModelErrorPredictor, WarmPredictDoesNotAllocatePerStep) {
+  Config c;
+  c.network.output = NetworkOutput::kPerStep;
+  expect_warm_predict_does_not_allocate(c);
+  c.label.horizon = c.planner.horizon = 40;
+  expect_warm_predict_does_not_allocate(c);
 }
 
 TEST(ModelErrorNet, SaveLoadRoundTrip) {
@@ -270,6 +383,79 @@ TEST(ModelErrorNet, SaveLoadRoundTrip) {
   c = cfg;
   c.network.image_fc = 9;
   expect_error(c, "network.image_fc");
+}
+
+TEST(ModelErrorNet, SaveLoadRoundTripPerStepAndOutputFormCheck) {
+  test::TempDir dir;
+  Config per_step = test::tiny_network_config();
+  per_step.network.output = NetworkOutput::kPerStep;
+  ModelErrorNet<float> a(NetworkShape::from_config(per_step));
+  a.initialize(9);
+  EXPECT_EQ(a.layout().find("head1.weight")->shape, (std::vector<std::int64_t>{5, 3}));  // [head_hidden[0], lstm_hidden]
+  const std::string path = (dir / "per_step.safetensors").string();
+  save_weights(a, path);
+  ModelErrorNet<float> b(NetworkShape::from_config(per_step));
+  const auto meta = load_weights(b, path);
+  EXPECT_EQ(a.parameters(), b.parameters());
+  EXPECT_NE(meta.at("network").find("\"output\":\"per_step\""), std::string::npos) << meta.at("network");
+  // The same predictions after the round trip (through the planner's adapter).
+  auto p = load_error_predictor(path, per_step);
+  Eigen::ArrayXXf v = Eigen::ArrayXXf::Constant(3, 4, 0.5f), omega = Eigen::ArrayXXf::Constant(3, 4, 0.1f);
+  omega(1, 1) = -0.7f;
+  Eigen::ArrayXf tau;
+  p->predict(v, omega, tau);
+  ModelErrorNet<float>::Workspace ws;
+  const std::vector<float> zero(a.image_size(), 0.0f);
+  a.encode_image(zero.data(), ws);
+  std::vector<float> direct(3);
+  a.predict_sequences(v, omega, ws, direct.data());
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(tau[i], direct[i]);
+
+  // Weights of one form under a configuration of the other: one line naming the file and network.output.
+  auto expect_error = [](const Config& c, const std::string& file, const std::string& needle) {
+    try {
+      ModelErrorNet<float> n(NetworkShape::from_config(c));
+      load_weights(n, file);
+      FAIL() << "no error, expected: " << needle;
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(needle), std::string::npos) << what;
+      EXPECT_NE(what.find(file), std::string::npos) << what;
+      EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+    }
+  };
+  const Config paper = test::tiny_network_config();
+  expect_error(paper, path, "the weights were trained with network.output per_step but the configuration has network.output paper");
+  ModelErrorNet<float> pn(NetworkShape::from_config(paper));
+  pn.initialize(1);
+  const std::string paper_path = (dir / "paper.safetensors").string();
+  save_weights(pn, paper_path);
+  expect_error(per_step, paper_path, "network.output paper but the configuration has network.output per_step");
+
+  // A file without mepnav metadata (PyTorch's) is told apart by head1's shape, with a hint.
+  SafetensorsFile f = read_safetensors(path);
+  f.has_metadata = false;
+  f.metadata.clear();
+  const std::string torch_path = (dir / "torch.safetensors").string();
+  write_safetensors(torch_path, f);
+  expect_error(paper, torch_path, "head1.weight");
+  expect_error(paper, torch_path, "with network.output paper its second dimension is label.horizon x network.lstm_hidden");
+  ModelErrorNet<float> from_torch(NetworkShape::from_config(per_step));
+  load_weights(from_torch, torch_path);
+  EXPECT_EQ(from_torch.parameters(), a.parameters());
+
+  // Files written before network.output existed have no "output" entry: they hold the paper head.
+  SafetensorsFile old = read_safetensors(paper_path);
+  auto net_json = nlohmann::json::parse(old.metadata.at("network"));
+  ASSERT_TRUE(net_json.contains("output"));
+  net_json.erase("output");
+  old.metadata["network"] = net_json.dump();
+  const std::string old_path = (dir / "old.safetensors").string();
+  write_safetensors(old_path, old);
+  ModelErrorNet<float> old_net(NetworkShape::from_config(paper));
+  load_weights(old_net, old_path);
+  EXPECT_EQ(old_net.parameters(), pn.parameters());
+  expect_error(per_step, old_path, "network.output paper but the configuration has network.output per_step");
 }
 
 TEST(ModelErrorPredictor, MatchesForwardOnPreprocessedImages) {

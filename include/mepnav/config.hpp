@@ -41,6 +41,11 @@ struct LabelOptions {
   double max_gap = 0.25;          ///< s, a larger gap between samples of any stream splits the run
 };
 
+/// What the network's head outputs (docs/network.md, "Output forms"): `paper`, one tau~ from the
+/// concatenated LSTM outputs (paper Fig. 3); `per_step`, the same head on every LSTM output h_t, one
+/// e~_t per step (the per-step deviations of Eq. 1), tau~ = max_t e~_t.
+enum class NetworkOutput { kPaper, kPerStep };
+
 /// `network:` the model-error network (paper Fig. 3; docs/network.md). Horizon and number of frames
 /// come from `label:` so that data and network always agree.
 struct NetworkOptions {
@@ -57,7 +62,12 @@ struct NetworkOptions {
   int lstm_hidden = 64;
   std::vector<int> head_hidden{64, 32};  ///< head1.., each followed by LeakyReLU; then ->1
   double leaky_slope = 0.01;
+  NetworkOutput output = NetworkOutput::kPaper;  ///< paper | per_step (recorded in the weights file)
 };
+
+/// The training loss per element (docs/training.md, "Loss"): `mse` (paper), `weighted` (squared
+/// error weighted by 1 + target / loss_scale), `quantile` (pinball loss at train.quantile).
+enum class TrainLoss { kMse, kWeighted, kQuantile };
 
 /// `train:` the paper's recipe ("Training"): 0.9/0.1 split, at most 20 epochs, stop on a plateau.
 struct TrainOptions {
@@ -71,6 +81,9 @@ struct TrainOptions {
   bool image_cache = true;  ///< keep decoded images in <dataset>/image_cache_RxC.bin between runs
   std::uint64_t seed = 0;
   int threads = 0;          ///< 0 = all cores
+  TrainLoss loss = TrainLoss::kMse;  ///< mse (paper) | weighted | quantile
+  double loss_scale = 0.1;  ///< m, weighted: a target of loss_scale metres weighs twice a zero target
+  double quantile = 0.8;    ///< quantile: the level q of the pinball loss, in (0, 1)
 };
 
 /// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.
@@ -97,6 +110,8 @@ struct RewardOptions {
   /// Eq. 4 clips eta R_g below at 0 (paper). false keeps negative progress (upper clip only), so that
   /// samples still rank when the goal is behind the robot (docs/planner.md, "The goal plateau").
   bool goal_lower_clip = true;
+  /// Ensembles (several weights files): tau~ = mean + ensemble_kappa * population std over the members.
+  double ensemble_kappa = 1.0;
 };
 
 /// `navigator:` the robot-stack control loop.
@@ -216,5 +231,7 @@ std::string to_string(ErrorNorm v);
 std::string to_string(CommandInterpolation v);
 std::string to_string(TraversabilityForm v);
 std::string to_string(RobustLoss v);
+std::string to_string(NetworkOutput v);
+std::string to_string(TrainLoss v);
 
 }  // namespace mepnav

@@ -41,7 +41,8 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 }  // namespace
 
 template <class Scalar>
-ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape) : shape_(shape) {
+ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape)
+    : shape_(shape), per_step_(shape.network.output == NetworkOutput::kPerStep) {
   check_shape(shape_);
   const auto& n = shape_.network;
   int channels = input_channels(), rows = n.image_rows, cols = n.image_cols;
@@ -61,7 +62,8 @@ ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape) : shape_(shape) 
   act1_ = Linear<Scalar>(layout_, "act1", 2, n.action_hidden);
   act2_ = Linear<Scalar>(layout_, "act2", n.action_hidden, n.action_embedding);
   lstm_ = Lstm<Scalar>(layout_, "lstm", n.action_embedding, n.lstm_hidden);
-  int in = shape_.horizon * n.lstm_hidden;
+  // paper: the head sees [h_1; ...; h_H]; per_step: one h_t at a time.
+  int in = per_step_ ? n.lstm_hidden : shape_.horizon * n.lstm_hidden;
   for (std::size_t i = 0; i <= n.head_hidden.size(); ++i) {
     const int out = i < n.head_hidden.size() ? n.head_hidden[i] : 1;
     head_.emplace_back(layout_, "head" + std::to_string(i + 1), in, out);
@@ -101,13 +103,16 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   ws.hs.resize(Hd, (T + 1) * B);
   ws.cs.resize(Hd, (T + 1) * B);
   ws.gates.resize(4 * Hd, T * B);
-  ws.head_in.resize(T * Hd, B);
+  // The per-step head runs on all H*B LSTM outputs at once (time-major columns, like the LSTM's).
+  const int head_cols = per_step_ ? T * B : B;
+  if (per_step_) ws.step_out.resize(T, B);
+  else ws.head_in.resize(T * Hd, B);
   ws.head.resize(head_.size());
-  for (std::size_t i = 0; i < head_.size(); ++i) ws.head[i].resize(head_[i].out, B);
+  for (std::size_t i = 0; i < head_.size(); ++i) ws.head[i].resize(head_[i].out, head_cols);
   if (!training) return;
   ws.d_head.resize(head_.size());
-  for (std::size_t i = 0; i < head_.size(); ++i) ws.d_head[i].resize(head_[i].out, B);
-  ws.d_head_in.resize(T * Hd, B);
+  for (std::size_t i = 0; i < head_.size(); ++i) ws.d_head[i].resize(head_[i].out, head_cols);
+  if (!per_step_) ws.d_head_in.resize(T * Hd, B);
   ws.d_lstm_out.resize(Hd, T * B);
   ws.dgates.resize(4 * Hd, T * B);
   ws.dh_run.resize(Hd, B);
@@ -157,12 +162,31 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
   relu_inplace(ws.act1);
   act2_.forward(p, ws.act1, ws.act2);
   lstm_.forward(p, ws.act2, T, N, ws.hs, ws.cs, ws.gates);
+  const Scalar slope = static_cast<Scalar>(shape_.network.leaky_slope);
+  if (per_step_) {
+    // The head on every LSTM output: columns N..(T+1)N-1 of hs are h_1..h_T of all sequences, already
+    // time-major and contiguous, so head1 reads them in place. e~_{t+1} of sequence n is column t*N + n.
+    const auto lstm_out = ws.hs.middleCols(N, static_cast<Eigen::Index>(T) * N);
+    for (std::size_t i = 0; i < head_.size(); ++i) {
+      if (i == 0) head_[i].forward(p, lstm_out, ws.head[i]);
+      else head_[i].forward(p, ws.head[i - 1], ws.head[i]);
+      if (i + 1 < head_.size()) leaky_relu_inplace(ws.head[i].data(), static_cast<std::size_t>(ws.head[i].size()), slope);
+    }
+    // tau~ = max_t e~_t (Eq. 1: tau is the largest per-step deviation).
+    const Scalar* e = ws.head.back().data();
+    Eigen::Map<Eigen::Array<Scalar, Eigen::Dynamic, 1>> out(tau, N);
+    out = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(e, N);
+    for (int t = 1; t < T; ++t)
+      out = out.max(Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(e + static_cast<std::size_t>(t) * N, N));
+    for (int t = 0; t < T; ++t)
+      ws.step_out.row(t) = Eigen::Map<const Eigen::Matrix<Scalar, 1, Eigen::Dynamic>>(e + static_cast<std::size_t>(t) * N, N);
+    return;
+  }
   // The head sees the H outputs of one sequence concatenated in time order (paper: "we flatten the
   // output of the LSTM into a single feature vector").
   for (int t = 0; t < T; ++t)
     ws.head_in.middleRows(static_cast<Eigen::Index>(t) * Hd, Hd) =
         ws.hs.middleCols(static_cast<Eigen::Index>(t + 1) * N, N);
-  const Scalar slope = static_cast<Scalar>(shape_.network.leaky_slope);
   for (std::size_t i = 0; i < head_.size(); ++i) {
     head_[i].forward(p, i == 0 ? ws.head_in : ws.head[i - 1], ws.head[i]);
     if (i + 1 < head_.size()) leaky_relu_inplace(ws.head[i].data(), static_cast<std::size_t>(ws.head[i].size()), slope);
@@ -189,27 +213,45 @@ void ModelErrorNet<Scalar>::forward(const Scalar* images, const Scalar* actions,
 }
 
 template <class Scalar>
-void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* dtau, Workspace& ws, Scalar* grad,
+void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outputs, Workspace& ws, Scalar* grad,
                                      bool want_input_gradients) const {
   const Scalar* p = params_.data();
   const int B = ws.batch, T = shape_.horizon, Hd = shape_.network.lstm_hidden;
   const Scalar slope = static_cast<Scalar>(shape_.network.leaky_slope);
   const std::size_t K = head_.size();
-  for (int j = 0; j < B; ++j) ws.d_head[K - 1](0, j) = dtau[j];
-  for (std::size_t i = K; i-- > 0;) {
-    const Mat& x = i == 0 ? ws.head_in : ws.head[i - 1];
-    head_[i].accumulate_gradients(x, ws.d_head[i], grad);
-    if (i > 0) {
-      head_[i].input_gradient(p, ws.d_head[i], ws.d_head[i - 1]);
-      leaky_relu_backward_inplace(ws.head[i - 1].data(), ws.d_head[i - 1].data(),
-                                  static_cast<std::size_t>(ws.head[i - 1].size()), slope);
-    } else {
-      head_[i].input_gradient(p, ws.d_head[i], ws.d_head_in);
+  if (per_step_) {
+    // d_outputs[b*T + t] = dL/de~_{t+1} of sample b -> column t*B + b of the last head layer.
+    for (int b = 0; b < B; ++b)
+      for (int t = 0; t < T; ++t) ws.d_head[K - 1](0, t * B + b) = d_outputs[static_cast<std::size_t>(b) * T + t];
+    const auto lstm_out = ws.hs.middleCols(B, static_cast<Eigen::Index>(T) * B);
+    for (std::size_t i = K; i-- > 0;) {
+      if (i > 0) {
+        head_[i].accumulate_gradients(ws.head[i - 1], ws.d_head[i], grad);
+        head_[i].input_gradient(p, ws.d_head[i], ws.d_head[i - 1]);
+        leaky_relu_backward_inplace(ws.head[i - 1].data(), ws.d_head[i - 1].data(),
+                                    static_cast<std::size_t>(ws.head[i - 1].size()), slope);
+      } else {
+        head_[i].accumulate_gradients(lstm_out, ws.d_head[i], grad);
+        head_[i].input_gradient(p, ws.d_head[i], ws.d_lstm_out);  // already in the LSTM's (Hd, T*B) layout
+      }
     }
+  } else {
+    for (int j = 0; j < B; ++j) ws.d_head[K - 1](0, j) = d_outputs[j];
+    for (std::size_t i = K; i-- > 0;) {
+      const Mat& x = i == 0 ? ws.head_in : ws.head[i - 1];
+      head_[i].accumulate_gradients(x, ws.d_head[i], grad);
+      if (i > 0) {
+        head_[i].input_gradient(p, ws.d_head[i], ws.d_head[i - 1]);
+        leaky_relu_backward_inplace(ws.head[i - 1].data(), ws.d_head[i - 1].data(),
+                                    static_cast<std::size_t>(ws.head[i - 1].size()), slope);
+      } else {
+        head_[i].input_gradient(p, ws.d_head[i], ws.d_head_in);
+      }
+    }
+    for (int t = 0; t < T; ++t)
+      ws.d_lstm_out.middleCols(static_cast<Eigen::Index>(t) * B, B) =
+          ws.d_head_in.middleRows(static_cast<Eigen::Index>(t) * Hd, Hd);
   }
-  for (int t = 0; t < T; ++t)
-    ws.d_lstm_out.middleCols(static_cast<Eigen::Index>(t) * B, B) =
-        ws.d_head_in.middleRows(static_cast<Eigen::Index>(t) * Hd, Hd);
   lstm_.backward(p, ws.act2, T, B, ws.hs, ws.cs, ws.gates, ws.d_lstm_out, grad, ws.dgates, ws.dh_run, ws.dc_run,
                  &ws.d_act2, ws.dh0, ws.dc0);
   act2_.accumulate_gradients(ws.act1, ws.d_act2, grad);
@@ -338,7 +380,20 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
     throw Error(SourceLocation{file, 0, 0, "__metadata__.network"}, std::string("is not valid JSON: ") + e.what());
   }
   const nlohmann::json want = nlohmann::json::parse(to_json(shape.network));
+  // The output form first, with its own message: files written before network.output existed have
+  // no "output" entry and hold the paper head.
+  {
+    const std::string want_output = to_string(shape.network.output);
+    const std::string got_output = !stored.contains("output")      ? std::string("paper")
+                                   : stored["output"].is_string() ? stored["output"].get<std::string>()
+                                                                   : stored["output"].dump();
+    if (got_output != want_output)
+      throw Error(SourceLocation{file, 0, 0, "__metadata__.network"},
+                  "the weights were trained with network.output " + got_output + " but the configuration has " +
+                      "network.output " + want_output + " (the head's input width and outputs differ)");
+  }
   for (auto w = want.begin(); w != want.end(); ++w) {
+    if (w.key() == "output") continue;
     if (!stored.contains(w.key()) || stored[w.key()] != w.value())
       throw Error(SourceLocation{file, 0, 0, "__metadata__.network"},
                   "the weights were trained with network." + w.key() + " = " +
@@ -389,9 +444,13 @@ void assign_parameters(ModelErrorNet<float>& net, const std::string& file, const
                   "missing tensor (the configured network needs shape " + shape_to_string(p.shape) + ")");
     if (it->second.shape != p.shape) {
       std::string hint;
-      if (p.name == "head1.weight")
-        hint = " (its second dimension is label.horizon x network.lstm_hidden = " + std::to_string(net.horizon()) +
-               " x " + std::to_string(net.shape().network.lstm_hidden) + ")";
+      if (p.name == "head1.weight" && net.per_step())
+        hint = " (with network.output per_step its second dimension is network.lstm_hidden = " +
+               std::to_string(net.shape().network.lstm_hidden) + "; with paper it is label.horizon x lstm_hidden)";
+      else if (p.name == "head1.weight")
+        hint = " (with network.output paper its second dimension is label.horizon x network.lstm_hidden = " +
+               std::to_string(net.horizon()) + " x " + std::to_string(net.shape().network.lstm_hidden) +
+               "; with per_step it is lstm_hidden)";
       else if (p.name == "conv1.weight")
         hint = " (its second dimension is 3 x label.history_frames = " + std::to_string(net.input_channels()) + ")";
       else if (p.name == "fc1.weight")

@@ -7,6 +7,11 @@
 //   actions u_t = (v_t / v_max, omega_t / omega_max), t = 0..H-1 -> act1, ReLU -> act2 -> LSTM(h0, c0)
 //   -> the H LSTM outputs concatenated in time order -> head1, LeakyReLU -> ... -> headK -> tau~ (1 value)
 //
+// network.output: paper is the head above (Fig. 3). per_step applies the same head layers to each LSTM
+// output h_t separately (head1 takes lstm_hidden inputs), giving e~_t, t = 1..H, the predicted per-step
+// deviations of Eq. 1 (LSTM step t consumes u_{t-1}); the predicted model error is tau~ = max_t e~_t,
+// as tau = max_t e_t (Eq. 1). The per-step head runs as ONE batch of H*B columns per layer.
+//
 // Two forward paths share every layer:
 //  * the training / per-sample path: B samples, each with its own image and action sequence;
 //  * the planning path (ErrorPredictor): the image branch once per history (encode_image), then N action
@@ -61,8 +66,11 @@ class ModelErrorNet {
     Mat fc1, fc2, init1, init2;          ///< (width, B)
     Mat act_in, act1, act2;              ///< (2 | act widths, H*B), column t*B + b (time-major)
     Mat hs, cs, gates;                   ///< LSTM, see Lstm<Scalar>
-    Mat head_in;                         ///< (H*lstm_hidden, B): column b = [h_1; ...; h_H] of sample b
-    std::vector<Mat> head;               ///< per head layer output (width, B); last is (1, B)
+    Mat head_in;                         ///< paper: (H*lstm_hidden, B), column b = [h_1; ...; h_H] of sample b
+    /// per head layer output: paper (width, B), last (1, B); per_step (width, H*B), column t*B + b =
+    /// step t+1 of sample b (time-major, as the LSTM's), last (1, H*B)
+    std::vector<Mat> head;
+    Mat step_out;                        ///< per_step: (H, B), element (t, b) = e~_{t+1} of sample b
     // backward
     Mat d_head_in, d_lstm_out, dgates, dh_run, dc_run, dh0, dc0, d_act2, d_act1;
     Mat d_init2, d_init1, d_fc2, d_fc1, d_flat;
@@ -81,6 +89,15 @@ class ModelErrorNet {
   int input_channels() const { return 3 * shape_.history_frames; }
   /// Scalars of one image sample: input_channels * image_rows * image_cols.
   std::size_t image_size() const { return image_size_; }
+  /// network.output is per_step (else paper).
+  bool per_step() const { return per_step_; }
+  /// Head outputs per sample K: 1 (paper: tau~) or H (per_step: e~_1..e~_H).
+  int outputs_per_sample() const { return per_step_ ? shape_.horizon : 1; }
+  /// The head outputs of the last forward / predict_sequences on ws: (K, B) column-major, column b =
+  /// sample b (paper: (1, B) = tau~; per_step: (H, B), element (t, b) = e~_{t+1}), i.e. element
+  /// [b * K + k] of the data. These are what the training loss compares with the targets (tau, or
+  /// e_1..e_H of labels.csv) and what backward's d_outputs refers to.
+  const Mat& outputs(const Workspace& ws) const { return per_step_ ? ws.step_out : ws.head.back(); }
 
   const ParameterLayout& layout() const { return layout_; }
   /// All parameters, flat, in layout() order, each tensor in PyTorch's row-major layout.
@@ -95,13 +112,16 @@ class ModelErrorNet {
   /// Training / per-sample forward for B samples.
   ///   images:  B x C x rows x cols, NCHW contiguous, already normalised (image_input.hpp);
   ///   actions: B x H x 2 raw commands (v m/s, omega rad/s), element [(b*H + t)*2 + {0, 1}];
-  ///   tau:     B outputs (metres).
+  ///   tau:     B predicted model errors tau~ (metres): paper the head's output, per_step max_t e~_t.
+  /// The head outputs themselves (e~_t for per_step) are in outputs(ws) afterwards.
   void forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws, Scalar* tau) const;
 
-  /// Backward of the last forward(ws): dtau (B) = dL/dtau; ADDS dL/dtheta into grad (layout().size()).
-  /// With want_input_gradients, also fills ws.d_image (image_size(), B) and ws.d_act_in (2, H*B,
-  /// time-major, w.r.t. the NORMALISED actions; divide by v_max / omega_max for raw units).
-  void backward(const Scalar* images, const Scalar* dtau, Workspace& ws, Scalar* grad,
+  /// Backward of the last forward(ws). d_outputs: dL/d(head outputs), K = outputs_per_sample() values
+  /// per sample in the layout of outputs(ws) (element [b * K + k]; paper: dL/dtau~ of sample b).
+  /// ADDS dL/dtheta into grad (layout().size()). With want_input_gradients, also fills ws.d_image
+  /// (image_size(), B) and ws.d_act_in (2, H*B, time-major, w.r.t. the NORMALISED actions; divide by
+  /// v_max / omega_max for raw units).
+  void backward(const Scalar* images, const Scalar* d_outputs, Workspace& ws, Scalar* grad,
                 bool want_input_gradients = false) const;
 
   /// Planning path, step 1: the image branch on one history (image_size() scalars, normalised CHW),
@@ -109,7 +129,8 @@ class ModelErrorNet {
   void encode_image(const Scalar* image, Workspace& ws) const;
   /// Planning path, step 2: N sequences sharing the last encoded h0, c0, as one batch.
   ///   v, omega: (N, H) column-major, element (i, t) = command t of sequence i (raw units);
-  ///   tau: N outputs. Allocates only when N differs from the last call (a warm workspace never does).
+  ///   tau: N outputs tau~ (per_step: max_t e~_t; the e~_t are in outputs(ws)). Allocates only when N
+  ///   differs from the last call (a warm workspace never does).
   void predict_sequences(const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& v,
                          const Eigen::Ref<const Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& omega,
                          Workspace& ws, Scalar* tau) const;
@@ -123,6 +144,7 @@ class ModelErrorNet {
   ParameterLayout layout_;
   std::vector<Scalar> params_;
   std::size_t image_size_ = 0;
+  bool per_step_ = false;
   std::vector<Conv2d<Scalar>> convs_;
   Linear<Scalar> fc1_, fc2_, init1_, init2_, act1_, act2_;
   Lstm<Scalar> lstm_;
@@ -147,7 +169,8 @@ void save_weights(const ModelErrorNet<float>& net, const std::string& path,
 
 /// Loads parameters into net. Checks every tensor's presence and shape against the network the net
 /// was built for, rejects extra tensors, and if the file has mepnav __metadata__, checks that horizon,
-/// history_frames, v_max and omega_max agree. A PyTorch-written file (no __metadata__) is accepted
+/// history_frames, v_max, omega_max and every network option agree (network.output absent from an
+/// older file's metadata means paper). A PyTorch-written file (no __metadata__) is accepted
 /// when names and shapes match. Throws mepnav::Error naming the file and the tensor or key.
 /// Returns the file's __metadata__.
 std::map<std::string, std::string> load_weights(ModelErrorNet<float>& net, const std::string& path);
