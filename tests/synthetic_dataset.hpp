@@ -9,6 +9,10 @@
 //   Each sample draws a speed level s ~ U(0, v_max) and a turn level w ~ U(-omega_max, omega_max);
 //   v_t = clamp(s + U(-0.1, 0.1), 0, v_max), omega_t = clamp(w + U(-0.2, 0.2), -omega_max, omega_max).
 //   tau = h(current frame) * mean_t(v_t) / v_max + 0.2 * |mean_t(omega_t)| / omega_max.
+// Per-step deviations (columns e_1..e_H, written unless `deviations` is false): e_j = tau * j / H, so
+// that tau = e_H = max_j e_j as Eq. 1 requires. With late_onset = k > 0 the error appears only late
+// in the window: e_j = 0 for j <= k and e_j = tau * (j - k) / (H - k) after, and tau uses the actions
+// of the late part only (mean over t >= k of v_t and omega_t), the commands that the late steps see.
 // Only the current frame (image_0) matters; the older frames are real older frames of the same run
 // (sample k's image_f is frame k - f * spacing), so images are shared between samples as in real data.
 // With these numbers (H = 5), the best image-only predictor E[tau | h] leaves 0.53 of the constant-mean
@@ -45,6 +49,13 @@ struct SyntheticDatasetOptions {
   double v_max = 0.8;         ///< m/s, model.v_max
   double omega_max = 1.0;     ///< rad/s, model.omega_max
   std::uint64_t seed = 0;
+  bool deviations = true;     ///< write e_1..e_H (labels.csv since issue 11)
+  int late_onset = 0;         ///< k: 0 = error grows over the whole window; k > 0: e_1..e_k = 0
+  /// > 0: with this probability a sample's tau gets an extra `rare_error` metres that nothing in its
+  /// inputs predicts (rare large errors, issue 11 item 4); the draw uses its own generator, so the
+  /// rest of the data is the same as without it.
+  double rare_fraction = 0.0;
+  double rare_error = 1.0;
 };
 
 /// What was written, for tests that want the ground truth.
@@ -53,6 +64,7 @@ struct SyntheticDatasetInfo {
   std::size_t images = 0;        ///< distinct PNG files written
   std::vector<double> tau;       ///< per sample, in labels.csv order
   std::vector<double> hazard;    ///< per sample: h of its current frame
+  std::vector<char> rare;        ///< per sample: got the rare extra error
 };
 
 namespace detail {
@@ -75,8 +87,13 @@ inline SyntheticDatasetInfo write_synthetic_dataset(const std::filesystem::path&
   csv << std::setprecision(9);
   csv << "run,segment,t,tau,x0,y0,yaw0";
   for (int k = 0; k < o.horizon; ++k) csv << ",v_" << k << ",omega_" << k;
+  if (o.deviations)
+    for (int j = 1; j <= o.horizon; ++j) csv << ",e_" << j;
   for (int f = 0; f < o.history_frames; ++f) csv << ",image_" << f;
   csv << "\n";
+  if (o.late_onset < 0 || o.late_onset >= o.horizon)
+    throw std::invalid_argument("write_synthetic_dataset: late_onset must be in [0, horizon)");
+  std::mt19937_64 rare_rng(o.seed + 777);
 
   const int warmup = (o.history_frames - 1) * o.history_spacing;  // frames before the first sample
   const int block = std::max(2, static_cast<int>(std::lround(o.rows / 2.5)));
@@ -121,18 +138,29 @@ inline SyntheticDatasetInfo write_synthetic_dataset(const std::filesystem::path&
       const double turn = uniform(rng, -o.omega_max, o.omega_max);
       std::vector<double> v(o.horizon), omega(o.horizon);
       double mean_v = 0.0, mean_omega = 0.0;
+      const int counted = o.horizon - o.late_onset;
       for (int t = 0; t < o.horizon; ++t) {
         v[t] = std::clamp(speed + uniform(rng, -0.1, 0.1), 0.0, o.v_max);
         omega[t] = std::clamp(turn + uniform(rng, -0.2, 0.2), -o.omega_max, o.omega_max);
-        mean_v += v[t] / o.horizon;
-        mean_omega += omega[t] / o.horizon;
+        if (t >= o.late_onset) {
+          mean_v += v[t] / counted;
+          mean_omega += omega[t] / counted;
+        }
       }
-      const double tau = hazard[k] * mean_v / o.v_max + 0.2 * std::abs(mean_omega) / o.omega_max;
+      double tau = hazard[k] * mean_v / o.v_max + 0.2 * std::abs(mean_omega) / o.omega_max;
+      const bool rare = o.rare_fraction > 0 && uniform(rare_rng, 0.0, 1.0) < o.rare_fraction;
+      if (rare) tau += o.rare_error;
+      std::vector<double> e(o.horizon);
+      for (int j = 1; j <= o.horizon; ++j)
+        e[j - 1] = j <= o.late_onset ? 0.0 : (j == o.horizon ? tau : tau * (j - o.late_onset) / counted);
       info.tau.push_back(tau);
       info.hazard.push_back(hazard[k]);
+      info.rare.push_back(rare);
       ++info.samples;
       csv << run << ",0," << (k * o.dt) << "," << tau << "," << (0.05 * s) << ",0,0";
       for (int t = 0; t < o.horizon; ++t) csv << "," << v[t] << "," << omega[t];
+      if (o.deviations)
+        for (double x : e) csv << "," << x;
       for (int f = 0; f < o.history_frames; ++f) csv << "," << names[k - f * o.history_spacing];
       csv << "\n";
     }

@@ -349,6 +349,89 @@ TEST(DatasetErrors, BadFields) {
   EXPECT_CONTAINS(load_error({dir}, o), ":2: expected 12 fields as in the header, found 10");
 }
 
+// ---------------------------------------------------------------- per-step deviations and source (S1)
+
+// header(2, 1) with e_1, e_2 (after omega_1, before image_0) and, optionally, source at the end.
+std::string header_with_deviations(bool source) {
+  return std::string("run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,v_1,omega_1,e_1,e_2,image_0") +
+         (source ? ",source" : "") + "\n";
+}
+
+TEST(DatasetDeviations, ReadsPerStepDeviationsAndSource) {
+  TinyDataset t;
+  t.write(header_with_deviations(true) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,0.25,0.5,a.png,executed\n" +
+          "r,0,1.0,0.7,0,0,0,0.1,0.2,0.3,0.4,0.7,0.3,a.png,counterfactual\n");
+  const Dataset d = Dataset::load({t.dir.path().string()}, small_options(2, 1, 4, 6));
+  ASSERT_EQ(d.size(), 2u);
+  EXPECT_TRUE(d.has_deviations());
+  EXPECT_EQ(d.labels_without_deviations(), "");
+  EXPECT_FLOAT_EQ(d.deviations(0)[0], 0.25f);
+  EXPECT_FLOAT_EQ(d.deviations(0)[1], 0.5f);
+  EXPECT_FLOAT_EQ(d.deviations(1)[0], 0.7f);  // the largest deviation need not be the last
+  EXPECT_FALSE(d.counterfactual(0));
+  EXPECT_TRUE(d.counterfactual(1));
+  EXPECT_EQ(d.counterfactual_count(), 1u);
+  // The counterfactual shares its executed sibling's (run, segment, t): one block, one side of the split.
+  const auto split = d.split(0.5, 0, 10.0);
+  EXPECT_TRUE(split.train.size() == 2 || split.validation.size() == 2);
+  // Batch layout: deviations[b * H + j] = e_{j+1}.
+  Batch b;
+  const std::size_t idx[] = {1, 0};
+  d.fill_batch(idx, 2, b);
+  ASSERT_EQ(b.deviations.size(), 4u);
+  EXPECT_FLOAT_EQ(b.deviations[0], 0.7f);
+  EXPECT_FLOAT_EQ(b.deviations[1], 0.3f);
+  EXPECT_FLOAT_EQ(b.deviations[2], 0.25f);
+  EXPECT_FLOAT_EQ(b.deviations[3], 0.5f);
+  const auto means = d.mean_deviations({0, 1});
+  EXPECT_NEAR(means[0], 0.475, 1e-7);
+  EXPECT_NEAR(means[1], 0.4, 1e-7);
+  EXPECT_NEAR(d.mse_of_constant_deviations({0, 1}, {0.0, 0.0}), (0.25 * 0.25 + 0.5 * 0.5 + 0.49 + 0.09) / 4, 1e-7);
+}
+
+TEST(DatasetDeviations, OlderLabelsWithoutThemStillLoad) {
+  TinyDataset t;
+  t.write(header(2, 1) + t.good_row());
+  const Dataset d = Dataset::load({t.dir.path().string()}, small_options(2, 1, 4, 6));
+  EXPECT_FALSE(d.has_deviations());
+  EXPECT_EQ(d.labels_without_deviations(), t.labels());
+  EXPECT_FALSE(d.counterfactual(0));  // no source column: executed
+  Batch b;
+  const std::size_t idx[] = {0};
+  d.fill_batch(idx, 1, b);
+  EXPECT_TRUE(b.deviations.empty());
+  // ... unless they are required (network.output: per_step).
+  auto o = small_options(2, 1, 4, 6);
+  o.require_deviations = true;
+  EXPECT_CONTAINS(load_error({t.dir.path().string()}, o),
+                  t.labels() + ":1: field 'e_1': missing column: network.output per_step trains on the per-step "
+                               "deviations e_1..e_2");
+  mepnav::Config c;
+  c.network.output = mepnav::NetworkOutput::kPerStep;
+  EXPECT_TRUE(DatasetOptions::from_config(c).require_deviations);
+  EXPECT_FALSE(DatasetOptions::from_config(mepnav::Config{}).require_deviations);
+}
+
+TEST(DatasetDeviations, BadValuesNameLineAndColumn) {
+  TinyDataset t;
+  const auto o = small_options(2, 1, 4, 6);
+  const std::string dir = t.dir.path().string();
+  t.write(header_with_deviations(false) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,-0.1,0.5,a.png\n");
+  EXPECT_CONTAINS(load_error({dir}, o), t.labels() + ":2:12: field 'e_1': a deviation is a norm and must be >= 0, got -0.1");
+  t.write(header_with_deviations(false) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,0.1,abc,a.png\n");
+  EXPECT_CONTAINS(load_error({dir}, o), t.labels() + ":2:13: field 'e_2': expected a finite number, got 'abc'");
+  t.write(header_with_deviations(false) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,0.1,0.4,a.png\n");
+  EXPECT_CONTAINS(load_error({dir}, o), t.labels() + ":2:4: field 'tau': tau 0.5 is not the largest of e_1..e_2 (e_2 = 0.4)");
+  t.write(header_with_deviations(true) + "r,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,0.1,0.5,a.png,simulated\n");
+  EXPECT_CONTAINS(load_error({dir}, o),
+                  t.labels() + ":2:15: field 'source': expected 'executed' or 'counterfactual', got 'simulated'");
+  // e_1..e_k with k != H
+  t.write("run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,v_1,omega_1,e_1,image_0\nr,0,1.0,0.5,0,0,0,0.1,0.2,0.3,0.4,0.5,a.png\n");
+  EXPECT_CONTAINS(load_error({dir}, o),
+                  t.labels() + ":1: horizon differs: labels.csv has 1 per-step deviations (e_1..e_1) but the "
+                               "configuration's label.horizon is 2");
+}
+
 TEST(DatasetErrors, HorizonAndHistoryMismatch) {
   TinyDataset t;
   t.write(header(2, 1) + t.good_row());

@@ -2,11 +2,14 @@
 // predictor's), determinism with 1 and 2 threads, exact resume, outputs, errors.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
+#include <random>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
 
 #include "mepnav/error.hpp"
+#include "mepnav/nn/loss.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/train/dataset.hpp"
 #include "mepnav/train/trainer.hpp"
@@ -81,12 +84,18 @@ TEST(Trainer, LearnsTheSyntheticDatasetBetterThanAThirdOfTheMeanPredictor) {
     sse += (pred - b.tau[0]) * double(pred - b.tau[0]);
   }
   EXPECT_NEAR(sse / split.validation.size(), r.best_validation_loss, 1e-4 * r.constant_mean_validation_mse);
+  // Paper head with MSE: the loss, the per-element MSE and the MSE of tau~ are one number.
+  for (const auto& e : r.log) {
+    EXPECT_EQ(e.validation_mse, e.validation_loss);
+    EXPECT_EQ(e.validation_tau_mse, e.validation_loss);
+  }
+  EXPECT_EQ(r.constant_mean_validation_tau_mse, r.constant_mean_validation_mse);
 
   // Outputs beside the weights.
   std::ifstream log(dir / "out" / "train_log.csv");
   std::string header;
   std::getline(log, header);
-  EXPECT_EQ(header, "epoch,train_loss,validation_loss,seconds");
+  EXPECT_EQ(header, "epoch,train_loss,validation_loss,seconds,validation_mse,validation_tau_mse");
   int lines = 0;
   for (std::string line; std::getline(log, line);) ++lines;
   EXPECT_EQ(lines, static_cast<int>(r.log.size()));
@@ -242,6 +251,198 @@ TEST(Trainer, InitStartsFromGivenWeights) {
   nn::ModelErrorNet<float> seeded(nn::NetworkShape::from_config(s.config));
   seeded.initialize(s.config.train.seed);
   EXPECT_NE(w, seeded.parameters());
+}
+
+// network.output per_step on data whose error appears only late in the window (e_1..e_3 = 0, e_4 =
+// tau / 2, e_5 = tau, tau from the late actions): the per-step head learns every step, and its max
+// predicts tau.
+TEST(Trainer, PerStepLearnsErrorsThatAppearLateInTheWindow) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.late_onset = 3;
+  test::write_synthetic_dataset(dir / "data", o);
+  Config c = learning_config();
+  c.network.output = NetworkOutput::kPerStep;
+  c.train.lr = 3e-3;
+  c.train.epochs = 40;
+  c.train.patience = 40;
+  c.train.threads = 2;
+  const Dataset data = Dataset::load({(dir / "data").string()}, c);
+  ASSERT_TRUE(data.has_deviations());
+  TrainRequest req;
+  req.out = (dir / "out" / "w.safetensors").string();
+  const TrainResult r = Trainer(c).train(data, req);
+  std::cout << "per_step: best validation per-step MSE " << r.best_validation_mse << " (constant-mean "
+            << r.constant_mean_validation_mse << "), MSE of max_t e~_t vs tau " << r.best_validation_tau_mse
+            << " (constant-mean " << r.constant_mean_validation_tau_mse << "), epoch " << r.best_epoch << "\n";
+  EXPECT_EQ(r.best_validation_mse, r.best_validation_loss);  // MSE loss: the same number
+  EXPECT_LT(r.best_validation_mse, r.constant_mean_validation_mse / 3);
+  EXPECT_LT(r.best_validation_tau_mse, r.constant_mean_validation_tau_mse / 3);
+
+  // The weights file is a per_step network; on validation its early outputs stay near zero while the
+  // late ones carry the error, and the reported tau MSE is that of max_t e~_t.
+  nn::ModelErrorNet<float> net(nn::NetworkShape::from_config(c));
+  nn::load_weights(net, req.out);
+  const Split split = data.split(c.train.val_fraction, c.train.seed);
+  nn::ModelErrorNet<float>::Workspace ws;
+  Batch b;
+  double early = 0, late = 0, late_target = 0, tau_se = 0;
+  for (std::size_t i = 0; i < split.validation.size(); ++i) {
+    data.fill_batch(&split.validation[i], 1, b);
+    float tau = 0;
+    net.forward(b.images.data(), b.actions.data(), 1, ws, &tau);
+    const auto e = net.outputs(ws).col(0);
+    for (int t = 0; t < 3; ++t) early += std::abs(e[t]) / 3;
+    late += e[4];
+    late_target += b.deviations[4];
+    tau_se += (tau - b.tau[0]) * double(tau - b.tau[0]);
+  }
+  const double n = static_cast<double>(split.validation.size());
+  std::cout << "mean |e~_1..3| " << early / n << ", mean e~_5 " << late / n << " (labels " << late_target / n << ")\n";
+  EXPECT_LT(early / n, 0.1 * late_target / n);
+  EXPECT_NEAR(late / n, late_target / n, 0.1 * late_target / n);
+  EXPECT_NEAR(tau_se / n, r.best_validation_tau_mse, 1e-4 * r.constant_mean_validation_tau_mse);
+  std::ifstream log(dir / "out" / "train_log.csv");
+  std::string header, first;
+  std::getline(log, header);
+  std::getline(log, first);
+  EXPECT_EQ(header, "epoch,train_loss,validation_loss,seconds,validation_mse,validation_tau_mse");
+  EXPECT_EQ(std::count(first.begin(), first.end(), ','), 5);
+}
+
+TEST(Trainer, PerStepNeedsTheDeviationColumns) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.runs = 2;
+  o.samples_per_run = 20;
+  o.deviations = false;  // a labels.csv from before S1
+  test::write_synthetic_dataset(dir / "data", o);
+  Config c = learning_config();
+  c.network.output = NetworkOutput::kPerStep;
+  const std::string labels = (dir / "data" / "labels.csv").string();
+  try {
+    Dataset::load({(dir / "data").string()}, c);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(labels + ":1: field 'e_1': missing column"), std::string::npos) << e.what();
+  }
+  // A dataset loaded for the paper head (the columns optional) cannot train a per_step network either.
+  Config paper = learning_config();
+  const Dataset data = Dataset::load({(dir / "data").string()}, paper);
+  EXPECT_FALSE(data.has_deviations());
+  TrainRequest req;
+  req.out = (dir / "out" / "w.safetensors").string();
+  try {
+    Trainer(c).train(data, req);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(labels + ":1: field 'e_1': missing column: network.output per_step"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// Rare large errors (issue 11 item 4): 30% of the samples get an extra 1 m that nothing in the inputs
+// predicts. MSE learns the conditional mean (about base + 0.3 m); the weighted loss (scale 0.1 m:
+// weights 2 vs 12) and the pinball loss at q = 0.8 (the rare errors are more frequent than 1 - q) both
+// put their prediction higher, on the rare samples and on the others alike, since they look the same.
+TEST(Trainer, WeightedAndQuantileLossesPredictHigherThanMseWhereLargeErrorsAreRare) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.rare_fraction = 0.3;
+  o.rare_error = 1.0;
+  const auto info = test::write_synthetic_dataset(dir / "data", o);
+  Config c = learning_config();
+  c.train.lr = 3e-3;
+  c.train.epochs = 15;
+  c.train.patience = 15;
+  c.train.threads = 2;
+  const Dataset data = Dataset::load({(dir / "data").string()}, c);
+  const Split split = data.split(c.train.val_fraction, c.train.seed);
+  auto mean_prediction_on_rare = [&](TrainLoss loss) {
+    Config k = c;
+    k.train.loss = loss;
+    TrainRequest req;
+    req.out = (dir / to_string(loss) / "w.safetensors").string();
+    const TrainResult r = Trainer(k).train(data, req);
+    nn::ModelErrorNet<float> net(nn::NetworkShape::from_config(k));
+    nn::load_weights(net, req.out);
+    nn::ModelErrorNet<float>::Workspace ws;
+    Batch b;
+    double sum = 0, label = 0;
+    int n = 0;
+    for (std::size_t i : split.validation) {
+      if (!info.rare[i]) continue;
+      data.fill_batch(&i, 1, b);
+      float tau = 0;
+      net.forward(b.images.data(), b.actions.data(), 1, ws, &tau);
+      sum += tau;
+      label += b.tau[0];
+      ++n;
+    }
+    std::cout << to_string(loss) << ": best validation loss " << r.best_validation_loss << ", MSE "
+              << r.best_validation_mse << "; mean prediction on the " << n << " rare validation samples "
+              << sum / n << " (labels " << label / n << ")\n";
+    EXPECT_GT(n, 10);
+    return sum / n;
+  };
+  const double mse = mean_prediction_on_rare(TrainLoss::kMse);
+  const double weighted = mean_prediction_on_rare(TrainLoss::kWeighted);
+  const double quantile = mean_prediction_on_rare(TrainLoss::kQuantile);
+  EXPECT_GT(weighted, mse + 0.1);
+  EXPECT_GT(quantile, mse + 0.1);
+}
+
+// Each loss form's derivative against central differences in double, away from the pinball kink.
+TEST(ElementLoss, GradientsMatchCentralDifferences) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0.0, 1.5);
+  for (TrainLoss form : {TrainLoss::kMse, TrainLoss::kWeighted, TrainLoss::kQuantile}) {
+    const nn::ElementLoss loss{form, 0.2, 0.8};
+    double worst = 0;
+    for (int k = 0; k < 200; ++k) {
+      const double p = u(rng), y = u(rng);
+      if (std::abs(p - y) < 1e-3) continue;
+      double g = 0;
+      loss.value(p, y, &g);
+      const double h = 1e-6;
+      const double numeric = (loss.value(p + h, y, nullptr) - loss.value(p - h, y, nullptr)) / (2 * h);
+      worst = std::max(worst, std::abs(g - numeric) / std::max(1.0, std::abs(numeric)));
+    }
+    EXPECT_LT(worst, 1e-8) << to_string(form);
+  }
+  // The definitions (docs/training.md, "Loss").
+  EXPECT_DOUBLE_EQ((nn::ElementLoss{TrainLoss::kMse, 0.2, 0.8}.value(0.5, 0.2, nullptr)), 0.09);
+  EXPECT_DOUBLE_EQ((nn::ElementLoss{TrainLoss::kWeighted, 0.2, 0.8}.value(0.5, 0.2, nullptr)), 2.0 * 0.09);
+  EXPECT_DOUBLE_EQ((nn::ElementLoss{TrainLoss::kQuantile, 0.2, 0.8}.value(0.5, 0.2, nullptr)), 0.2 * 0.3);
+  EXPECT_DOUBLE_EQ((nn::ElementLoss{TrainLoss::kQuantile, 0.2, 0.8}.value(0.2, 0.5, nullptr)), 0.8 * 0.3);
+}
+
+// Gradient descent on one constant prediction p against a sample of targets ends where the theory
+// says: the mean (mse), E[w y] / E[w] with w = 1 + y / s (weighted), the q-quantile (quantile).
+TEST(ElementLoss, ConstantMinimisersAreMeanWeightedMeanAndQuantile) {
+  std::vector<double> y;
+  for (int i = 0; i < 70; ++i) y.push_back(0.1);
+  for (int i = 0; i < 30; ++i) y.push_back(1.1);  // 30% rare large
+  auto minimise = [&](const nn::ElementLoss& loss) {
+    double p = 0.0;
+    for (int it = 0; it < 20000; ++it) {
+      double g = 0;
+      for (double t : y) {
+        double gi = 0;
+        loss.value(p, t, &gi);
+        g += gi / y.size();
+      }
+      p -= 0.002 * g;
+    }
+    return p;
+  };
+  EXPECT_NEAR(minimise({TrainLoss::kMse, 0.1, 0.8}), 0.4, 1e-6);
+  const double w_small = 1 + 0.1 / 0.1, w_large = 1 + 1.1 / 0.1;
+  EXPECT_NEAR(minimise({TrainLoss::kWeighted, 0.1, 0.8}), (70 * w_small * 0.1 + 30 * w_large * 1.1) / (70 * w_small + 30 * w_large),
+              1e-6);
+  EXPECT_NEAR(minimise({TrainLoss::kQuantile, 0.1, 0.8}), 1.1, 0.01);  // P(y <= 0.1) = 0.7 < 0.8
+  EXPECT_NEAR(minimise({TrainLoss::kQuantile, 0.1, 0.6}), 0.1, 0.01);  // 0.7 >= 0.6: the small value
 }
 
 }  // namespace

@@ -39,6 +39,7 @@ DatasetOptions DatasetOptions::from_config(const Config& config) {
   o.threads = config.train.threads;
   o.val_block = config.train.val_block;
   o.cache = config.train.image_cache;
+  o.require_deviations = config.network.output == NetworkOutput::kPerStep;
   return o;
 }
 
@@ -290,6 +291,24 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
       c_omega[k] = table.column("omega_" + std::to_string(k));
     }
     for (int f = 0; f < F; ++f) c_image[f] = table.column("image_" + std::to_string(f));
+    // Per-step deviations e_1..e_H (docs/data-format.md): optional unless a per_step network trains.
+    int ne = 0;
+    while (table.has_column("e_" + std::to_string(ne + 1))) ++ne;
+    if (ne == 0 && options.require_deviations) {
+      throw Error(SourceLocation{labels, 1, 0, "e_1"},
+                  "missing column: network.output per_step trains on the per-step deviations e_1..e_" +
+                      std::to_string(H) + " (labels.csv from an older mepnav-label has none; label the runs again)");
+    }
+    if (ne != 0 && ne != H) {
+      throw Error({labels, 1},
+                  "horizon differs: labels.csv has " + std::to_string(ne) + " per-step deviations (e_1..e_" +
+                      std::to_string(ne) + ") but the configuration's label.horizon is " + std::to_string(H));
+    }
+    std::vector<std::size_t> c_e(static_cast<std::size_t>(ne));
+    for (int j = 0; j < ne; ++j) c_e[static_cast<std::size_t>(j)] = table.column("e_" + std::to_string(j + 1));
+    if (ne == 0 && d.without_deviations_.empty()) d.without_deviations_ = labels;
+    const bool has_source = table.has_column("source");
+    const std::size_t c_source = has_source ? table.column("source") : 0;
 
     for (std::size_t r = 0; r < table.rows(); ++r) {
       const std::string& run = table.text(r, c_run);
@@ -315,6 +334,37 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
         d.actions_.push_back(as_float(table, r, c_v[k]));
         d.actions_.push_back(as_float(table, r, c_omega[k]));
       }
+      if (ne > 0) {
+        double largest = 0.0;
+        std::size_t c_largest = c_e[0];
+        for (int j = 0; j < ne; ++j) {
+          const std::size_t c = c_e[static_cast<std::size_t>(j)];
+          const double e = as_float(table, r, c);
+          if (e < 0) throw Error(cell(table, r, c), "a deviation is a norm and must be >= 0, got " + table.text(r, c));
+          if (e > largest) {
+            largest = e;
+            c_largest = c;
+          }
+          d.deviations_.push_back(static_cast<float>(e));
+        }
+        // Eq. 1: tau is the largest per-step deviation (the labeler writes the same doubles; the
+        // tolerance only allows for a writer that prints fewer digits).
+        if (std::abs(largest - tau) > 1e-6 * std::max(1.0, tau)) {
+          throw Error(cell(table, r, c_tau), "tau " + table.text(r, c_tau) + " is not the largest of e_1..e_" +
+                                                 std::to_string(H) + " (" + table.header()[c_largest] + " = " +
+                                                 table.text(r, c_largest) + "), as paper Eq. 1 defines it");
+        }
+      } else {
+        d.deviations_.insert(d.deviations_.end(), static_cast<std::size_t>(H), std::numeric_limits<float>::quiet_NaN());
+      }
+      std::uint8_t counterfactual = 0;
+      if (has_source) {
+        const std::string& src = table.text(r, c_source);
+        if (src == "counterfactual") counterfactual = 1;
+        else if (src != "executed")
+          throw Error(cell(table, r, c_source), "expected 'executed' or 'counterfactual', got '" + src + "'");
+      }
+      d.counterfactual_.push_back(counterfactual);
       for (int f = 0; f < F; ++f) {
         const std::string& text = table.text(r, c_image[f]);
         if (text.empty()) throw Error(cell(table, r, c_image[f]), "empty image path");
@@ -480,6 +530,31 @@ double Dataset::mse_of_constant(const std::vector<std::size_t>& indices, double 
   return sum / static_cast<double>(indices.size());
 }
 
+std::size_t Dataset::counterfactual_count() const {
+  return static_cast<std::size_t>(std::count(counterfactual_.begin(), counterfactual_.end(), std::uint8_t{1}));
+}
+
+std::vector<double> Dataset::mean_deviations(const std::vector<std::size_t>& indices) const {
+  std::vector<double> mean(static_cast<std::size_t>(horizon_), 0.0);
+  if (indices.empty()) return mean;
+  for (std::size_t i : indices)
+    for (int j = 0; j < horizon_; ++j) mean[static_cast<std::size_t>(j)] += deviations(i)[j];
+  for (double& m : mean) m /= static_cast<double>(indices.size());
+  return mean;
+}
+
+double Dataset::mse_of_constant_deviations(const std::vector<std::size_t>& indices,
+                                           const std::vector<double>& values) const {
+  if (indices.empty()) return 0.0;
+  double sum = 0.0;
+  for (std::size_t i : indices)
+    for (int j = 0; j < horizon_; ++j) {
+      const double e = static_cast<double>(deviations(i)[j]) - values.at(static_cast<std::size_t>(j));
+      sum += e * e;
+    }
+  return sum / (static_cast<double>(indices.size()) * horizon_);
+}
+
 Split Dataset::split(double val_fraction, std::uint64_t seed) const { return split(val_fraction, seed, val_block_); }
 
 Split Dataset::split(double val_fraction, std::uint64_t seed, double block_seconds) const {
@@ -551,6 +626,7 @@ void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out) cons
   out.images.resize(B * per_sample_image);
   out.actions.resize(B * per_sample_actions);
   out.tau.resize(B);
+  out.deviations.resize(has_deviations() ? B * static_cast<std::size_t>(horizon_) : 0);
   for (std::size_t b = 0; b < B; ++b) {
     const std::size_t i = indices[b];
     if (i >= size()) throw std::out_of_range("Dataset::fill_batch: sample index " + std::to_string(i) + " >= size()");
@@ -561,6 +637,7 @@ void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out) cons
     }
     std::copy_n(actions(i), per_sample_actions, out.actions.data() + b * per_sample_actions);
     out.tau[b] = tau_[i];
+    if (has_deviations()) std::copy_n(deviations(i), horizon_, out.deviations.data() + b * horizon_);
   }
 }
 

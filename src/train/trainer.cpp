@@ -22,6 +22,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/adam.hpp"
+#include "mepnav/nn/loss.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/nn/safetensors.hpp"
 
@@ -37,6 +38,19 @@ struct Worker {
   Batch batch;
   std::vector<float> pred, dtau;
 };
+
+/// Sums over one chunk's elements (K = outputs per sample of them per sample).
+struct ChunkSums {
+  double loss = 0;     ///< sum of the configured loss l(p, y) over the elements
+  double se = 0;       ///< sum of (p - y)^2 over the elements
+  double tau_se = 0;   ///< sum over samples of (tau~ - tau)^2, tau~ = max_t e~_t for per_step
+};
+
+/// The targets of the head outputs of a filled batch: tau (paper, B) or e_1..e_H (per_step, B x H),
+/// in the layout of Net::outputs (element b * K + k).
+const std::vector<float>& targets(const Net& net, const Batch& batch) {
+  return net.per_step() ? batch.deviations : batch.tau;
+}
 
 /// Runs fn(chunk, worker) for every chunk on up to workers.size() threads. Which thread runs which
 /// chunk does not matter: every chunk writes only its own outputs.
@@ -62,38 +76,58 @@ void parallel_chunks(int chunks, std::vector<Worker>& workers, F&& fn) {
   if (error) std::rethrow_exception(error);
 }
 
-/// Fills w.batch with `count` samples, runs the forward pass into w.pred and returns the chunk's sum
-/// of squared errors. With mse_batch > 0 it also writes w.dtau = d(MSE over mse_batch samples)/d pred,
-/// the gradient the backward pass starts from.
-double forward_chunk(const Net& net, const Dataset& data, const std::size_t* indices, int count, Worker& w,
-                     int mse_batch) {
+/// Fills w.batch with `count` samples, runs the forward pass into w.pred (tau~) and returns the chunk's
+/// sums. With batch_elements > 0 it also writes w.dtau = d(mean loss over batch_elements elements) /
+/// d(head outputs), the gradient the backward pass starts from.
+ChunkSums forward_chunk(const Net& net, const nn::ElementLoss& loss, const Dataset& data, const std::size_t* indices,
+                        int count, Worker& w, int batch_elements) {
   data.fill_batch(indices, count, w.batch);
+  const int K = net.outputs_per_sample();
+  const std::size_t n = static_cast<std::size_t>(count) * static_cast<std::size_t>(K);
   w.pred.resize(static_cast<std::size_t>(count));
-  if (mse_batch > 0) w.dtau.resize(static_cast<std::size_t>(count));
+  if (batch_elements > 0) w.dtau.resize(n);
   net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
-  double s = 0;
+  const float* out = net.outputs(w.ws).data();
+  const std::vector<float>& y = targets(net, w.batch);
+  ChunkSums sums;
+  for (std::size_t i = 0; i < n; ++i) {
+    double grad = 0;
+    const double p = static_cast<double>(out[i]);
+    sums.loss += loss.value(p, y[i], batch_elements > 0 ? &grad : nullptr);
+    const double d = p - y[i];
+    sums.se += d * d;
+    if (batch_elements > 0) w.dtau[i] = static_cast<float>(grad / batch_elements);
+  }
   for (int i = 0; i < count; ++i) {
     const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
-    s += d * d;
-    if (mse_batch > 0) w.dtau[static_cast<std::size_t>(i)] = static_cast<float>(2.0 * d / mse_batch);
+    sums.tau_se += d * d;
   }
-  return s;
+  return sums;
 }
 
-/// Mean squared error of the network over `indices` (fixed chunks, reduced in order).
-double evaluate(const Net& net, const Dataset& data, const std::vector<std::size_t>& indices,
-                std::vector<Worker>& workers) {
-  if (indices.empty()) return 0.0;
+/// Validation figures of the network over `indices` (fixed chunks, reduced in order): the mean loss
+/// and MSE per element, and the MSE of tau~ against tau.
+struct Evaluation {
+  double loss = 0, mse = 0, tau_mse = 0;
+};
+Evaluation evaluate(const Net& net, const nn::ElementLoss& loss, const Dataset& data,
+                    const std::vector<std::size_t>& indices, std::vector<Worker>& workers) {
+  if (indices.empty()) return {};
   const int n = static_cast<int>(indices.size());
   const int chunks = (n + Trainer::kChunk - 1) / Trainer::kChunk;
-  std::vector<double> sse(static_cast<std::size_t>(chunks), 0.0);
+  std::vector<ChunkSums> sums(static_cast<std::size_t>(chunks));
   parallel_chunks(chunks, workers, [&](int c, Worker& w) {
     const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
-    sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, indices.data() + start, count, w, 0);
+    sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, indices.data() + start, count, w, 0);
   });
-  double total = 0;
-  for (double s : sse) total += s;
-  return total / n;
+  ChunkSums total;
+  for (const auto& s : sums) {
+    total.loss += s.loss;
+    total.se += s.se;
+    total.tau_se += s.tau_se;
+  }
+  const double elements = static_cast<double>(n) * net.outputs_per_sample();
+  return {total.loss / elements, total.se / elements, total.tau_se / n};
 }
 
 std::string format_duration(double seconds) {
@@ -108,8 +142,10 @@ std::string format_duration(double seconds) {
 
 void write_log_csv(const std::filesystem::path& path, const std::vector<EpochRecord>& log) {
   io::write_file_atomically(path, [&](std::ostream& o) {
-    o << "epoch,train_loss,validation_loss,seconds\n" << std::setprecision(9);
-    for (const auto& r : log) o << r.epoch << "," << r.train_loss << "," << r.validation_loss << "," << r.seconds << "\n";
+    o << "epoch,train_loss,validation_loss,seconds,validation_mse,validation_tau_mse\n" << std::setprecision(9);
+    for (const auto& r : log)
+      o << r.epoch << "," << r.train_loss << "," << r.validation_loss << "," << r.seconds << "," << r.validation_mse
+        << "," << r.validation_tau_mse << "\n";
   });
 }
 
@@ -167,9 +203,16 @@ struct RunState {
 };
 
 nlohmann::json run_identity(const Config& c, std::size_t samples) {
-  return {{"seed", c.train.seed},   {"lr", c.train.lr},         {"batch", c.train.batch},
-          {"epochs", c.train.epochs}, {"patience", c.train.patience}, {"min_delta", c.train.min_delta},
-          {"val_fraction", c.train.val_fraction}, {"samples", samples}};
+  nlohmann::json id{{"seed", c.train.seed},   {"lr", c.train.lr},         {"batch", c.train.batch},
+                    {"epochs", c.train.epochs}, {"patience", c.train.patience}, {"min_delta", c.train.min_delta},
+                    {"val_fraction", c.train.val_fraction}, {"samples", samples}};
+  // Only when not the paper's MSE, so that the identity of an MSE run (and its checkpoints) is unchanged.
+  if (c.train.loss != TrainLoss::kMse) {
+    id["loss"] = to_string(c.train.loss);
+    if (c.train.loss == TrainLoss::kWeighted) id["loss_scale"] = c.train.loss_scale;
+    if (c.train.loss == TrainLoss::kQuantile) id["quantile"] = c.train.quantile;
+  }
+  return id;
 }
 
 void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
@@ -195,7 +238,8 @@ void write_checkpoint(const std::string& path, const Net& net, const std::vector
   std::ostringstream rng_text;
   rng_text << rng;
   nlohmann::json log = nlohmann::json::array();
-  for (const auto& r : st.log) log.push_back({r.epoch, r.train_loss, r.validation_loss, r.seconds});
+  for (const auto& r : st.log)
+    log.push_back({r.epoch, r.train_loss, r.validation_loss, r.seconds, r.validation_mse, r.validation_tau_mse});
   nlohmann::json state{{"epochs_done", st.epochs_done},
                        {"finished", st.finished},
                        {"plateau_stop", st.plateau_stop},
@@ -263,8 +307,13 @@ void read_checkpoint(const std::string& path, Net& net, std::vector<float>& best
     st.prev_val = state.at("prev_val").is_null() ? std::numeric_limits<double>::quiet_NaN() : state.at("prev_val").get<double>();
     st.plateau = state.at("plateau").get<int>();
     st.log.clear();
-    for (const auto& r : state.at("log"))
-      st.log.push_back({r.at(0).get<int>(), r.at(1).get<double>(), r.at(2).get<double>(), r.at(3).get<double>()});
+    for (const auto& r : state.at("log")) {
+      EpochRecord e{r.at(0).get<int>(), r.at(1).get<double>(), r.at(2).get<double>(), r.at(3).get<double>()};
+      // Checkpoints written before the per-step outputs hold 4 numbers (an MSE run on tau: all three agree).
+      e.validation_mse = r.size() > 4 ? r.at(4).get<double>() : e.validation_loss;
+      e.validation_tau_mse = r.size() > 5 ? r.at(5).get<double>() : e.validation_loss;
+      st.log.push_back(e);
+    }
   } catch (const nlohmann::json::exception& e) {
     throw Error(SourceLocation{path, 0, 0, "__metadata__.trainer_state"}, std::string("malformed: ") + e.what());
   }
@@ -292,6 +341,12 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     throw Error("image size differs: the dataset was loaded at " + std::to_string(data.rows()) + " x " +
                 std::to_string(data.cols()) + " but network.image_rows x image_cols is " +
                 std::to_string(shape.network.image_rows) + " x " + std::to_string(shape.network.image_cols));
+  const bool per_step = shape.network.output == NetworkOutput::kPerStep;
+  if (per_step && !data.has_deviations())
+    throw Error(SourceLocation{data.labels_without_deviations(), 1, 0, "e_1"},
+                "missing column: network.output per_step trains on the per-step deviations e_1..e_" +
+                    std::to_string(shape.horizon) + " (labels.csv from an older mepnav-label has none; label the runs again)");
+  const nn::ElementLoss loss = nn::ElementLoss::from_config(tr);
 
   const Split split = data.split(tr.val_fraction, tr.seed);
   if (split.train.empty())
@@ -317,12 +372,17 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   TrainResult result;
   result.train_samples = split.train.size();
   result.validation_samples = split.validation.size();
+  const std::vector<std::size_t>& baseline_set = split.validation.empty() ? split.train : split.validation;
+  result.constant_mean_validation_tau_mse = data.mse_of_constant(baseline_set, data.mean_tau(split.train));
+  // The baseline in the units of the per-element MSE: per step, the train mean of e_t.
   result.constant_mean_validation_mse =
-      data.mse_of_constant(split.validation.empty() ? split.train : split.validation, data.mean_tau(split.train));
+      per_step ? data.mse_of_constant_deviations(baseline_set, data.mean_deviations(split.train))
+               : result.constant_mean_validation_tau_mse;
   result.threads = tr.threads > 0 ? tr.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
   std::vector<Worker> workers(static_cast<std::size_t>(result.threads));
   const int batch = tr.batch;
+  const int K = net.outputs_per_sample();  // loss elements per sample: 1 (tau) or H (e_1..e_H)
   const int max_chunks = (batch + kChunk - 1) / kChunk;
   const std::size_t P = net.layout().size();
   std::vector<Eigen::VectorXf> grads(static_cast<std::size_t>(max_chunks), Eigen::VectorXf::Zero(static_cast<Eigen::Index>(P)));
@@ -353,7 +413,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       const int chunks = (B + kChunk - 1) / kChunk;
       parallel_chunks(chunks, workers, [&](int c, Worker& w) {
         const int start = c * kChunk, count = std::min(kChunk, B - start);
-        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, idx + start, count, w, B);
+        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K).loss;
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
@@ -366,7 +426,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
         sse += chunk_sse[static_cast<std::size_t>(c)];
       }
       adam.step(net.layout(), net.parameters().data(), total.data());
-      loss_sum += sse / B;
+      loss_sum += sse / (B * K);
       samples_seen += static_cast<std::size_t>(B);
       const auto now = Clock::now();
       if (log && (std::chrono::duration<double>(now - last_report).count() >= 1.0 || bi + 1 == batches)) {
@@ -376,14 +436,19 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
         const double remaining = static_cast<double>(n - std::min(n, static_cast<std::size_t>(bi + 1) * batch)) +
                                  static_cast<double>(tr.epochs - epoch) * n;
         *log << "epoch " << epoch << "/" << tr.epochs << " batch " << bi + 1 << "/" << batches << " loss "
-             << std::setprecision(5) << sse / B << " " << std::setprecision(4) << rate << " samples/s ETA "
+             << std::setprecision(5) << sse / (B * K) << " " << std::setprecision(4) << rate << " samples/s ETA "
              << format_duration(rate > 0 ? remaining / rate : -1) << " (if all epochs run)\n";
       }
     }
     EpochRecord rec;
     rec.epoch = epoch;
     rec.train_loss = loss_sum / batches;
-    rec.validation_loss = split.validation.empty() ? rec.train_loss : evaluate(net, data, split.validation, workers);
+    // Validation: the configured loss (best epoch and plateau rule), the per-element MSE and the MSE of
+    // tau~ (= max_t e~_t for per_step) against tau, so that both output forms compare on tau.
+    const Evaluation val = evaluate(net, loss, data, split.validation.empty() ? split.train : split.validation, workers);
+    rec.validation_loss = split.validation.empty() ? rec.train_loss : val.loss;
+    rec.validation_mse = val.mse;
+    rec.validation_tau_mse = val.tau_mse;
     rec.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     st.log.push_back(rec);
     if (rec.validation_loss < st.best_val) {
@@ -402,10 +467,21 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     write_checkpoint(checkpoint, net, best, adam, rng, st, identity);
     write_log_csv(out_dir / "train_log.csv", st.log);
     write_loss_curve(out_dir / "loss_curve.png", st.log, st.best_epoch);
-    if (log)
-      *log << "epoch " << epoch << " done: train MSE " << std::setprecision(5) << rec.train_loss << ", validation MSE "
-           << rec.validation_loss << " (constant-mean " << result.constant_mean_validation_mse << "), "
-           << std::setprecision(3) << rec.seconds << " s" << (st.plateau_stop ? ", plateau: stopping" : "") << "\n";
+    if (log) {
+      if (!per_step && loss.form == TrainLoss::kMse) {
+        *log << "epoch " << epoch << " done: train MSE " << std::setprecision(5) << rec.train_loss << ", validation MSE "
+             << rec.validation_loss << " (constant-mean " << result.constant_mean_validation_mse << ")";
+      } else {
+        const std::string what = std::string(per_step ? "per-step " : "") + to_string(loss.form);
+        *log << "epoch " << epoch << " done: train " << what << " " << std::setprecision(5) << rec.train_loss
+             << ", validation " << what << " " << rec.validation_loss << ", validation " << (per_step ? "per-step " : "")
+             << "MSE " << rec.validation_mse << " (constant-mean " << result.constant_mean_validation_mse << ")";
+        if (per_step)
+          *log << ", MSE of max_t e~_t vs tau " << rec.validation_tau_mse << " (constant-mean "
+               << result.constant_mean_validation_tau_mse << ")";
+      }
+      *log << ", " << std::setprecision(3) << rec.seconds << " s" << (st.plateau_stop ? ", plateau: stopping" : "") << "\n";
+    }
     if (request.after_epoch && !request.after_epoch(rec)) {
       result.interrupted = true;
       break;
@@ -416,12 +492,21 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   result.best_epoch = st.best_epoch;
   result.best_validation_loss = st.best_val;
   result.plateau_stop = st.plateau_stop;
+  for (const auto& r : st.log)
+    if (r.epoch == st.best_epoch) {
+      result.best_validation_mse = r.validation_mse;
+      result.best_validation_tau_mse = r.validation_tau_mse;
+    }
   if (!result.interrupted) {
     std::copy(best.begin(), best.end(), net.parameters().begin());
     nlohmann::json info{{"epochs_run", st.epochs_done},
                         {"best_epoch", st.best_epoch},
                         {"best_validation_mse", st.best_val},
                         {"constant_mean_validation_mse", result.constant_mean_validation_mse},
+                        {"output", to_string(shape.network.output)},
+                        {"loss", to_string(loss.form)},
+                        {"best_validation_tau_mse", result.best_validation_tau_mse},
+                        {"constant_mean_validation_tau_mse", result.constant_mean_validation_tau_mse},
                         {"train_samples", result.train_samples},
                         {"validation_samples", result.validation_samples},
                         {"plateau_stop", st.plateau_stop},

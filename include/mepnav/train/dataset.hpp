@@ -32,6 +32,9 @@ struct DatasetOptions {
   /// train.image_cache: read and write each directory's on-disk cache of preprocessed images,
   /// DIR/image_cache_<rows>x<cols>.bin (docs/training.md, "Image cache").
   bool cache = true;
+  /// Every labels.csv must have the per-step deviations e_1..e_H (network.output: per_step trains on
+  /// them); without this they are read when present and optional.
+  bool require_deviations = false;
 
   static DatasetOptions from_config(const Config& config);
 };
@@ -62,6 +65,9 @@ struct Batch {
   std::vector<float> actions;
   /// B targets, metres (tau of labels.csv).
   std::vector<float> tau;
+  /// B x H per-step deviations, metres: deviations[b * H + j] = e_{j+1} of sample b (labels.csv's
+  /// e_1..e_H, paper Eq. 1 before the max). Empty when the dataset has none (Dataset::has_deviations).
+  std::vector<float> deviations;
 };
 
 /// A train/validation split: sample indices, each list ascending, disjoint, together all samples.
@@ -80,7 +86,10 @@ class Dataset {
   /// non-finite number, a negative tau, a segment that is not a non-negative integer; a horizon (count
   /// of v_0, v_1, ... columns) or history (count of image_0, image_1, ... columns) that differs from
   /// options (both numbers are given); an image that is missing or cannot be decoded (the image path
-  /// and the labels.csv line and column that first names it). Extra columns are ignored.
+  /// and the labels.csv line and column that first names it). The optional per-step deviations
+  /// e_1..e_H (required with options.require_deviations) must be H columns, each value >= 0, with
+  /// tau = max_j e_j; the optional `source` column must be `executed` or `counterfactual`. Extra
+  /// columns are ignored.
   static Dataset load(const std::vector<std::string>& directories, const DatasetOptions& options,
                       const LoadProgress& progress = {});
   static Dataset load(const std::vector<std::string>& directories, const Config& config,
@@ -114,10 +123,26 @@ class Dataset {
   /// Index into image_paths() of frame f of sample i.
   std::size_t image_index(std::size_t i, int f) const { return image_[i * history_frames_ + f]; }
 
+  /// Every directory's labels.csv has the per-step deviations e_1..e_H.
+  bool has_deviations() const { return without_deviations_.empty(); }
+  /// The first labels.csv without e_1..e_H (empty when has_deviations()), for error messages.
+  const std::string& labels_without_deviations() const { return without_deviations_; }
+  /// H floats of sample i: [j] = e_{j+1} (metres); NaN for samples of a labels.csv without them.
+  const float* deviations(std::size_t i) const { return deviations_.data() + i * static_cast<std::size_t>(horizon_); }
+  /// Sample i is a counterfactual sequence (labels.csv `source` = counterfactual), not an executed one.
+  bool counterfactual(std::size_t i) const { return counterfactual_[i] != 0; }
+  std::size_t counterfactual_count() const;
+
   /// Mean tau over a subset (the constant-mean predictor's value); 0 for an empty subset.
   double mean_tau(const std::vector<std::size_t>& indices) const;
   /// Mean squared error of predicting the constant `value` for every sample of the subset.
   double mse_of_constant(const std::vector<std::size_t>& indices, double value) const;
+  /// Per step j, the mean of e_{j+1} over a subset (H values; zeros for an empty subset). Needs
+  /// has_deviations().
+  std::vector<double> mean_deviations(const std::vector<std::size_t>& indices) const;
+  /// Mean over the subset's samples and steps of (e_{j+1} - values[j])^2: the constant predictor's
+  /// per-step MSE. Needs has_deviations().
+  double mse_of_constant_deviations(const std::vector<std::size_t>& indices, const std::vector<double>& values) const;
 
   /// The train/validation split by contiguous time blocks within each run (docs/training.md, "Split"):
   /// samples are grouped by (run, segment) (across directories: the same run id in two directories is
@@ -149,6 +174,9 @@ class Dataset {
   std::vector<int> source_;       // per sample, directory index
   std::vector<int> line_;         // per sample, labels.csv line
   std::vector<float> actions_;    // size() x H x 2
+  std::vector<float> deviations_; // size() x H: e_1..e_H (NaN where a labels.csv has none)
+  std::vector<std::uint8_t> counterfactual_;  // per sample, 0 executed / 1 counterfactual
+  std::string without_deviations_;  // first labels.csv without e_1..e_H
   std::vector<std::uint32_t> image_;  // size() x history_frames, indices into image_paths_
   std::vector<std::string> image_paths_;
   std::vector<std::uint8_t> pixels_;  // image_count() x 3 x rows x cols

@@ -1,5 +1,6 @@
 // Training the model-error network (paper, "Model Error Prediction" and "Training"; issue 3 section 4;
-// docs/training.md, "Trainer"): MSE on tau, Adam, seeded initialisation, a split by contiguous time
+// docs/training.md, "Trainer"): MSE on tau (train.loss: weighted or quantile instead; network.output
+// per_step: on every step's e_t), Adam, seeded initialisation, a split by contiguous time
 // blocks, at most train.epochs epochs, stop on a plateau of the validation loss, keep the best weights.
 //
 // Determinism: each mini-batch is cut into fixed chunks of kChunk samples (independent of the thread
@@ -22,9 +23,15 @@ namespace mepnav::train {
 /// One line of train_log.csv.
 struct EpochRecord {
   int epoch = 0;              ///< 1-based
-  double train_loss = 0;      ///< mean over the epoch's mini-batches of the batch MSE (m^2)
-  double validation_loss = 0; ///< MSE over the validation split (m^2); the train loss if it is empty
+  /// Mean over the epoch's mini-batches of the batch's mean loss per element (train.loss: MSE in m^2
+  /// by default; elements are the samples' tau, or for network.output per_step their e_1..e_H).
+  double train_loss = 0;
+  /// The same loss over the validation split (picks the best epoch, drives the plateau rule); the
+  /// train loss if the split is empty.
+  double validation_loss = 0;
   double seconds = 0;         ///< wall time of the epoch
+  double validation_mse = 0;      ///< MSE per element over the validation split (per_step: per-step MSE)
+  double validation_tau_mse = 0;  ///< MSE of tau~ (per_step: max_t e~_t) against tau over the validation split
 };
 
 struct TrainRequest {
@@ -41,11 +48,16 @@ struct TrainRequest {
 struct TrainResult {
   std::vector<EpochRecord> log;      ///< every epoch so far, including those before a resume
   int best_epoch = 0;                ///< 1-based epoch of the weights written to out
-  double best_validation_loss = 0;
+  double best_validation_loss = 0;   ///< validation_loss of best_epoch
+  double best_validation_mse = 0;    ///< validation_mse of best_epoch
+  double best_validation_tau_mse = 0;  ///< validation_tau_mse of best_epoch
   bool plateau_stop = false;         ///< stopped because of the plateau rule (not the epoch limit)
   bool interrupted = false;          ///< after_epoch returned false
   std::size_t train_samples = 0, validation_samples = 0;
-  double constant_mean_validation_mse = 0;  ///< MSE of predicting the train mean tau on validation
+  /// MSE per element of the constant-mean predictor on validation: the train mean tau (paper), or per
+  /// step the train mean of e_t (per_step).
+  double constant_mean_validation_mse = 0;
+  double constant_mean_validation_tau_mse = 0;  ///< MSE of predicting the train mean tau on validation
   int threads = 1;                   ///< worker threads used
 };
 
