@@ -17,11 +17,17 @@ int main(int argc, char** argv) {
                "mepnav-predict"};
   std::string weights, actions, config_path;
   std::vector<std::string> images;
-  app.add_option("--weights", weights, "weights file (safetensors, from mepnav-train or PyTorch)")->required();
+  app.add_option("--weights", weights,
+                 "weights file (safetensors, from mepnav-train or PyTorch); several, comma-separated, for an "
+                 "ensemble (mean + reward.ensemble_kappa x spread)")
+      ->required();
   app.add_option("--images", images, "the image history, current first (label.history_frames files)")->required();
   app.add_option("--actions", actions, "CSV, one sequence per row, header v_0,omega_0,...,v_{H-1},omega_{H-1}")
       ->required();
   app.add_option("--config", config_path, "mepnav.yaml (network:, label:, model:); defaults when omitted");
+  bool steps = false;
+  app.add_flag("--steps", steps,
+               "network.output per_step: print e~_1..e~_H of each sequence, comma-separated, instead of tau~");
 
   return mepnav::cli::run(app, argc, argv, [&] {
     const mepnav::Config config = mepnav::load_config_or_default(config_path);
@@ -40,6 +46,17 @@ int main(int argc, char** argv) {
     mepnav::nn::read_action_sequences(actions, predictor->horizon(), v, omega);
     Eigen::ArrayXf tau;
     predictor->predict(v, omega, tau);
+    if (steps) {
+      const auto* single = dynamic_cast<const mepnav::nn::ModelErrorPredictor*>(predictor.get());
+      if (!single || !single->net().per_step())
+        throw mepnav::Error(mepnav::SourceLocation{"", 0, 0, "--steps"},
+                            "needs one network with network.output per_step");
+      const auto& e = single->outputs();
+      for (Eigen::Index i = 0; i < e.cols(); ++i)
+        for (Eigen::Index t = 0; t < e.rows(); ++t)
+          std::printf("%.9g%c", static_cast<double>(e(t, i)), t + 1 < e.rows() ? ',' : '\n');
+      return;
+    }
     for (Eigen::Index i = 0; i < tau.size(); ++i) std::printf("%.9g\n", static_cast<double>(tau[i]));
   });
 }

@@ -12,6 +12,7 @@
 
 #include "mepnav/error.hpp"
 #include "mepnav/io/csv.hpp"
+#include "mepnav/nn/ensemble.hpp"
 #include "mepnav/nn/image_input.hpp"
 
 namespace mepnav::nn {
@@ -545,7 +546,9 @@ void ModelErrorPredictor::predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXX
 
 namespace mepnav {
 
-std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config) {
+namespace {
+
+std::unique_ptr<nn::ModelErrorPredictor> load_one_predictor(const std::string& weights_path, const Config& config) {
   nn::NetworkShape shape = nn::NetworkShape::from_config(config);
   std::shared_ptr<nn::ModelErrorNet<float>> net;
   try {
@@ -555,6 +558,40 @@ std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_
   }
   nn::load_weights(*net, weights_path);
   return std::make_unique<nn::ModelErrorPredictor>(std::move(net));
+}
+
+}  // namespace
+
+std::vector<std::string> split_weights_list(const std::string& list) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (true) {
+    const std::size_t comma = list.find(',', start);
+    std::string item = list.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    const auto first = item.find_first_not_of(" \t"), last = item.find_last_not_of(" \t");
+    item = first == std::string::npos ? std::string() : item.substr(first, last - first + 1);
+    if (item.empty())
+      throw Error(SourceLocation{"", 0, 0, "--weights"},
+                  "empty entry in the list of weights files '" + list + "' (expected FILE or FILE,FILE,...)");
+    out.push_back(item);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return out;
+}
+
+std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config) {
+  if (weights_path.find(',') == std::string::npos) return load_one_predictor(weights_path, config);
+  return load_error_predictor(split_weights_list(weights_path), config);
+}
+
+std::unique_ptr<ErrorPredictor> load_error_predictor(const std::vector<std::string>& weights_paths,
+                                                     const Config& config) {
+  if (weights_paths.empty()) throw Error(SourceLocation{"", 0, 0, "--weights"}, "no weights file given");
+  if (weights_paths.size() == 1) return load_one_predictor(weights_paths.front(), config);
+  std::vector<std::unique_ptr<ErrorPredictor>> members;
+  for (const auto& path : weights_paths) members.push_back(load_one_predictor(path, config));
+  return std::make_unique<nn::EnsemblePredictor>(std::move(members), config.reward.ensemble_kappa);
 }
 
 }  // namespace mepnav

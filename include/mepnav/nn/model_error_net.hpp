@@ -201,6 +201,9 @@ class ModelErrorPredictor : public ErrorPredictor {
   void set_image_history(const std::vector<cv::Mat>& frames) override;
   void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) override;
   const ModelErrorNet<float>& net() const { return *net_; }
+  /// The head outputs of the last predict(): net().outputs() of its workspace, (K, N) column-major
+  /// (per_step: element (t, i) = e~_{t+1} of sequence i; paper: (1, N) = tau~).
+  const MatrixX<float>& outputs() const { return net_->outputs(ws_); }
 
  private:
   std::shared_ptr<const ModelErrorNet<float>> net_;
@@ -217,6 +220,18 @@ namespace mepnav {
 /// Loads a weights file (mepnav- or PyTorch-written safetensors) for the network described by config
 /// (network:, label.horizon, label.history_frames, model.v_max / omega_max). Throws mepnav::Error
 /// naming the file (and tensor or key) when it cannot be read or does not fit the configuration.
+/// weights_path may be a comma-separated list of files (the CLIs' --weights A,B,C): see the overload
+/// below. A single file (no comma) gives exactly the one network's predictor.
 std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config);
+
+/// One file: the network's predictor (nn::ModelErrorPredictor). Several: an nn::EnsemblePredictor over
+/// them (include/mepnav/nn/ensemble.hpp), tau~ = mean + reward.ensemble_kappa * population std over the
+/// members. Every file must fit the configuration; an error names the file.
+std::unique_ptr<ErrorPredictor> load_error_predictor(const std::vector<std::string>& weights_paths,
+                                                     const Config& config);
+
+/// "a.safetensors,b.safetensors" -> {"a.safetensors", "b.safetensors"} (spaces around entries removed).
+/// Throws mepnav::Error (field --weights) for an empty entry.
+std::vector<std::string> split_weights_list(const std::string& list);
 
 }  // namespace mepnav
