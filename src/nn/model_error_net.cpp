@@ -171,7 +171,9 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
     for (std::size_t i = 0; i < head_.size(); ++i) {
       if (i == 0) head_[i].forward(p, lstm_out, ws.head[i]);
       else head_[i].forward(p, ws.head[i - 1], ws.head[i]);
-      if (i + 1 < head_.size()) leaky_relu_inplace(ws.head[i].data(), static_cast<std::size_t>(ws.head[i].size()), slope);
+      // LeakyReLU as max(x, slope x), which equals it for 0 <= slope <= 1 (network.leaky_slope's range)
+      // and vectorises: these are H times the paper head's activations.
+      if (i + 1 < head_.size()) ws.head[i].array() = ws.head[i].array().max(slope * ws.head[i].array());
     }
     // tau~ = max_t e~_t (Eq. 1: tau is the largest per-step deviation).
     const Scalar* e = ws.head.back().data();

@@ -15,11 +15,18 @@ namespace {
 using mepnav::nn::ModelErrorNet;
 using mepnav::nn::NetworkShape;
 
+mepnav::Config form_config(int horizon, bool per_step) {
+  mepnav::Config c;
+  c.label.horizon = c.planner.horizon = horizon;
+  c.network.output = per_step ? mepnav::NetworkOutput::kPerStep : mepnav::NetworkOutput::kPaper;
+  return c;
+}
+
 struct Setup {
-  ModelErrorNet<float> net{NetworkShape::from_config(mepnav::Config{})};
+  ModelErrorNet<float> net;
   std::vector<float> image;
   Eigen::ArrayXXf v, omega;
-  explicit Setup(int N) {
+  explicit Setup(int N, const mepnav::Config& config = mepnav::Config{}) : net(NetworkShape::from_config(config)) {
     Eigen::setNbThreads(1);
     net.initialize(0);
     std::mt19937_64 rng(1);
@@ -72,5 +79,42 @@ void BM_SequenceBranch(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * N);
 }
 BENCHMARK(BM_SequenceBranch)->Arg(128)->Unit(benchmark::kMillisecond);
+
+// network.output paper (0) vs per_step (1) at H = 20 and 40, N = 128: the whole planning evaluation
+// and the sequence branch alone (the only part that differs). Args: N, H, per_step.
+void BM_PlanningEvaluationByOutput(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
+  ModelErrorNet<float>::Workspace ws;
+  std::vector<float> tau(N);
+  s.net.encode_image(s.image.data(), ws);
+  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+  for (auto _ : state) {
+    s.net.encode_image(s.image.data(), ws);
+    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+    benchmark::DoNotOptimize(tau.data());
+  }
+  state.SetItemsProcessed(state.iterations() * N);
+}
+BENCHMARK(BM_PlanningEvaluationByOutput)
+    ->Args({128, 20, 0})->Args({128, 20, 1})->Args({128, 40, 0})->Args({128, 40, 1})
+    ->Unit(benchmark::kMillisecond);
+
+void BM_SequenceBranchByOutput(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
+  ModelErrorNet<float>::Workspace ws;
+  std::vector<float> tau(N);
+  s.net.encode_image(s.image.data(), ws);
+  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+  for (auto _ : state) {
+    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+    benchmark::DoNotOptimize(tau.data());
+  }
+  state.SetItemsProcessed(state.iterations() * N);
+}
+BENCHMARK(BM_SequenceBranchByOutput)
+    ->Args({128, 20, 0})->Args({128, 20, 1})->Args({128, 40, 0})->Args({128, 40, 1})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
