@@ -64,6 +64,12 @@ TEST(ModelErrorNet, ParameterNamesAndShapesArePyTorchs) {
   EXPECT_EQ(shape("head3.bias"), (S{1}));
   EXPECT_EQ(net.layout().entries().size(), 28u);
   EXPECT_EQ(net.layout().size(), 2525601u);  // docs/network.md
+  Config per_step;
+  per_step.network.output = NetworkOutput::kPerStep;
+  ModelErrorNet<float> ps(NetworkShape::from_config(per_step));
+  EXPECT_EQ(ps.layout().find("head1.weight")->shape, (S{64, 64}));
+  EXPECT_EQ(ps.layout().entries().size(), 28u);
+  EXPECT_EQ(ps.layout().size(), 2447777u);  // docs/network.md, "Output forms"
 }
 
 TEST(ModelErrorNet, InitializationIsSeededAndBounded) {

@@ -445,4 +445,38 @@ TEST(ElementLoss, ConstantMinimisersAreMeanWeightedMeanAndQuantile) {
   EXPECT_NEAR(minimise({TrainLoss::kQuantile, 0.1, 0.6}), 0.1, 0.01);  // 0.7 >= 0.6: the small value
 }
 
+// The keys of issue 11 items 3 and 4 in mepnav.yaml: read, written back, range-checked.
+TEST(ConfigKeys, OutputLossAndEnsembleKappa) {
+  const Config c = parse_config(
+      "network:\n  output: per_step\ntrain:\n  loss: quantile\n  quantile: 0.9\n  loss_scale: 0.3\n"
+      "reward:\n  ensemble_kappa: 2.5\n");
+  EXPECT_EQ(c.network.output, NetworkOutput::kPerStep);
+  EXPECT_EQ(c.train.loss, TrainLoss::kQuantile);
+  EXPECT_EQ(c.train.quantile, 0.9);
+  EXPECT_EQ(c.train.loss_scale, 0.3);
+  EXPECT_EQ(c.reward.ensemble_kappa, 2.5);
+  const Config back = parse_config(to_yaml(c));
+  EXPECT_EQ(back.network.output, NetworkOutput::kPerStep);
+  EXPECT_EQ(back.train.loss, TrainLoss::kQuantile);
+  EXPECT_EQ(back.reward.ensemble_kappa, 2.5);
+  const Config d;
+  EXPECT_EQ(d.network.output, NetworkOutput::kPaper);
+  EXPECT_EQ(d.train.loss, TrainLoss::kMse);
+  EXPECT_EQ(d.reward.ensemble_kappa, 1.0);
+  auto error = [](const std::string& yaml) {
+    try {
+      parse_config(yaml, "m.yaml");
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("(no error)");
+  };
+  EXPECT_NE(error("network:\n  output: max\n").find("network.output': expected one of paper, per_step, got 'max'"),
+            std::string::npos);
+  EXPECT_NE(error("train:\n  loss: huber\n").find("expected one of mse, quantile, weighted"), std::string::npos);
+  EXPECT_NE(error("train:\n  quantile: 1.0\n").find("train.quantile': must be in (0, 1)"), std::string::npos);
+  EXPECT_NE(error("train:\n  loss_scale: 0\n").find("train.loss_scale'"), std::string::npos);
+  EXPECT_NE(error("reward:\n  ensemble_kappa: -1\n").find("reward.ensemble_kappa'"), std::string::npos);
+}
+
 }  // namespace

@@ -41,7 +41,7 @@ int main(int argc, char** argv) {
     const auto result = mepnav::train::Trainer(config).train(data, request);
     std::cout << "trained " << result.log.size() << " epoch(s)" << (result.plateau_stop ? " (plateau stop)" : "")
               << " on " << result.train_samples << " samples, validated on " << result.validation_samples
-              << "; best epoch " << result.best_epoch << " validation MSE " << result.best_validation_loss
+              << "; best epoch " << result.best_epoch << " validation MSE " << result.best_validation_mse
               << " (constant-mean predictor " << result.constant_mean_validation_mse << ") -> " << out << "\n";
   });
 }
