@@ -263,6 +263,14 @@ TEST(Calibrate, WindowTauIsTheLabelersTau) {
       if (std::fabs(w.t0 - labeled.samples.t[s]) > 1e-9) continue;
       EXPECT_NEAR(calib::window_tau(config.model, config.label, shifted.commands, w), labeled.samples.tau[s], 1e-9)
           << "t = " << w.t0;
+      // One odometry resampler (OdometryInterpolator): the realized states agree to the rounding of
+      // the query times (t0 + j dt here, t_start + (k + j) dt in the labeler).
+      const auto k = static_cast<Eigen::Index>(labeled.samples.grid_index[s]);
+      for (int j = 0; j <= config.label.horizon; ++j) {
+        EXPECT_NEAR(w.realized(j, 0), labeled.grid.x(k + j), 1e-12) << "t = " << w.t0 << ", j = " << j;
+        EXPECT_NEAR(w.realized(j, 1), labeled.grid.y(k + j), 1e-12) << "t = " << w.t0 << ", j = " << j;
+        EXPECT_NEAR(w.realized(j, 2), labeled.grid.yaw(k + j), 1e-12) << "t = " << w.t0 << ", j = " << j;
+      }
       ++compared;
     }
   }

@@ -19,6 +19,8 @@
 #include <sstream>
 
 #include "mepnav/error.hpp"
+#include "mepnav/label/odometry_interpolator.hpp"
+#include "mepnav/model/trajectory_error.hpp"
 
 namespace mepnav::calib {
 
@@ -70,19 +72,6 @@ bool crosses_gap(const std::vector<std::pair<double, double>>& gaps, double a, d
   return it != gaps.end() && it->first < b;
 }
 
-/// Odometry at time s, linear, yaw unwrapped between the two neighbours and wrapped after (as the
-/// labeler resamples). s must lie inside the stream.
-Eigen::Vector3d resample_pose(const OdometryStream& o, double s) {
-  const auto& t = o.t;
-  if (s <= t.front()) return {o.x.front(), o.y.front(), wrap_angle_fast(o.yaw.front())};
-  if (s >= t.back()) return {o.x.back(), o.y.back(), wrap_angle_fast(o.yaw.back())};
-  const std::size_t i = static_cast<std::size_t>(std::upper_bound(t.begin(), t.end(), s) - t.begin()) - 1;
-  const double f = (s - t[i]) / (t[i + 1] - t[i]);
-  const double dyaw = wrap_angle_fast(o.yaw[i + 1] - o.yaw[i]);
-  return {o.x[i] + f * (o.x[i + 1] - o.x[i]), o.y[i] + f * (o.y[i + 1] - o.y[i]),
-          wrap_angle_fast(o.yaw[i] + f * dyaw)};
-}
-
 // ---- the cost of one window ----
 
 /// Residuals of one window: for j = 1..H, (x_j - xhat_j, y_j - yhat_j, w wrap(yaw_j - yawhat_j)) /
@@ -108,12 +97,17 @@ struct WindowCost {
     typename DubinsModel<T>::States states;
     window_rollout<T>(m, d[0], *commands, *window, horizon, history, states);
     const auto& real = window->realized;
+    // The pose norm's error vector (model/trajectory_error.hpp), whatever label.error_norm says:
+    // the heading is part of the state the model must get right.
+    const StateErrorNorm norm{ErrorNorm::kPose, heading_weight};
     const double scale = 1.0 / std::sqrt(static_cast<double>(horizon));
     for (int j = 1; j <= horizon; ++j) {
+      const Eigen::Matrix<T, 3, 1> e = state_error_vector<T>(T(states(j, 0) - real(j, 0)), T(states(j, 1) - real(j, 1)),
+                                                            T(states(j, 2) - real(j, 2)), norm, scale);
       T* rj = r + 3 * (j - 1);
-      rj[0] = (states(j, 0) - real(j, 0)) * scale;
-      rj[1] = (states(j, 1) - real(j, 1)) * scale;
-      rj[2] = wrap_angle(T(states(j, 2) - real(j, 2))) * (heading_weight * scale);
+      rj[0] = e(0);
+      rj[1] = e(1);
+      rj[2] = e(2);
     }
     return true;
   }
@@ -205,6 +199,7 @@ std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& 
     const auto& c = run.commands;
     const auto odom_gaps = find_gaps(o.t, config.label.max_gap);
     const auto cmd_gaps = find_gaps(c.t, config.label.max_gap);
+    const OdometryInterpolator odometry(o);
     const double g0 = std::max(o.t.front(), c.t.front());
     const double g_end = std::min(o.t.back(), c.t.back());
     for (long k = 0;; k += cal.window_stride) {
@@ -223,7 +218,7 @@ std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& 
         w.run = r;
         w.t0 = t0;
         w.realized.resize(h + 1, 3);
-        for (int j = 0; j <= h; ++j) w.realized.row(j) = resample_pose(o, t0 + j * dt).transpose();
+        for (int j = 0; j <= h; ++j) w.realized.row(j) = odometry.pose(t0 + j * dt).transpose();
         windows.push_back(std::move(w));
       }
     }
@@ -238,15 +233,8 @@ double window_tau(const ModelOptions& model, const LabelOptions& label, const Co
   const int h = label.horizon;
   DubinsModeld::States states;
   window_rollout<double>(m, model.delay, commands, window, h, history, states);
-  const double w = label.error_norm == ErrorNorm::kPose ? label.heading_weight : 0.0;
-  double tau = 0.0;
-  for (int j = 0; j <= h; ++j) {
-    const double dx = states(j, 0) - window.realized(j, 0);
-    const double dy = states(j, 1) - window.realized(j, 1);
-    const double dyaw = w * wrap_angle_fast(states(j, 2) - window.realized(j, 2));
-    tau = std::max(tau, std::sqrt(dx * dx + dy * dy + dyaw * dyaw));
-  }
-  return tau;
+  Eigen::VectorXd deviations;
+  return trajectory_deviations(states, window.realized, StateErrorNorm::from(label), deviations);
 }
 
 // ---- the fit ----

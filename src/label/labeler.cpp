@@ -123,13 +123,9 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
   g.image.assign(static_cast<std::size_t>(n), -1);
   g.segment.assign(static_cast<std::size_t>(n), -1);
 
-  // Yaw is unwrapped along the odometry stream before interpolating (consecutive samples are
-  // assumed less than pi apart), so that interpolating across +-pi goes the short way round.
-  std::vector<double> yaw_unwrapped(odo.size());
-  yaw_unwrapped[0] = odo.yaw[0];
-  for (std::size_t i = 1; i < odo.size(); ++i) {
-    yaw_unwrapped[i] = yaw_unwrapped[i - 1] + wrap_angle_fast(odo.yaw[i] - odo.yaw[i - 1]);
-  }
+  // Realized states: the one odometry resampler (yaw unwrapped along the stream, interpolated,
+  // wrapped), driven by this loop's cursor.
+  const OdometryInterpolator odometry(odo);
 
   StreamCursor co(odo.t, label.max_gap), cc(cmd.t, label.max_gap), ci(img.t, label.max_gap);
   const bool hold = label.command_interpolation == CommandInterpolation::kHold;
@@ -142,9 +138,10 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
     co.advance(t);
     cc.advance(tc);
     ci.advance(t);
-    g.x(k) = co.linear(odo.x, t);
-    g.y(k) = co.linear(odo.y, t);
-    g.yaw(k) = wrap_angle_fast(co.linear(yaw_unwrapped, t));
+    const Eigen::Vector3d pose = odometry.pose(t, co.index());
+    g.x(k) = pose(0);
+    g.y(k) = pose(1);
+    g.yaw(k) = pose(2);
     g.v(k) = hold ? cc.hold(cmd.v, tc + kTimeSlack) : cc.linear(cmd.v, tc);
     g.omega(k) = hold ? cc.hold(cmd.omega, tc + kTimeSlack) : cc.linear(cmd.omega, tc);
     g.image[static_cast<std::size_t>(k)] = ci.nearest(t, label.image_tolerance);
@@ -162,7 +159,7 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
 }
 
 ModelErrorLabeler::ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label)
-    : model_options_(model), label_(label), model_(model) {
+    : model_options_(model), label_(label), norm_(StateErrorNorm::from(label)), model_(model) {
   auto problems = check(model);
   const auto label_problems = check(label);
   problems.insert(problems.end(), label_problems.begin(), label_problems.end());
@@ -172,9 +169,7 @@ ModelErrorLabeler::ModelErrorLabeler(const ModelOptions& model, const LabelOptio
 }
 
 double ModelErrorLabeler::state_error(double dx, double dy, double dyaw) const {
-  if (label_.error_norm == ErrorNorm::kPosition) return std::sqrt(dx * dx + dy * dy);
-  const double h = label_.heading_weight * wrap_angle_fast(dyaw);
-  return std::sqrt(dx * dx + dy * dy + h * h);
+  return mepnav::state_error(dx, dy, dyaw, norm_);
 }
 
 LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) const {
@@ -206,11 +201,14 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   }
 
   DubinsModeld::Controls u(horizon, 2);
-  DubinsModeld::States states(horizon + 1, 3);
+  DubinsModeld::States states(horizon + 1, 3), realized(horizon + 1, 3);
+  Eigen::VectorXd deviations(horizon);
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
   out.grid_index.reserve(reserve);
   out.t.reserve(reserve);
   out.tau.reserve(reserve);
+  out.deviations.reserve(reserve * static_cast<std::size_t>(horizon));
+  out.counterfactual.reserve(reserve);
   out.v.reserve(reserve * static_cast<std::size_t>(horizon));
   out.omega.reserve(reserve * static_cast<std::size_t>(horizon));
   out.images.reserve(reserve * static_cast<std::size_t>(frames));
@@ -245,16 +243,17 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     u.col(1) = g.omega.segment(k, horizon).matrix();
     const Eigen::Vector3d x0(g.x(k), g.y(k), g.yaw(k));
     model_.rollout(x0, u, states);
-    double tau = 0.0;  // j = 0 contributes 0 by construction
-    for (int j = 1; j <= horizon; ++j) {
-      const double e = state_error(states(j, 0) - g.x(k + j), states(j, 1) - g.y(k + j), states(j, 2) - g.yaw(k + j));
-      tau = std::max(tau, e);
-    }
+    realized.col(0) = g.x.segment(k, horizon + 1).matrix();
+    realized.col(1) = g.y.segment(k, horizon + 1).matrix();
+    realized.col(2) = g.yaw.segment(k, horizon + 1).matrix();
+    const double tau = trajectory_deviations(states, realized, norm_, deviations);
 
     out.grid_index.push_back(static_cast<std::size_t>(k));
     out.segment.push_back(s);
     out.t.push_back(g.t(k));
     out.tau.push_back(tau);
+    out.deviations.insert(out.deviations.end(), deviations.data(), deviations.data() + horizon);
+    out.counterfactual.push_back(0);
     out.x0.push_back(g.x(k));
     out.y0.push_back(g.y(k));
     out.yaw0.push_back(g.yaw(k));

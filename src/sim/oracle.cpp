@@ -8,6 +8,7 @@
 #include <string>
 
 #include "mepnav/error.hpp"
+#include "mepnav/sim/counterfactual.hpp"
 
 namespace mepnav::sim {
 
@@ -33,20 +34,8 @@ void OraclePredictor::predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& o
   }
   controls_.resize(h, 2);
   for (Eigen::Index i = 0; i < n; ++i) {
-    SimRobot probe = robot_->noise_free_probe();
-    const Eigen::Vector3d x0 = probe.pose();
     for (Eigen::Index t = 0; t < h; ++t) controls_.row(t) << double(v(i, t)), double(omega(i, t));
-    // The canonical trajectory the planner's goal reward also uses (lags from the first command's
-    // steady state, as the labeler does).
-    canonical_.rollout(x0, controls_, states_);
-    double worst = 0;
-    for (Eigen::Index t = 0; t < h; ++t) {
-      probe.step(controls_(t, 0), controls_(t, 1));
-      const Eigen::Vector3d& x = probe.pose();
-      worst = std::max(worst, labeler_.state_error(states_(t + 1, 0) - x(0), states_(t + 1, 1) - x(1),
-                                                   states_(t + 1, 2) - x(2)));
-    }
-    tau[i] = float(worst);
+    tau[i] = float(probe_deviations(*robot_, canonical_, labeler_.norm(), controls_, states_, realized_, deviations_));
   }
 }
 

@@ -82,7 +82,8 @@ struct WindowDrops {
 /// Cuts every run into windows: each run's grid starts at the later of its first odometry and first
 /// command timestamps and has period model.dt; a window starts every calibrate.window_stride grid
 /// steps where the whole window lies in valid data for every delay inside calibrate.delay_bounds.
-/// Odometry is resampled as the labeler does (linear, yaw unwrapped, then wrapped).
+/// Odometry is resampled by the labeler's OdometryInterpolator (linear, yaw unwrapped along the
+/// stream, then wrapped), so windows and labels see the same realized states.
 /// Throws mepnav::Error for a run whose streams are empty or not strictly increasing in time.
 std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& config, WindowDrops* drops = nullptr);
 
@@ -124,7 +125,8 @@ void window_rollout(const DubinsModel<T>& model, const T& delay, const CommandSt
   }
 }
 
-/// tau of one window as the labeler defines it (paper Eq. 1): max over j = 0..H of the state error
+/// tau of one window as the labeler defines it (paper Eq. 1, trajectory_deviations in
+/// model/trajectory_error.hpp): max over j = 0..H of the state error
 /// between the canonical rollout of `model` (commands delayed by model.delay, lag history as in
 /// window_rollout) and the realized states, in label.error_norm with label.heading_weight.
 double window_tau(const ModelOptions& model, const LabelOptions& label, const CommandStream& commands,

@@ -9,13 +9,16 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/label/odometry_interpolator.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/dubins.hpp"
+#include "mepnav/model/trajectory_error.hpp"
 
 namespace mepnav {
 
@@ -58,6 +61,12 @@ struct LabeledSamples {
   std::vector<std::size_t> grid_index;  ///< k of each sample
   std::vector<int> segment;             ///< segment of each sample
   std::vector<double> t, tau;           ///< s; model error (Eq. 1), m (or m + w rad for pose)
+  /// Row-major (N, H): the per-step deviations, e_{j+1} of sample s is deviations[s * H + j]
+  /// (trajectory_deviations, paper Eq. 1's terms; e_0 = 0 is not stored). tau[s] is exactly their
+  /// maximum.
+  std::vector<double> deviations;
+  /// (N) 1 for a counterfactual row (docs/data-format.md, counterfactuals.csv), 0 for an executed one.
+  std::vector<std::uint8_t> counterfactual;
   std::vector<double> x0, y0, yaw0;     ///< realized start state xhat_k, yaw0 wrapped to (-pi, pi]
   /// Row-major (N, H): action j of sample s is v[s * H + j], omega[s * H + j] (u_{k+j}).
   std::vector<double> v, omega;
@@ -92,10 +101,13 @@ class ModelErrorLabeler {
   /// Labels one run. `name` is the run's name in labels.csv (defaults to log.dir as a string).
   LabeledRun label(const RunLog& log, const std::string& name = "") const;
 
-  /// The state error of the configured norm between a canonical and a realized state:
+  /// The state error of the configured norm between a canonical and a realized state, d =
+  /// canonical - realized (mepnav::state_error with norm(), model/trajectory_error.hpp):
   ///   pose:     sqrt(dx^2 + dy^2 + (w wrap(dyaw))^2),  w = label.heading_weight
   ///   position: sqrt(dx^2 + dy^2)
   double state_error(double dx, double dy, double dyaw) const;
+  /// The configured norm (label.error_norm, label.heading_weight).
+  const StateErrorNorm& norm() const { return norm_; }
 
   /// The canonical and realized trajectories of sample s of run: (H + 1, 3) each, row j = state at
   /// grid time k + j as (x, y, yaw), yaw wrapped to (-pi, pi]. The sample's tau is the maximum of
@@ -109,6 +121,7 @@ class ModelErrorLabeler {
  private:
   ModelOptions model_options_;
   LabelOptions label_;
+  StateErrorNorm norm_;
   DubinsModeld model_;
 };
 

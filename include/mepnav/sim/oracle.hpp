@@ -48,7 +48,8 @@ class OraclePredictor : public ErrorPredictor {
   DubinsModeld canonical_;
   int horizon_, history_frames_;
   DubinsModeld::Controls controls_;
-  DubinsModeld::States states_;
+  DubinsModeld::States states_, realized_;
+  Eigen::VectorXd deviations_;
 };
 
 /// How a predictor's tau~ agreed with the oracle's on one control step's N candidates.

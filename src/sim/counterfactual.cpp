@@ -1,0 +1,82 @@
+#include "mepnav/sim/counterfactual.hpp"
+
+#include <algorithm>
+
+#include "mepnav/error.hpp"
+
+namespace mepnav::sim {
+
+double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
+                        const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
+                        DubinsModeld::States& realized, Eigen::VectorXd& deviations) {
+  SimRobot probe = robot.noise_free_probe();
+  const Eigen::Vector3d x0 = probe.pose();
+  const Eigen::Index h = u.rows();
+  // The canonical trajectory the planner's goal reward also uses (lags from the first command's
+  // steady state, as the labeler does).
+  model.rollout(x0, u, canonical);
+  realized.resize(h + 1, 3);
+  realized.row(0) = x0.transpose();
+  for (Eigen::Index t = 0; t < h; ++t) {
+    probe.step(u(t, 0), u(t, 1));
+    realized.row(t + 1) = probe.pose().transpose();
+  }
+  return trajectory_deviations(canonical, realized, norm, deviations);
+}
+
+std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options::problems() const {
+  std::vector<std::pair<std::string, std::string>> p;
+  if (sequences < 0) p.emplace_back("--counterfactual", "must be >= 0 (candidate sequences per recorded step)");
+  if (every < 1) p.emplace_back("--counterfactual-every", "must be >= 1 (control steps between recorded steps)");
+  return p;
+}
+
+CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Options& options, std::uint64_t seed)
+    : options_(options),
+      model_(config.model),
+      norm_(StateErrorNorm::from(config.label)),
+      horizon_(config.label.horizon),
+      beta_(config.planner.smoothing),
+      noise_v_(config.planner.noise_std[0]),
+      noise_omega_(config.planner.noise_std[1]),
+      v_min_(config.planner.allow_reverse ? -config.model.v_max : 0.0),
+      v_max_(config.model.v_max),
+      omega_max_(config.model.omega_max),
+      rng_(seed) {
+  const auto problems = options.problems();
+  if (!problems.empty()) throw Error({"", 0, 0, problems.front().first}, problems.front().second);
+  table_.horizon = horizon_;
+  u_.resize(horizon_, 2);
+}
+
+void CounterfactualRecorder::on_control_step(std::size_t step, double t, const SimRobot& robot,
+                                             const Eigen::Vector2d& command) {
+  if (options_.sequences == 0 || step % static_cast<std::size_t>(options_.every) != 0) return;
+  const Eigen::Vector3d& pose = robot.pose();
+  const auto h = static_cast<std::size_t>(horizon_);
+  for (int i = 0; i < options_.sequences; ++i) {
+    // PDDM filtering of the unclipped values, clipped afterwards (as MppiPlanner::sample_and_filter).
+    double prev_v = command(0), prev_w = command(1);
+    for (int j = 0; j < horizon_; ++j) {
+      const double ev = rng_.normal(), ew = rng_.normal();
+      prev_v = beta_ * (command(0) + noise_v_ * ev) + (1.0 - beta_) * prev_v;
+      prev_w = beta_ * (command(1) + noise_omega_ * ew) + (1.0 - beta_) * prev_w;
+      u_(j, 0) = std::clamp(prev_v, v_min_, v_max_);
+      u_(j, 1) = std::clamp(prev_w, -omega_max_, omega_max_);
+    }
+    const double tau = probe_deviations(robot, model_, norm_, u_, canonical_, realized_, deviations_);
+    table_.t.push_back(t);
+    table_.x0.push_back(pose(0));
+    table_.y0.push_back(pose(1));
+    table_.yaw0.push_back(pose(2));
+    for (std::size_t j = 0; j < h; ++j) {
+      table_.v.push_back(u_(static_cast<Eigen::Index>(j), 0));
+      table_.omega.push_back(u_(static_cast<Eigen::Index>(j), 1));
+    }
+    table_.tau.push_back(tau);
+    table_.deviations.insert(table_.deviations.end(), deviations_.data(), deviations_.data() + horizon_);
+    table_.line.push_back(0);
+  }
+}
+
+}  // namespace mepnav::sim
