@@ -160,6 +160,53 @@ TEST(Labeler, StuckRobotCommandedFullSpeedGivesOnePointSixMetres) {
   }
 }
 
+TEST(Labeler, DeviationsGrowLinearlyForAStuckRobotAndTauIsTheirMaximum) {
+  // Stuck while commanded 0.8 m/s: e_j = 0.08 j m, so e_H = tau = 1.6 m (S1: deviations row-major
+  // (N, H), tau the same double as their maximum).
+  RunLog log;
+  for (int i = 0; i <= 40; ++i) {
+    log.odometry.push_back(i * 0.1, 5.0, 5.0, 1.0);
+    log.commands.push_back(i * 0.1, 0.8, 0.0);
+    log.images.push_back(i * 0.1, "i.png");
+  }
+  const ModelErrorLabeler labeler(ModelOptions{}, label_options());
+  const LabeledRun run = labeler.label(log);
+  const std::size_t h = 20;
+  ASSERT_EQ(run.samples.deviations.size(), run.samples.size() * h);
+  ASSERT_EQ(run.samples.counterfactual.size(), run.samples.size());
+  EXPECT_EQ(run.samples.counterfactual_count(), 0u);
+  for (std::size_t s = 0; s < run.samples.size(); ++s) {
+    double worst = 0.0;
+    for (std::size_t j = 0; j < h; ++j) {
+      const double e = run.samples.deviations[s * h + j];
+      EXPECT_NEAR(e, 0.08 * static_cast<double>(j + 1), 1e-12) << s << " " << j;
+      worst = std::max(worst, e);
+    }
+    EXPECT_EQ(run.samples.tau[s], worst);
+  }
+}
+
+TEST(Labeler, DeviationsAreTheTrajectoriesErrors) {
+  // On a run with model error, e_j equals the state error between the rows j of trajectories().
+  Synthetic synthetic;
+  const RunLog clean = synthetic.make();
+  RunLog log = clean;
+  for (std::size_t i = 0; i < log.odometry.size(); ++i) log.odometry.x[i] += 0.01 * std::sin(0.3 * static_cast<double>(i));
+  const ModelErrorLabeler labeler(synthetic.model, label_options());
+  const LabeledRun run = labeler.label(log);
+  ASSERT_GT(run.samples.size(), 10u);
+  DubinsModeld::States canonical, realized;
+  for (std::size_t s = 0; s < run.samples.size(); s += 7) {
+    labeler.trajectories(run, s, canonical, realized);
+    for (int j = 1; j <= 20; ++j) {
+      const double e = labeler.state_error(canonical(j, 0) - realized(j, 0), canonical(j, 1) - realized(j, 1),
+                                           canonical(j, 2) - realized(j, 2));
+      EXPECT_NEAR(run.samples.deviations[s * 20 + static_cast<std::size_t>(j - 1)], e, 1e-12);
+    }
+    EXPECT_GT(run.samples.tau[s], 0.0);
+  }
+}
+
 TEST(Labeler, HeadingErrorShowsInPoseNotInPosition) {
   // Commanded to turn in place at 0.5 rad/s; the robot turns at 0.2 rad/s and does not move.
   RunLog log;
@@ -395,8 +442,10 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
     expected.push_back("v_" + std::to_string(j));
     expected.push_back("omega_" + std::to_string(j));
   }
+  for (int j = 1; j <= 5; ++j) expected.push_back("e_" + std::to_string(j));
   expected.push_back("image_0");
   expected.push_back("image_1");
+  expected.push_back("source");
   EXPECT_EQ(labels.header(), expected);
   ASSERT_EQ(labels.rows(), runs[0].samples.size());
   EXPECT_EQ(labels.text(0, 0), "runs/r1");
@@ -404,6 +453,17 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
   EXPECT_EQ(labels.text(0, labels.column("image_1")), "../../runs/r1/images/0.png");
   EXPECT_EQ(labels.number(3, labels.column("t")), runs[0].samples.t[3]);  // exact round trip
   EXPECT_EQ(labels.number(3, labels.column("omega_4")), runs[0].samples.omega[3 * 5 + 4]);
+  for (std::size_t r = 0; r < labels.rows(); ++r) {
+    // tau = max_j e_j exactly, read back from the file (S1).
+    double worst = 0.0;
+    for (int j = 1; j <= 5; ++j) {
+      const double e = labels.number(r, labels.column("e_" + std::to_string(j)));
+      EXPECT_EQ(e, runs[0].samples.deviations[r * 5 + static_cast<std::size_t>(j - 1)]);
+      worst = std::max(worst, e);
+    }
+    EXPECT_EQ(labels.number(r, labels.column("tau")), worst) << r;
+    EXPECT_EQ(labels.text(r, labels.column("source")), "executed");
+  }
 
   std::ifstream in(temp / "out/ds/summary.json");
   const nlohmann::json summary = nlohmann::json::parse(in);
@@ -415,11 +475,167 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
   EXPECT_NEAR(summary["tau"]["max"].get<double>(), 0.0, 1e-9);
   EXPECT_EQ(parse_config(summary["config"].get<std::string>()).label.horizon, 5);
   EXPECT_EQ(summary["runs"][0]["run"], "runs/r1");
+  EXPECT_EQ(summary["counterfactual_samples"].get<std::size_t>(), 0u);
+  EXPECT_EQ(summary["dropped"]["counterfactual_without_sample"].get<std::size_t>(), 0u);
 
   const io::CsvTable traj = io::CsvTable::read((temp / "out/traj.csv").string());
   EXPECT_EQ(traj.rows(), runs[0].samples.size() * 6);
   EXPECT_TRUE(traj.has_column("x_canonical"));
   EXPECT_TRUE(traj.has_column("yaw_realized"));
+}
+
+/// A counterfactual table of `rows` rows at time t, horizon h, action v = 0.3 + 0.01 r, tau the
+/// maximum of deviations 0.01 (r + 1) j.
+CounterfactualTable counterfactual_rows(double t, int rows, int h) {
+  CounterfactualTable table;
+  table.horizon = h;
+  for (int r = 0; r < rows; ++r) {
+    table.t.push_back(t);
+    table.x0.push_back(1.0);
+    table.y0.push_back(2.0);
+    table.yaw0.push_back(3.0);
+    for (int j = 0; j < h; ++j) {
+      table.v.push_back(0.3 + 0.01 * r);
+      table.omega.push_back(-0.1 * j);
+      table.deviations.push_back(0.01 * (r + 1) * (j + 1));
+    }
+    table.tau.push_back(0.01 * (r + 1) * h);
+    table.line.push_back(0);
+  }
+  return table;
+}
+
+CounterfactualTable concat(std::vector<CounterfactualTable> parts) {
+  CounterfactualTable out = parts.front();
+  for (std::size_t p = 1; p < parts.size(); ++p) {
+    const CounterfactualTable& t = parts[p];
+    for (auto [to, from] : {std::pair{&out.t, &t.t}, {&out.x0, &t.x0}, {&out.y0, &t.y0}, {&out.yaw0, &t.yaw0},
+                            {&out.v, &t.v}, {&out.omega, &t.omega}, {&out.tau, &t.tau},
+                            {&out.deviations, &t.deviations}})
+      to->insert(to->end(), from->begin(), from->end());
+    out.line.insert(out.line.end(), t.line.begin(), t.line.end());
+  }
+  return out;
+}
+
+TEST(Counterfactuals, RowsJoinTheirExecutedSiblingAndTheRestAreCounted) {
+  test::TempDir temp;
+  const Synthetic synthetic;  // 101 grid times at 0.1 s; samples at k = 10 .. 80
+  RunLog log = synthetic.make();
+  log.dir = temp / "runs/r1";
+  Config config;
+  config.label.horizon = 5;
+  config.planner.horizon = 5;
+  const ModelErrorLabeler labeler(config.model, config.label);
+  LabeledRun run = labeler.label(log, "runs/r1");
+  const std::size_t executed = run.samples.size();
+  ASSERT_EQ(run.samples.grid_index.front(), 10u);
+  // 2 rows at t = 2.0 (k = 20, a sample), 1 at t = 3.0 + 2e-12 (k = 30, rounding is a match),
+  // 1 at 2.05 (off the grid), 2 at 0.5 (k = 5: dropped for its history), 1 at 20 s (past the end).
+  const CounterfactualTable table =
+      concat({counterfactual_rows(2.0, 2, 5), counterfactual_rows(3.0 + 2e-12, 1, 5), counterfactual_rows(2.05, 1, 5),
+              counterfactual_rows(0.5, 2, 5), counterfactual_rows(20.0, 1, 5)});
+  labeler.add_counterfactuals(run, table, "counterfactuals.csv");
+  const LabeledSamples& s = run.samples;
+  EXPECT_EQ(s.size(), executed + 3);
+  EXPECT_EQ(s.counterfactual_count(), 3u);
+  EXPECT_EQ(run.dropped.counterfactual_without_sample, 4u);
+  EXPECT_EQ(run.dropped.total(), 101u - executed);  // grid-time drops unchanged
+  // Sorted by time: the executed sample at k = 20, then its two counterfactual siblings.
+  const std::size_t at20 = 10;
+  EXPECT_EQ(s.grid_index[at20], 20u);
+  EXPECT_EQ(s.counterfactual[at20], 0);
+  for (std::size_t i = at20 + 1; i <= at20 + 2; ++i) {
+    EXPECT_EQ(s.counterfactual[i], 1);
+    EXPECT_EQ(s.grid_index[i], 20u);
+    EXPECT_EQ(s.t[i], s.t[at20]);
+    EXPECT_EQ(s.segment[i], s.segment[at20]);
+    EXPECT_EQ(s.x0[i], s.x0[at20]);  // the executed sample's (odometry) start state
+    for (int f = 0; f < s.frames; ++f) EXPECT_EQ(s.images[i * 2 + f], s.images[at20 * 2 + f]);
+  }
+  EXPECT_DOUBLE_EQ(s.v[(at20 + 2) * 5], 0.31);
+  EXPECT_DOUBLE_EQ(s.tau[at20 + 1], 0.05);
+  EXPECT_DOUBLE_EQ(s.deviations[(at20 + 2) * 5 + 4], 0.1);
+  EXPECT_EQ(s.grid_index[at20 + 3], 21u);
+  EXPECT_EQ(s.counterfactual[at20 + 3], 0);
+  for (std::size_t i = 1; i < s.size(); ++i) EXPECT_LE(s.t[i - 1], s.t[i]);
+
+  // The dataset: source column, counts in summary.json, executed-only tau statistics.
+  write_dataset(temp / "out/ds", {run}, config, temp / "out/traj.csv");
+  const io::CsvTable labels = io::CsvTable::read((temp / "out/ds/labels.csv").string());
+  ASSERT_EQ(labels.rows(), s.size());
+  std::size_t marked = 0;
+  for (std::size_t r = 0; r < labels.rows(); ++r) {
+    const std::string& source = labels.text(r, labels.column("source"));
+    EXPECT_EQ(source, s.counterfactual[r] ? "counterfactual" : "executed");
+    marked += source == "counterfactual";
+  }
+  EXPECT_EQ(marked, 3u);
+  std::ifstream in(temp / "out/ds/summary.json");
+  const nlohmann::json summary = nlohmann::json::parse(in);
+  EXPECT_EQ(summary["samples"].get<std::size_t>(), executed);
+  EXPECT_EQ(summary["counterfactual_samples"].get<std::size_t>(), 3u);
+  EXPECT_EQ(summary["dropped"]["counterfactual_without_sample"].get<std::size_t>(), 4u);
+  EXPECT_EQ(summary["dropped"]["total"].get<std::size_t>() + executed, 101u);
+  EXPECT_NEAR(summary["counterfactual_tau"]["max"].get<double>(), 0.1, 1e-12);
+  EXPECT_NEAR(summary["tau"]["max"].get<double>(), 0.0, 1e-9);  // executed: realized = canonical
+  // Trajectories only for executed samples (a counterfactual was never driven).
+  const io::CsvTable traj = io::CsvTable::read((temp / "out/traj.csv").string());
+  EXPECT_EQ(traj.rows(), executed * 6);
+}
+
+TEST(Counterfactuals, TheLabelerReadsTheFileFromTheRunDirectory) {
+  test::TempDir temp;
+  const Synthetic synthetic;
+  RunLog log = synthetic.make();
+  log.dir = temp / "runs/r1";
+  fs::create_directories(log.dir);
+  Config config;
+  config.label.horizon = 5;
+  config.planner.horizon = 5;
+  const CounterfactualTable table = concat({counterfactual_rows(2.0, 2, 5), counterfactual_rows(2.05, 1, 5)});
+  write_counterfactuals(log.dir / "counterfactuals.csv", table);
+  const CounterfactualTable back = read_counterfactuals(log.dir / "counterfactuals.csv", 5);
+  EXPECT_EQ(back.v, table.v);  // exact round trip
+  EXPECT_EQ(back.deviations, table.deviations);
+  EXPECT_EQ(back.line[2], 4);
+  const LabeledRun run = ModelErrorLabeler(config.model, config.label).label(log, "runs/r1");
+  EXPECT_EQ(run.samples.counterfactual_count(), 2u);
+  EXPECT_EQ(run.dropped.counterfactual_without_sample, 1u);
+  // A horizon that is not label.horizon is one clear error naming the file.
+  config.label.horizon = config.planner.horizon = 6;
+  try {
+    ModelErrorLabeler(config.model, config.label).label(log, "runs/r1");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("counterfactuals.csv"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("label.horizon is 6"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Counterfactuals, BadFilesAreNamedByLineAndField) {
+  test::TempDir temp;
+  const fs::path file = temp / "counterfactuals.csv";
+  auto write = [&](const std::string& text) { std::ofstream(file) << text; };
+  auto message = [&]() -> std::string {
+    try {
+      read_counterfactuals(file, 2);
+    } catch (const Error& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  const std::string header = "t,x0,y0,yaw0,v_0,omega_0,v_1,omega_1,tau,e_1,e_2\n";
+  write(header + "0.1,0,0,0,0.5,0,0.5,0,0.2,0.1,0.2\n0.2,0,0,0,0.5,0,0.5,0,0.3,0.1,0.2\n");
+  EXPECT_NE(message().find("counterfactuals.csv:3:9: field 'tau'"), std::string::npos) << message();
+  write(header + "0.1,0,0,0,fast,0,0.5,0,0.2,0.1,0.2\n");
+  EXPECT_NE(message().find(":2:5: field 'v_0'"), std::string::npos) << message();
+  write("t,x0,y0,yaw0,v_0,omega_0,v_1,omega_1,tau,e_1\n0.1,0,0,0,0.5,0,0.5,0,0.1,0.1\n");
+  EXPECT_NE(message().find("e_2"), std::string::npos) << message();
+  write("t,x0,y0,yaw0,v_0,omega_0,tau,e_1\n0.1,0,0,0,0.5,0,0.1,0.1\n");
+  EXPECT_NE(message().find("label.horizon is 2"), std::string::npos) << message();
+  write(header + "0.1,0,0,0,0.5,0,0.5,0,0.2,-0.1,0.2\n");
+  EXPECT_NE(message().find("field 'e_1'"), std::string::npos) << message();
 }
 
 TEST(Dataset, RejectsRunNamesThatBreakTheCsv) {

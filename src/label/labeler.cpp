@@ -23,7 +23,12 @@ DropCounts& DropCounts::operator+=(const DropCounts& o) {
   horizon_past_segment_end += o.horizon_past_segment_end;
   no_image += o.no_image;
   no_history_image += o.no_history_image;
+  counterfactual_without_sample += o.counterfactual_without_sample;
   return *this;
+}
+
+std::size_t LabeledSamples::counterfactual_count() const {
+  return static_cast<std::size_t>(std::count(counterfactual.begin(), counterfactual.end(), std::uint8_t{1}));
 }
 
 namespace {
@@ -263,7 +268,98 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     }
     for (int f = 0; f < frames; ++f) out.images.push_back(g.image[static_cast<std::size_t>(k - f * spacing)]);
   }
+
+  if (!log.dir.empty()) {
+    const fs::path file = log.dir / "counterfactuals.csv";
+    std::error_code ec;
+    if (fs::is_regular_file(file, ec)) add_counterfactuals(run, read_counterfactuals(file, horizon), file.string());
+  }
   return run;
+}
+
+void ModelErrorLabeler::add_counterfactuals(LabeledRun& run, const CounterfactualTable& table,
+                                            const std::string& file) const {
+  // A counterfactual's t is the simulator's clock (steps dt + reset gaps), the grid's t_start + k dt:
+  // the same instants computed two ways, so they are matched with a tolerance far below dt.
+  constexpr double kGridMatch = 1e-6;
+  LabeledSamples& in = run.samples;
+  const std::size_t h = static_cast<std::size_t>(label_.horizon);
+  if (table.size() == 0) return;
+  if (table.horizon != label_.horizon) {
+    throw Error({file, 1, 0, "v_0"}, "counterfactual sequences of " + std::to_string(table.horizon) +
+                                         " actions, but label.horizon is " + std::to_string(label_.horizon));
+  }
+  if (in.counterfactual_count() > 0) throw Error({file}, "the run already has counterfactual samples");
+  const ResampledRun& g = run.grid;
+  const auto n = static_cast<long long>(g.size());
+  // rows_of[s]: the table rows attached to executed sample s, in file order.
+  std::vector<std::vector<std::size_t>> rows_of(in.size());
+  std::size_t attached = 0;
+  for (std::size_t r = 0; r < table.size(); ++r) {
+    const long long k = n == 0 ? -1 : std::llround((table.t[r] - g.t_start) / g.dt);
+    if (k < 0 || k >= n || std::abs(g.t(static_cast<Eigen::Index>(k)) - table.t[r]) > kGridMatch) {
+      ++run.dropped.counterfactual_without_sample;
+      continue;
+    }
+    const auto it = std::lower_bound(in.grid_index.begin(), in.grid_index.end(), static_cast<std::size_t>(k));
+    if (it == in.grid_index.end() || *it != static_cast<std::size_t>(k)) {
+      ++run.dropped.counterfactual_without_sample;
+      continue;
+    }
+    rows_of[static_cast<std::size_t>(it - in.grid_index.begin())].push_back(r);
+    ++attached;
+  }
+  if (attached == 0) return;
+
+  // Rebuild the arrays with each executed sample followed by its counterfactual siblings, so that
+  // rows stay sorted by time within the run.
+  const std::size_t frames = static_cast<std::size_t>(in.frames);
+  LabeledSamples out;
+  out.horizon = in.horizon;
+  out.frames = in.frames;
+  const std::size_t total = in.size() + attached;
+  out.grid_index.reserve(total);
+  out.segment.reserve(total);
+  out.t.reserve(total);
+  out.tau.reserve(total);
+  out.x0.reserve(total);
+  out.y0.reserve(total);
+  out.yaw0.reserve(total);
+  out.v.reserve(total * h);
+  out.omega.reserve(total * h);
+  out.deviations.reserve(total * h);
+  out.images.reserve(total * frames);
+  out.counterfactual.reserve(total);
+  auto copy_row = [](std::vector<double>& to, const std::vector<double>& from, std::size_t row, std::size_t width) {
+    to.insert(to.end(), from.begin() + static_cast<std::ptrdiff_t>(row * width),
+              from.begin() + static_cast<std::ptrdiff_t>((row + 1) * width));
+  };
+  auto push_sibling = [&](std::size_t s, std::uint8_t counterfactual) {
+    out.grid_index.push_back(in.grid_index[s]);
+    out.segment.push_back(in.segment[s]);
+    out.t.push_back(in.t[s]);
+    out.x0.push_back(in.x0[s]);
+    out.y0.push_back(in.y0[s]);
+    out.yaw0.push_back(in.yaw0[s]);
+    out.images.insert(out.images.end(), in.images.begin() + static_cast<std::ptrdiff_t>(s * frames),
+                      in.images.begin() + static_cast<std::ptrdiff_t>((s + 1) * frames));
+    out.counterfactual.push_back(counterfactual);
+  };
+  for (std::size_t s = 0; s < in.size(); ++s) {
+    push_sibling(s, 0);
+    out.tau.push_back(in.tau[s]);
+    copy_row(out.v, in.v, s, h);
+    copy_row(out.omega, in.omega, s, h);
+    copy_row(out.deviations, in.deviations, s, h);
+    for (const std::size_t r : rows_of[s]) {
+      push_sibling(s, 1);
+      out.tau.push_back(table.tau[r]);
+      copy_row(out.v, table.v, r, h);
+      copy_row(out.omega, table.omega, r, h);
+      copy_row(out.deviations, table.deviations, r, h);
+    }
+  }
+  in = std::move(out);
 }
 
 void ModelErrorLabeler::trajectories(const LabeledRun& run, std::size_t s, DubinsModeld::States& canonical,
@@ -311,7 +407,8 @@ nlohmann::json to_json(const DropCounts& d) {
           {"horizon_past_segment_end", d.horizon_past_segment_end},
           {"no_image", d.no_image},
           {"no_history_image", d.no_history_image},
-          {"total", d.total()}};
+          {"total", d.total()},
+          {"counterfactual_without_sample", d.counterfactual_without_sample}};
 }
 
 nlohmann::json to_json(const RunLogDrops& d) {
@@ -372,8 +469,9 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
   io::write_file_atomically(out_dir / "labels.csv", [&](std::ostream& out) {
     out << "run,segment,t,tau,x0,y0,yaw0";
     for (int j = 0; j < horizon; ++j) out << ",v_" << j << ",omega_" << j;
+    for (int j = 1; j <= horizon; ++j) out << ",e_" << j;
     for (int f = 0; f < frames; ++f) out << ",image_" << f;
-    out << '\n';
+    out << ",source\n";
     std::string line;
     for (std::size_t r = 0; r < runs.size(); ++r) {
       const LabeledSamples& s = runs[r].samples;
@@ -392,11 +490,15 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
           line += ',';
           line += io::format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
         }
+        for (int j = 0; j < horizon; ++j) {
+          line += ',';
+          line += io::format_double(s.deviations[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+        }
         for (int f = 0; f < frames; ++f) {
           line += ',';
           line += image_paths[r][static_cast<std::size_t>(s.images[i * static_cast<std::size_t>(frames) + static_cast<std::size_t>(f)])];
         }
-        line += '\n';
+        line += s.counterfactual[i] ? ",counterfactual\n" : ",executed\n";
         out << line;
       }
     }
@@ -411,6 +513,7 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
       for (const LabeledRun& run : runs) {
         const LabeledSamples& s = run.samples;
         for (std::size_t i = 0; i < s.size(); ++i) {
+          if (s.counterfactual[i]) continue;  // not driven: no realized trajectory in the log
           labeler.trajectories(run, i, canonical, realized);
           for (int j = 0; j <= s.horizon; ++j) {
             line.clear();
@@ -428,13 +531,19 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
   }
 
   nlohmann::json summary;
-  std::vector<double> all_tau;
+  std::vector<double> all_tau, all_counterfactual_tau;
   DropCounts dropped;
   RunLogDrops log_drops;
   std::size_t grid_times = 0;
   nlohmann::json run_list = nlohmann::json::array();
   for (const LabeledRun& run : runs) {
-    all_tau.insert(all_tau.end(), run.samples.tau.begin(), run.samples.tau.end());
+    // Executed and counterfactual rows apart: samples + dropped.total = grid_times holds for the
+    // executed ones, and their tau statistics describe what the robot did.
+    std::vector<double> tau, counterfactual_tau;
+    for (std::size_t i = 0; i < run.samples.size(); ++i)
+      (run.samples.counterfactual[i] ? counterfactual_tau : tau).push_back(run.samples.tau[i]);
+    all_tau.insert(all_tau.end(), tau.begin(), tau.end());
+    all_counterfactual_tau.insert(all_counterfactual_tau.end(), counterfactual_tau.begin(), counterfactual_tau.end());
     dropped += run.dropped;
     log_drops.odometry_duplicates += run.log_drops.odometry_duplicates;
     log_drops.command_duplicates += run.log_drops.command_duplicates;
@@ -445,12 +554,16 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
                         {"t_end", run.grid.t_end},
                         {"grid_times", run.grid.size()},
                         {"segments", run.grid.segments},
-                        {"samples", run.samples.size()},
+                        {"samples", tau.size()},
+                        {"counterfactual_samples", counterfactual_tau.size()},
                         {"dropped", to_json(run.dropped)},
                         {"dropped_rows", to_json(run.log_drops)},
-                        {"tau", to_json(tau_stats(run.samples.tau))}});
+                        {"tau", to_json(tau_stats(tau))},
+                        {"counterfactual_tau", to_json(tau_stats(counterfactual_tau))}});
   }
   summary["samples"] = all_tau.size();
+  summary["counterfactual_samples"] = all_counterfactual_tau.size();
+  summary["counterfactual_tau"] = to_json(tau_stats(all_counterfactual_tau));
   summary["grid_times"] = grid_times;
   summary["dropped"] = to_json(dropped);
   summary["dropped_rows"] = to_json(log_drops);

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/label/counterfactuals.hpp"
 #include "mepnav/label/odometry_interpolator.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/dubins.hpp"
@@ -48,6 +49,10 @@ struct DropCounts {
   std::size_t horizon_past_segment_end = 0;      ///< k + H is past the last grid time of k's segment
   std::size_t no_image = 0;                      ///< no image within image_tolerance of t_k
   std::size_t no_history_image = 0;              ///< ... of one of t_{k-n}, ..., t_{k-mn}
+  /// Not a grid time and not in total(): rows of counterfactuals.csv whose t is not the grid time
+  /// of an executed sample (off the grid, past its ends, or a grid time dropped above).
+  std::size_t counterfactual_without_sample = 0;
+  /// Grid times without a sample (samples + total() = grid times).
   std::size_t total() const {
     return in_gap + history_before_segment_start + horizon_past_segment_end + no_image + no_history_image;
   }
@@ -74,6 +79,8 @@ struct LabeledSamples {
   /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
   std::vector<int> images;
   std::size_t size() const { return t.size(); }
+  /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
+  std::size_t counterfactual_count() const;
 };
 
 /// One labeled run.
@@ -99,7 +106,18 @@ class ModelErrorLabeler {
   ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label);
 
   /// Labels one run. `name` is the run's name in labels.csv (defaults to log.dir as a string).
+  /// When log.dir holds counterfactuals.csv (a simulated run recorded with --counterfactual), its
+  /// rows are read and added as by add_counterfactuals.
   LabeledRun label(const RunLog& log, const std::string& name = "") const;
+
+  /// Adds the counterfactual sequences of `table` to an executed-only run (docs/labeling.md,
+  /// "Counterfactual samples"): a row whose t is within 1 microsecond of the grid time of an
+  /// executed sample becomes a sample right after it with counterfactual = 1, the executed
+  /// sample's grid index, segment, t, start state and images, and the row's actions, tau and
+  /// deviations. Every other row is counted in run.dropped.counterfactual_without_sample. `file`
+  /// names the table in messages. Throws mepnav::Error when the table's horizon is not
+  /// label.horizon or the run already has counterfactual rows.
+  void add_counterfactuals(LabeledRun& run, const CounterfactualTable& table, const std::string& file = "") const;
 
   /// The state error of the configured norm between a canonical and a realized state, d =
   /// canonical - realized (mepnav::state_error with norm(), model/trajectory_error.hpp):
@@ -134,11 +152,13 @@ struct TauStats {
 TauStats tau_stats(std::vector<double> tau);
 
 /// Writes the dataset into out_dir, each file atomically:
-///   labels.csv    run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,...,v_{H-1},omega_{H-1},image_0,...,image_m
-///                 image paths relative to out_dir (image_0 current)
+///   labels.csv    run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,...,v_{H-1},omega_{H-1},e_1,...,e_H,
+///                 image_0,...,image_m,source
+///                 image paths relative to out_dir (image_0 current); source executed|counterfactual
 ///   summary.json  samples, dropped by reason, tau stats, the config (YAML text), per-run figures
-/// and, when trajectories_file is not empty, the canonical and realized trajectory of every sample
-/// (docs/data-format.md). `config` must be the configuration the runs were labeled with.
+/// and, when trajectories_file is not empty, the canonical and realized trajectory of every
+/// executed sample (docs/data-format.md). `config` must be the configuration the runs were labeled
+/// with.
 /// Throws mepnav::Error when a run name or image path cannot be written as a CSV field.
 void write_dataset(const std::filesystem::path& out_dir, const std::vector<LabeledRun>& runs, const Config& config,
                    const std::filesystem::path& trajectories_file = {});
