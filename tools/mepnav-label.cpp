@@ -46,20 +46,26 @@ int main(int argc, char** argv) {
       runs.push_back(labeler.label(log, dir));
       const auto& run = runs.back();
       std::cerr << "mepnav-label: " << dir << ": " << run.grid.size() << " grid times, " << run.grid.segments
-                << " segment(s), " << run.samples.size() << " samples, " << run.dropped.total()
-                << " grid times without a sample, " << run.log_drops.total() << " duplicate rows dropped\n";
+                << " segment(s), " << run.samples.size() - run.samples.counterfactual_count() << " samples, "
+                << run.dropped.total() << " grid times without a sample, " << run.log_drops.total()
+                << " duplicate rows dropped";
+      if (run.samples.counterfactual_count() + run.dropped.counterfactual_without_sample > 0)
+        std::cerr << "; counterfactuals.csv: " << run.samples.counterfactual_count() << " samples, "
+                  << run.dropped.counterfactual_without_sample << " rows without an executed sample";
+      std::cerr << "\n";
     }
     mepnav::write_dataset(out_dir, runs, config, trajectories);
 
     std::size_t samples = 0, grid = 0;
     mepnav::DropCounts dropped;
     std::vector<double> tau;
-    for (const auto& run : runs) {
-      samples += run.samples.size();
+    for (const auto& run : runs) {  // executed samples (counterfactual rows are reported per run above)
       grid += run.grid.size();
       dropped += run.dropped;
-      tau.insert(tau.end(), run.samples.tau.begin(), run.samples.tau.end());
+      for (std::size_t i = 0; i < run.samples.size(); ++i)
+        if (!run.samples.counterfactual[i]) tau.push_back(run.samples.tau[i]);
     }
+    samples = tau.size();
     const mepnav::TauStats stats = mepnav::tau_stats(tau);
     if (samples == 0) {
       std::cerr << "mepnav-label: warning: no samples (see 'dropped' in " << out_dir << "/summary.json)\n";

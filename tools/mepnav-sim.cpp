@@ -1,5 +1,6 @@
 // mepnav-sim: the terrain simulator (docs/simulator.md).
 //   mepnav-sim run    --world W --driver explore|navigate [--weights W] [--region NAME] --minutes M --out RUN_DIR [--seed S]
+//                     [--counterfactual K [--counterfactual-every N]]
 //   mepnav-sim render --world W --pose x,y,yaw --out FRAME.png [--seed S]
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
@@ -21,6 +22,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/sim/counterfactual.hpp"
 #include "mepnav/sim/course.hpp"
 #include "mepnav/sim/experiment.hpp"
 #include "mepnav/sim/map.hpp"
@@ -51,6 +53,7 @@ struct RunArgs {
   std::string region;
   double minutes = 1.0;
   std::string out;
+  sim::CounterfactualRecorder::Options counterfactual;
 };
 
 void run_cmd(const RunArgs& a) {
@@ -70,6 +73,11 @@ void run_cmd(const RunArgs& a) {
     throw Error({"", 0, 0, "--driver"}, "expected explore or navigate, got '" + a.driver + "'");
   }
   sim::Simulation simulation(world, config, a.common.seed);
+  std::unique_ptr<sim::CounterfactualRecorder> counterfactuals;
+  if (a.counterfactual.sequences > 0) {
+    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, a.counterfactual, a.common.seed);
+    simulation.set_counterfactual_recorder(counterfactuals.get());
+  }
   std::ostringstream notes;
   notes << "weights: \"" << (a.weights.empty() ? "none" : a.weights) << "\"\n"
         << "region: \"" << (a.region.empty() ? "bounds" : a.region) << "\"\n";
@@ -177,6 +185,13 @@ int main(int argc, char** argv) {
   run_sub->add_option("--region", run.region, "a region of the world to drive (and pick goals) in; default: the bounds");
   run_sub->add_option("--minutes", run.minutes, "simulated minutes")->required();
   run_sub->add_option("--out", run.out, "run directory to write")->required();
+  run_sub->add_option("--counterfactual", run.counterfactual.sequences,
+                      "K: also write counterfactuals.csv, K candidate sequences with their exact tau per recorded "
+                      "step (docs/data-format.md)")
+      ->check(CLI::NonNegativeNumber)->default_val(0);
+  run_sub->add_option("--counterfactual-every", run.counterfactual.every,
+                      "record counterfactuals every N control steps")
+      ->check(CLI::PositiveNumber)->default_val(10);
 
   RenderArgs render;
   auto* render_sub = app.add_subcommand("render", "render one camera frame");

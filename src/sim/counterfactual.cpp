@@ -42,7 +42,7 @@ CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Optio
       v_min_(config.planner.allow_reverse ? -config.model.v_max : 0.0),
       v_max_(config.model.v_max),
       omega_max_(config.model.omega_max),
-      rng_(seed) {
+      rng_(mix_seed(seed, kSeedStream)) {
   const auto problems = options.problems();
   if (!problems.empty()) throw Error({"", 0, 0, problems.front().first}, problems.front().second);
   table_.horizon = horizon_;

@@ -14,6 +14,7 @@
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/angles.hpp"
 #include "mepnav/plan/navigator.hpp"
+#include "mepnav/sim/counterfactual.hpp"
 
 namespace mepnav::sim {
 
@@ -118,6 +119,8 @@ void Simulation::finish_log(const RunSummary& summary) {
   for (std::string line; std::getline(cfg, line);) text += "  " + line + "\n";
   log_.run_yaml = text;
   write_run_log(log_, tmp_dir_);
+  if (counterfactuals_ && counterfactuals_->options().sequences > 0)
+    write_counterfactuals(tmp_dir_ / "counterfactuals.csv", counterfactuals_->table());
   std::error_code ec;
   if (fs::exists(out_dir_)) fs::remove_all(out_dir_);
   fs::rename(tmp_dir_, out_dir_, ec);
@@ -154,6 +157,7 @@ StepEvents Simulation::step(Driver& driver) {
   u(0) = std::clamp(u(0), -config_.model.v_max, config_.model.v_max);
   u(1) = std::clamp(u(1), -config_.model.omega_max, config_.model.omega_max);
   if (logging_) log_.commands.push_back(t_, u(0), u(1));
+  if (counterfactuals_) counterfactuals_->on_control_step(steps_, t_, robot_, u);
   // 4. motion
   const StepEvents ev = robot_.step(u(0), u(1));
   ++steps_;

@@ -48,9 +48,12 @@ class CounterfactualRecorder {
   ///   c_t = beta (mu + eps_t) + (1 - beta) c_{t-1},   beta = planner.smoothing,
   /// then clipped to [v_min, model.v_max] x [-model.omega_max, model.omega_max] (v_min = -v_max with
   /// planner.allow_reverse, else 0): the planner's PDDM sampling (plan/mppi.hpp) around the command
-  /// being executed. The draws come from a generator seeded with `seed` only, so the same seed gives
-  /// the same file. Throws mepnav::Error for invalid options.
+  /// being executed. The draws come from their own generator, mix_seed(seed, kSeedStream) with
+  /// `seed` the run's seed, so they change nothing else in the run and the same seed gives the
+  /// same file. Throws mepnav::Error for invalid options.
   CounterfactualRecorder(const Config& config, const Options& options, std::uint64_t seed);
+
+  static constexpr std::uint64_t kSeedStream = 11;
 
   /// Called by the simulation once per control step, before the robot moves under `command`.
   /// Records when step % every == 0: K rows at time t from the robot's true state.

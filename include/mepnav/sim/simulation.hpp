@@ -38,6 +38,7 @@ class Navigator;
 namespace mepnav::sim {
 
 class Simulation;
+class CounterfactualRecorder;
 
 /// Counts of one run (the CLI's one-line JSON summary).
 struct RunSummary {
@@ -82,8 +83,12 @@ class Simulation {
   /// finish_log() renames onto out_dir. out_dir must not exist, be empty, or be an earlier run
   /// (it has a run.yaml); anything else is refused (mepnav::Error) rather than deleted.
   void start_log(const std::filesystem::path& out_dir, const std::string& notes_yaml = "");
-  /// Writes the CSVs and run.yaml (write_run_log) and moves the run into place.
+  /// Writes the CSVs and run.yaml (write_run_log), counterfactuals.csv when a recorder with K > 0
+  /// is set, and moves the run into place.
   void finish_log(const RunSummary& summary);
+  /// Counterfactual labels (sim/counterfactual.hpp): step() hands the recorder every control step's
+  /// true state and command before the robot moves. Not owned; null (the default) = none.
+  void set_counterfactual_recorder(CounterfactualRecorder* recorder) { counterfactuals_ = recorder; }
 
   /// Runs the driver for `minutes` of simulated time. progress: called about every simulated minute
   /// (may be empty).
@@ -121,6 +126,7 @@ class Simulation {
   cv::Mat image_;
   double image_t_ = -1;
   std::size_t steps_ = 0, frames_ = 0;
+  CounterfactualRecorder* counterfactuals_ = nullptr;
   // Logging.
   bool logging_ = false;
   std::filesystem::path out_dir_, tmp_dir_;

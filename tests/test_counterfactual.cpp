@@ -1,0 +1,246 @@
+// Counterfactual labels (issue 11 item 5, SPEC S3; sim/counterfactual.hpp): the recorder's
+// candidates, its tau (the oracle's), the file it leaves in the run directory, and the labeler's
+// merge of that file into source = counterfactual samples.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "mepnav/config.hpp"
+#include "mepnav/error.hpp"
+#include "mepnav/label/counterfactuals.hpp"
+#include "mepnav/label/labeler.hpp"
+#include "mepnav/log/run_log.hpp"
+#include "mepnav/sim/counterfactual.hpp"
+#include "mepnav/sim/oracle.hpp"
+#include "mepnav/sim/simulation.hpp"
+#include "mepnav/sim/world.hpp"
+#include "test_support.hpp"
+
+namespace mepnav::sim {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Tall grass (speed 0.9) without its yaw noise, a mud patch without slip noise, and shrubs to push
+// against: model error everywhere, and no random draw in the robot once the noise options are 0.
+World quiet_world() {
+  return World::parse(
+      "bounds: [-12, -12, 12, 12]\nstart: [0, 0, 0]\n"
+      "terrain_types:\n  tall_grass: {yaw_noise: 0}\n  mud: {yaw_noise: 0, slip: 0}\n"
+      "terrain:\n  - {type: tall_grass, circle: {center: [3, 2], radius: 3}}\n"
+      "  - {type: mud, circle: {center: [-3, -3], radius: 2.5}}\n"
+      "obstacles:\n  - {type: shrub, center: [5, -2], radius: 0.6, height: 1.0}\n"
+      "  - {type: shrub, center: [-2, 4], radius: 0.8, height: 1.0}\n"
+      "regions: {train: [-9, -9, 9, 9]}\n",
+      "counterfactual.yaml");
+}
+
+Config noise_free_config() {
+  Config c;
+  c.sim.odometry_noise = 0;
+  c.sim.odometry_yaw_noise = 0;
+  c.sim.actuation_noise_v = 0;
+  c.sim.actuation_noise_omega = 0;
+  return c;
+}
+
+/// Drives the explore driver for `minutes`, logging into dir, recording K counterfactuals every
+/// `every` steps. Returns the run's summary.
+RunSummary record_run(const World& world, const Config& config, const fs::path& dir, int k, int every,
+                      std::uint64_t seed, double minutes = 1.0) {
+  Simulation sim(world, config, seed);
+  CounterfactualRecorder::Options options;
+  options.sequences = k;
+  options.every = every;
+  CounterfactualRecorder recorder(config, options, seed);
+  if (k > 0) sim.set_counterfactual_recorder(&recorder);
+  ExploreDriver driver(world, driver_region(world, "train"), config.model, seed);
+  sim.start_log(dir);
+  const RunSummary s = sim.run(driver, minutes);
+  sim.finish_log(s);
+  return s;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+TEST(Counterfactual, ZeroNoiseCandidateEqualToTheExecutedSequenceHasTheExecutedTau) {
+  // With planner.noise_std = 0 every candidate is the executed command held for H steps; where the
+  // driver did hold it, the candidate IS the executed sequence, and with the robot's noise off its
+  // probe is what the robot then did: the counterfactual's tau and e_j are the executed row's.
+  const World world = quiet_world();
+  Config config = noise_free_config();
+  config.planner.noise_std = {0.0, 0.0};
+  test::TempDir temp;
+  record_run(world, config, temp / "run", 2, 10, 4, 2.0);
+  const RunLog log = read_run_log(temp / "run", {DuplicateTimestamps::kReject, ImageCheck::kNone});
+  const LabeledRun run = ModelErrorLabeler(config.model, config.label).label(log, "run");
+  const LabeledSamples& s = run.samples;
+  const std::size_t h = static_cast<std::size_t>(config.label.horizon);
+  ASSERT_GT(s.counterfactual_count(), 50u);
+  std::size_t compared = 0, with_error = 0;
+  for (std::size_t i = 1; i < s.size(); ++i) {
+    if (!s.counterfactual[i]) continue;
+    std::size_t e = i;  // the executed sibling precedes its counterfactuals
+    while (s.counterfactual[e]) --e;
+    ASSERT_EQ(s.grid_index[e], s.grid_index[i]);
+    bool same_actions = true;
+    for (std::size_t j = 0; j < h; ++j)
+      same_actions &= s.v[i * h + j] == s.v[e * h + j] && s.omega[i * h + j] == s.omega[e * h + j];
+    if (!same_actions) continue;
+    ++compared;
+    with_error += s.tau[e] > 0.05;
+    EXPECT_NEAR(s.tau[i], s.tau[e], 1e-9) << "t = " << s.t[i];
+    for (std::size_t j = 0; j < h; ++j)
+      EXPECT_NEAR(s.deviations[i * h + j], s.deviations[e * h + j], 1e-9) << "t = " << s.t[i] << ", j = " << j + 1;
+  }
+  EXPECT_GT(compared, 10u);
+  EXPECT_GT(with_error, 2u);  // not only open ground: the comparison covers real model error
+}
+
+TEST(Counterfactual, SameSeedSameFileAndTheRunItselfIsUnchanged) {
+  const World world = World::load((test::source_dir() / "worlds/tiny.yaml").string());
+  const Config config;  // noise on
+  test::TempDir temp;
+  const RunSummary summary = record_run(world, config, temp / "a", 3, 10, 7, 0.5);
+  record_run(world, config, temp / "b", 3, 10, 7, 0.5);
+  record_run(world, config, temp / "plain", 0, 10, 7, 0.5);
+  record_run(world, config, temp / "other", 3, 10, 8, 0.5);
+  const std::string a = read_text(temp / "a/counterfactuals.csv");
+  EXPECT_FALSE(a.empty());
+  EXPECT_EQ(a, read_text(temp / "b/counterfactuals.csv"));
+  EXPECT_NE(a, read_text(temp / "other/counterfactuals.csv"));
+  EXPECT_FALSE(fs::exists(temp / "plain/counterfactuals.csv"));
+  // Recording draws from its own generator and steps only copies of the robot.
+  for (const char* f : {"odometry.csv", "commands.csv", "images.csv"})
+    EXPECT_EQ(read_text(temp / "a" / f), read_text(temp / "plain" / f)) << f;
+  // Recorded at steps 0, 10, 20, ...: 3 rows each.
+  const CounterfactualTable table = read_counterfactuals(temp / "a/counterfactuals.csv", config.label.horizon);
+  EXPECT_EQ(table.size(), 3 * ((summary.steps + 9) / 10));
+  EXPECT_GT(summary.steps, 250u);
+  EXPECT_DOUBLE_EQ(table.t[3], 1.0);  // step 10 at dt 0.1 s (no reset before it)
+  // Every row either became a sample or was counted.
+  const RunLog log = read_run_log(temp / "a", {DuplicateTimestamps::kReject, ImageCheck::kNone});
+  const LabeledRun run = ModelErrorLabeler(config.model, config.label).label(log, "a");
+  EXPECT_EQ(run.samples.counterfactual_count() + run.dropped.counterfactual_without_sample, table.size());
+  EXPECT_GT(run.dropped.counterfactual_without_sample, 0u);  // at least the first second: no history image
+}
+
+TEST(Counterfactual, TauIsTheOraclesAndCandidatesArePlannerLike) {
+  const World world = quiet_world();
+  Config config;
+  config.planner.noise_std = {0.2, 0.4};
+  config.planner.smoothing = 0.5;
+  SimRobot robot(world, config.model, config.sim, 5);
+  for (int k = 0; k < 15; ++k) robot.step(0.6, 0.3);  // into the grass, lag and contact state as they are
+  CounterfactualRecorder::Options options;
+  options.sequences = 4000;
+  CounterfactualRecorder recorder(config, options, 1);
+  const Eigen::Vector2d u(0.4, -0.2);
+  recorder.on_control_step(1, 1.5, robot, u);  // 1 % 10 != 0: not recorded
+  EXPECT_EQ(recorder.table().size(), 0u);
+  recorder.on_control_step(20, 2.0, robot, u);
+  const CounterfactualTable& t = recorder.table();
+  ASSERT_EQ(t.size(), 4000u);
+  const std::size_t h = 20;
+  EXPECT_EQ(t.x0[0], robot.pose()(0));  // the true pose
+  EXPECT_EQ(t.yaw0[0], robot.pose()(2));
+  // First action: beta (u + eps) + (1 - beta) u, so mean u and std beta * noise_std (the clip to
+  // the control box is 4 sigma away or more here).
+  double sv = 0, sv2 = 0, sw = 0, sw2 = 0;
+  for (std::size_t r = 0; r < t.size(); ++r) {
+    for (std::size_t j = 0; j < h; ++j) {
+      ASSERT_GE(t.v[r * h + j], 0.0);
+      ASSERT_LE(t.v[r * h + j], config.model.v_max);
+      ASSERT_LE(std::fabs(t.omega[r * h + j]), config.model.omega_max);
+    }
+    sv += t.v[r * h];
+    sv2 += t.v[r * h] * t.v[r * h];
+    sw += t.omega[r * h];
+    sw2 += t.omega[r * h] * t.omega[r * h];
+  }
+  const double n = static_cast<double>(t.size());
+  EXPECT_NEAR(sv / n, 0.4, 0.005);
+  EXPECT_NEAR(std::sqrt(sv2 / n - (sv / n) * (sv / n)), 0.5 * 0.2, 0.005);
+  EXPECT_NEAR(sw / n, -0.2, 0.01);
+  EXPECT_NEAR(std::sqrt(sw2 / n - (sw / n) * (sw / n)), 0.5 * 0.4, 0.01);
+  // tau and e_j are exactly what the oracle computes for the same sequences.
+  OraclePredictor oracle(config, &robot);
+  Eigen::ArrayXXf v(10, 20), omega(10, 20);
+  for (int r = 0; r < 10; ++r)
+    for (int j = 0; j < 20; ++j) {
+      // Float sequences (the planner's type), so that the oracle and the recorder see the same numbers.
+      v(r, j) = float(t.v[static_cast<std::size_t>(r) * h + static_cast<std::size_t>(j)]);
+      omega(r, j) = float(t.omega[static_cast<std::size_t>(r) * h + static_cast<std::size_t>(j)]);
+    }
+  Eigen::ArrayXf tau;
+  oracle.predict(v, omega, tau);
+  const DubinsModeld model(config.model);
+  DubinsModeld::Controls c(20, 2);
+  DubinsModeld::States canonical, realized;
+  Eigen::VectorXd e;
+  for (int r = 0; r < 10; ++r) {
+    for (int j = 0; j < 20; ++j) c.row(j) << double(v(r, j)), double(omega(r, j));
+    const double tr = probe_deviations(robot, model, StateErrorNorm::from(config.label), c, canonical, realized, e);
+    EXPECT_EQ(float(tr), tau[r]) << r;
+    EXPECT_EQ(tr, e.maxCoeff());
+    EXPECT_NEAR(t.tau[static_cast<std::size_t>(r)], tr, 1e-5) << r;  // float rounding of the actions only
+  }
+}
+
+TEST(Counterfactual, BadOptionsAreNamed) {
+  const Config config;
+  CounterfactualRecorder::Options options;
+  options.sequences = 2;
+  options.every = 0;
+  try {
+    CounterfactualRecorder recorder(config, options, 0);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--counterfactual-every"), std::string::npos) << e.what();
+  }
+  options.every = 10;
+  options.sequences = -1;
+  EXPECT_THROW(CounterfactualRecorder(config, options, 0), Error);
+}
+
+TEST(CounterfactualCli, RunWritesTheFileAndTheLabelerUsesIt) {
+  test::TempDir temp;
+  const std::string sim_tool = (test::tools_dir() / "mepnav-sim").string();
+  const std::string world = (test::source_dir() / "worlds/tiny.yaml").string();
+  const std::string run = (temp / "run").string();
+  std::string output;
+  ASSERT_EQ(test::run_command(sim_tool + " run --world " + world + " --minutes 0.2 --seed 2 --out " + run +
+                                  " --counterfactual 2 --counterfactual-every 5",
+                              &output),
+            0)
+      << output;
+  const CounterfactualTable table = read_counterfactuals(temp / "run/counterfactuals.csv", 20);
+  EXPECT_GE(table.size(), 2u * 20u);  // 12 s with resets: at least 100 steps, recorded every 5th
+  EXPECT_EQ(table.size() % 2, 0u);
+  ASSERT_EQ(test::run_command((test::tools_dir() / "mepnav-label").string() + " --log " + run + " --out " +
+                                  (temp / "ds").string(),
+                              &output),
+            0)
+      << output;
+  EXPECT_NE(output.find("counterfactuals.csv: "), std::string::npos) << output;
+  EXPECT_NE(read_text(temp / "ds/labels.csv").find(",counterfactual\n"), std::string::npos);
+  // A bad K is refused before anything runs.
+  EXPECT_NE(test::run_command(sim_tool + " run --world " + world + " --minutes 0.1 --out " + (temp / "bad").string() +
+                                  " --counterfactual -1",
+                              &output),
+            0);
+  EXPECT_NE(output.find("--counterfactual"), std::string::npos) << output;
+  EXPECT_FALSE(fs::exists(temp / "bad"));
+}
+
+}  // namespace
+}  // namespace mepnav::sim
