@@ -237,20 +237,55 @@ double window_tau(const ModelOptions& model, const LabelOptions& label, const Co
   return trajectory_deviations(states, window.realized, StateErrorNorm::from(label), deviations);
 }
 
-// ---- the fit ----
+// ---- the fit, in three phases: windows, fit, uncertainty ----
 
-CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& config, std::ostream* progress) {
-  validate(config);
+namespace {
+
+/// What the fit and uncertainty phases read: the runs, their windows, the configuration and the
+/// robust loss (null for plain least squares).
+struct FitContext {
+  const std::vector<RunLog>& runs;
+  const Config& config;
+  const std::vector<Window>& windows;
+  ceres::LossFunction* loss;
+  int history;  ///< lag_history_steps(config)
+};
+
+/// The five parameters, one scalar block each in the order of WindowCost (k_v, k_omega, d, T_v,
+/// T_omega), with their bounds and whether each is fitted.
+struct Parameters {
+  double p[5];
+  const std::array<double, 2>* bounds[5];
+  bool fitted[5];
+  int free() const {
+    int n = 0;
+    for (int i = 0; i < 5; ++i) n += fitted[i];
+    return n;
+  }
+};
+
+/// One local fit. One Problem per start; the winner's Problem is kept for the covariance. The
+/// parameter storage must outlive its Problem and stay at a fixed address.
+struct Fit {
+  std::unique_ptr<std::array<double, 5>> x;
+  std::unique_ptr<ceres::Problem> problem;
+  ceres::Solver::Summary summary;
+};
+
+/// The winning local fit and the flat stretch of the delay around it (fine scan).
+struct FitOutcome {
+  Fit best;
+  double plateau_lo = 0.0, plateau_hi = 0.0;
+};
+
+/// Phase 1, windows: cuts the runs into windows (make_windows) and refuses a problem the data
+/// cannot determine (too few windows, a gain without motion on its axis, a delay or lag without
+/// changing commands). Fills result.drops, windows, moving_windows, turning_windows.
+std::vector<Window> usable_windows(const std::vector<RunLog>& runs, const Config& config, CalibrationResult& result) {
   const auto& cal = config.calibrate;
   const int h = config.label.horizon;
   const double dt = config.model.dt;
-  const int history = lag_history_steps(config);
-  if (runs.empty()) throw Error("calibration needs at least one run");
-  if (!cal.fit_gains && !cal.fit_delay && !cal.fit_lag)
-    throw Error({"", 0, 0, "calibrate.fit"}, "nothing to fit: choose at least one of gains, delay, lag");
-
-  CalibrationResult result;
-  const std::vector<Window> windows = make_windows(runs, config, &result.drops);
+  std::vector<Window> windows = make_windows(runs, config, &result.drops);
   result.windows = windows.size();
   auto dropped_text = [&] {
     return "dropped: " + std::to_string(result.drops.gap) + " crossing a gap > label.max_gap, " +
@@ -302,19 +337,40 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
                 "degenerate problem: the commands never change, so the delay and lags cannot be fitted");
   }
 
+  return windows;
+}
+
+/// The starting values: config.model clamped into the bounds of what is fitted (the delay as in
+/// usable_windows, a lag of 0 moved inside the family).
+Parameters initial_parameters(const Config& config) {
+  const auto& cal = config.calibrate;
+  const double d_init = cal.fit_delay ? clamp_to(config.model.delay, cal.delay_bounds) : config.model.delay;
   // Parameters: one scalar block each, in the order of WindowCost.
-  double p[5] = {config.model.speed_gain, config.model.yaw_rate_gain, d_init, config.model.lag_v,
-                 config.model.lag_omega};
-  const std::array<double, 2>* bounds[5] = {&cal.speed_gain_bounds, &cal.yaw_rate_gain_bounds, &cal.delay_bounds,
-                                            &cal.lag_bounds, &cal.lag_bounds};
-  const bool fitted[5] = {cal.fit_gains, cal.fit_gains, cal.fit_delay, cal.fit_lag, cal.fit_lag};
+  Parameters params{{config.model.speed_gain, config.model.yaw_rate_gain, d_init, config.model.lag_v,
+                 config.model.lag_omega},
+                    {&cal.speed_gain_bounds, &cal.yaw_rate_gain_bounds, &cal.delay_bounds,
+                                            &cal.lag_bounds, &cal.lag_bounds},
+                    {cal.fit_gains, cal.fit_gains, cal.fit_delay, cal.fit_lag, cal.fit_lag}};
+  double (&p)[5] = params.p;
+  const std::array<double, 2>* const (&bounds)[5] = params.bounds;
   if (cal.fit_gains) { p[0] = clamp_to(p[0], *bounds[0]); p[1] = clamp_to(p[1], *bounds[1]); }
   if (cal.fit_lag) {
     // A lag of 0 is the boundary of the model family (no lag); start inside it.
     for (int i = 3; i < 5; ++i) p[i] = clamp_to(p[i] > 0 ? p[i] : 0.1, cal.lag_bounds);
   }
 
-  const std::unique_ptr<ceres::LossFunction> loss = make_loss(cal);
+  return params;
+}
+
+/// Phase 2a, starting points for the local fits (see the comment inside).
+std::vector<std::array<double, 5>> starting_points(const FitContext& c, const Parameters& params) {
+  const std::vector<RunLog>& runs = c.runs;
+  const Config& config = c.config;
+  const std::vector<Window>& windows = c.windows;
+  const auto& cal = config.calibrate;
+  const double dt = config.model.dt;
+  ceres::LossFunction* const loss = c.loss;
+  const double (&p)[5] = params.p;
   // Starting points. The cost is not convex in the delay (commands repeat, and each grid sample
   // crossing a command step is a kink), and a delay and a lag both make the robot answer late, so a
   // local method started from one of them can settle with the other absorbing it. A coarse scan of
@@ -340,13 +396,31 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
       std::array<double, 5> best_q{};
       for (double d : delays) {
         std::array<double, 5> q{p[0], p[1], d, cal.fit_lag ? l : p[3], cal.fit_lag ? l : p[4]};
-        const double c = (delays.size() > 1) ? total_cost(runs, windows, config, loss.get(), q.data()) : 0.0;
+        const double c = (delays.size() > 1) ? total_cost(runs, windows, config, loss, q.data()) : 0.0;
         if (c < best) { best = c; best_q = q; }
       }
       starts.push_back(best_q);
     }
   }
 
+  return starts;
+}
+
+/// Phase 2b, the fit: a bounded local fit (Levenberg-Marquardt) from every start, the lowest final
+/// cost wins; with a fitted delay a fine scan then looks for a better step of the staircase and
+/// measures the flat stretch around the estimate.
+FitOutcome fit_from(const FitContext& c, const Parameters& params, const std::vector<std::array<double, 5>>& starts,
+                    std::ostream* progress) {
+  const std::vector<RunLog>& runs = c.runs;
+  const Config& config = c.config;
+  const std::vector<Window>& windows = c.windows;
+  const auto& cal = config.calibrate;
+  const int h = config.label.horizon;
+  const double dt = config.model.dt;
+  ceres::LossFunction* const loss = c.loss;
+  const int history = c.history;
+  const std::array<double, 2>* const (&bounds)[5] = params.bounds;
+  const bool (&fitted)[5] = params.fitted;
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_QR;
   options.max_num_iterations = cal.max_iterations;
@@ -359,15 +433,6 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
   ProgressCallback callback(progress ? *progress : std::cerr);
   if (progress) options.callbacks.push_back(&callback);
 
-  // One Problem per start; the winner's Problem is kept for the covariance. The parameter storage
-  // must outlive its Problem and stay at a fixed address.
-  struct Fit {
-    std::unique_ptr<std::array<double, 5>> x;
-    std::unique_ptr<ceres::Problem> problem;
-    ceres::Solver::Summary summary;
-  };
-  int free_parameters = 0;
-  for (int i = 0; i < 5; ++i) free_parameters += fitted[i];
   auto solve_from = [&](const std::array<double, 5>& start) {
     Fit fit;
     fit.x = std::make_unique<std::array<double, 5>>(start);
@@ -378,7 +443,7 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     for (const Window& w : windows) {
       auto* cost = new ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1>(
           new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
-      fit.problem->AddResidualBlock(cost, loss.get(), &x[0], &x[1], &x[2], &x[3], &x[4]);
+      fit.problem->AddResidualBlock(cost, loss, &x[0], &x[1], &x[2], &x[3], &x[4]);
     }
     for (int i = 0; i < 5; ++i) {
       if (fitted[i]) {
@@ -398,7 +463,8 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     }
     return fit;
   };
-  Fit best;
+  FitOutcome outcome;
+  Fit& best = outcome.best;
   for (const auto& start : starts) {
     Fit fit = solve_from(start);
     if (!best.problem || fit.summary.final_cost < best.summary.final_cost) best = std::move(fit);
@@ -410,22 +476,23 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
   // local optimum with the fitted gains finds a better step if there is one; the local fit then
   // runs again from it. The scan also measures the flat stretch around the estimate, reported as
   // the delay's uncertainty when the delay's derivative vanishes (see below).
-  double plateau_lo = 0.0, plateau_hi = 0.0;
+  double& plateau_lo = outcome.plateau_lo;
+  double& plateau_hi = outcome.plateau_hi;
   auto fine_scan = [&](const std::array<double, 5>& at, double& best_d, double& best_cost) {
     const double step = dt / 50.0;
     best_d = at[2];
-    best_cost = total_cost(runs, windows, config, loss.get(), at.data());
+    best_cost = total_cost(runs, windows, config, loss, at.data());
     std::vector<std::pair<double, double>> costs;
     for (int i = -50; i <= 50; ++i) {
       const double d = at[2] + i * step;
       if (d < cal.delay_bounds[0] - 1e-12 || d > cal.delay_bounds[1] + 1e-12) continue;
       std::array<double, 5> q = at;
       q[2] = d;
-      costs.emplace_back(d, total_cost(runs, windows, config, loss.get(), q.data()));
+      costs.emplace_back(d, total_cost(runs, windows, config, loss, q.data()));
       if (costs.back().second < best_cost * (1 - 1e-12)) { best_cost = costs.back().second; best_d = d; }
     }
     // The contiguous stretch of scanned delays around at[2] whose cost equals its own.
-    const double c0 = total_cost(runs, windows, config, loss.get(), at.data());
+    const double c0 = total_cost(runs, windows, config, loss, at.data());
     const double tol = 1e-9 * std::fabs(c0) + 1e-15;
     plateau_lo = plateau_hi = at[2];
     std::size_t centre = 0;
@@ -444,15 +511,26 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
       fine_scan(*best.x, d_new, c_new);
     }
   }
-  std::unique_ptr<ceres::Problem> problem = std::move(best.problem);
-  const ceres::Solver::Summary summary = best.summary;
-  double* q = best.x->data();
-  std::copy(q, q + 5, p);
-  result.solver_report = summary.BriefReport();
-  result.iterations = static_cast<int>(summary.iterations.size()) - 1;
-  result.initial_cost = summary.initial_cost;
-  result.final_cost = summary.final_cost;
+  return outcome;
+}
 
+/// Phase 3, uncertainty: residual scale, parameters on a bound, the flat delay, the cluster-robust
+/// covariance; fills result.residual_sigma and every ParameterEstimate (values from params.p, the
+/// fitted values). problem is the winning fit's, q its parameter storage.
+void estimate_uncertainty(const FitContext& c, const Parameters& params, ceres::Problem* problem, double* q,
+                          const ceres::Solver::Summary& summary, const FitOutcome& outcome, CalibrationResult& result) {
+  const std::vector<RunLog>& runs = c.runs;
+  const Config& config = c.config;
+  const std::vector<Window>& windows = c.windows;
+  const int h = config.label.horizon;
+  const double dt = config.model.dt;
+  ceres::LossFunction* const loss = c.loss;
+  const int history = c.history;
+  const double (&p)[5] = params.p;
+  const std::array<double, 2>* const (&bounds)[5] = params.bounds;
+  const bool (&fitted)[5] = params.fitted;
+  const int free_parameters = params.free();
+  const double plateau_lo = outcome.plateau_lo, plateau_hi = outcome.plateau_hi;
   // Covariance of the free parameters: (J^T J)^-1 at the solution, scaled by the residual variance
   // estimated from the fit (Ceres assumes unit-variance residuals).
   const std::size_t m = 3 * static_cast<std::size_t>(h) * windows.size();
@@ -513,7 +591,7 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
   blocks.clear();
   for (std::size_t a = 0; a < free_blocks.size(); ++a)
     for (std::size_t b = a; b < free_blocks.size(); ++b) blocks.emplace_back(free_blocks[a], free_blocks[b]);
-  if (!blocks.empty() && !covariance.Compute(blocks, problem.get())) {
+  if (!blocks.empty() && !covariance.Compute(blocks, problem)) {
     std::ostringstream values;
     const char* names[5] = {"speed_gain", "yaw_rate_gain", "delay", "lag_v", "lag_omega"};
     for (int i = 0; i < 5; ++i) if (fitted[i]) values << " " << names[i] << " = " << num(p[i]);
@@ -605,6 +683,37 @@ CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& confi
     e.std_dev = std::sqrt(std::max(sandwich(j, j), 0.0));
     e.std_dev_independent = std::sqrt(std::max(a_inv(j, j), 0.0)) * result.residual_sigma;
   }
+
+}
+
+}  // namespace
+
+CalibrationResult calibrate(const std::vector<RunLog>& runs, const Config& config, std::ostream* progress) {
+  validate(config);
+  const auto& cal = config.calibrate;
+  const int history = lag_history_steps(config);
+  if (runs.empty()) throw Error("calibration needs at least one run");
+  if (!cal.fit_gains && !cal.fit_delay && !cal.fit_lag)
+    throw Error({"", 0, 0, "calibrate.fit"}, "nothing to fit: choose at least one of gains, delay, lag");
+
+  CalibrationResult result;
+  const std::vector<Window> windows = usable_windows(runs, config, result);
+  Parameters params = initial_parameters(config);
+  const std::unique_ptr<ceres::LossFunction> loss = make_loss(cal);
+  const FitContext context{runs, config, windows, loss.get(), history};
+  FitOutcome outcome = fit_from(context, params, starting_points(context, params), progress);
+
+  std::unique_ptr<ceres::Problem> problem = std::move(outcome.best.problem);
+  const ceres::Solver::Summary summary = outcome.best.summary;
+  double* q = outcome.best.x->data();
+  double (&p)[5] = params.p;
+  std::copy(q, q + 5, p);
+  result.solver_report = summary.BriefReport();
+  result.iterations = static_cast<int>(summary.iterations.size()) - 1;
+  result.initial_cost = summary.initial_cost;
+  result.final_cost = summary.final_cost;
+
+  estimate_uncertainty(context, params, problem.get(), q, summary, outcome, result);
 
   result.model = config.model;
   result.model.speed_gain = p[0];
