@@ -514,11 +514,12 @@ FitOutcome fit_from(const FitContext& c, const Parameters& params, const std::ve
   return outcome;
 }
 
-/// Phase 3, uncertainty: residual scale, parameters on a bound, the flat delay, the cluster-robust
-/// covariance; fills result.residual_sigma and every ParameterEstimate (values from params.p, the
-/// fitted values). problem is the winning fit's, q its parameter storage.
-void estimate_uncertainty(const FitContext& c, const Parameters& params, ceres::Problem* problem, double* q,
-                          const ceres::Solver::Summary& summary, const FitOutcome& outcome, CalibrationResult& result) {
+/// The cluster-robust ("sandwich") covariance A^-1 B A^-1 of the free parameters (see
+/// estimate_uncertainty): a_inv = A^-1 from ceres::Covariance over free_blocks (pointers into q,
+/// the fitted parameters), B from the robust cost's gradients summed per cluster of consecutive
+/// windows spanning H grid steps. Returns a_inv when nothing is free.
+Eigen::MatrixXd cluster_robust_covariance(const FitContext& c, const double* q,
+                                          const std::vector<const double*>& free_blocks, const Eigen::MatrixXd& a_inv) {
   const std::vector<RunLog>& runs = c.runs;
   const Config& config = c.config;
   const std::vector<Window>& windows = c.windows;
@@ -526,6 +527,56 @@ void estimate_uncertainty(const FitContext& c, const Parameters& params, ceres::
   const double dt = config.model.dt;
   ceres::LossFunction* const loss = c.loss;
   const int history = c.history;
+  const std::size_t k = free_blocks.size();
+  if (k == 0) return a_inv;
+  Eigen::MatrixXd b = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(k));
+  Eigen::VectorXd g_cluster = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(k));
+  std::vector<double> r(3 * static_cast<std::size_t>(h));
+  std::vector<std::vector<double>> jac(5, std::vector<double>(r.size()));
+  double* jac_ptr[5] = {jac[0].data(), jac[1].data(), jac[2].data(), jac[3].data(), jac[4].data()};
+  const double* params[5] = {&q[0], &q[1], &q[2], &q[3], &q[4]};
+  std::size_t clusters = 0;
+  long current = -1;
+  std::size_t current_run = 0;
+  double run_t0 = 0.0;
+  for (std::size_t wi = 0; wi < windows.size(); ++wi) {
+    const Window& w = windows[wi];
+    if (wi == 0 || w.run != current_run) { current_run = w.run; run_t0 = w.t0; current = -1; }
+    const long cluster = static_cast<long>(std::floor((w.t0 - run_t0) / (h * dt) + 1e-9));
+    if (cluster != current) {
+      if (wi > 0) { b += g_cluster * g_cluster.transpose(); ++clusters; }
+      g_cluster.setZero();
+      current = cluster;
+    }
+    const ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1> cost(
+        new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
+    cost.Evaluate(params, r.data(), jac_ptr);
+    double s2 = 0.0;
+    for (double v : r) s2 += v * v;
+    double rho[3] = {s2, 1.0, 0.0};
+    if (loss) loss->Evaluate(s2, rho);
+    for (std::size_t i = 0; i < k; ++i) {
+      const int block = static_cast<int>(free_blocks[i] - q);
+      double dot = 0.0;
+      for (std::size_t n = 0; n < r.size(); ++n) dot += jac[static_cast<std::size_t>(block)][n] * r[n];
+      g_cluster(static_cast<Eigen::Index>(i)) += rho[1] * dot;  // d(rho(s)/2)/dparam
+    }
+  }
+  b += g_cluster * g_cluster.transpose();
+  ++clusters;
+  if (clusters > 1) b *= static_cast<double>(clusters) / static_cast<double>(clusters - 1);
+  return a_inv * b * a_inv;
+}
+
+/// Phase 3, uncertainty: residual scale, parameters on a bound, the flat delay, the cluster-robust
+/// covariance; fills result.residual_sigma and every ParameterEstimate (values from params.p, the
+/// fitted values). problem is the winning fit's, q its parameter storage.
+void estimate_uncertainty(const FitContext& c, const Parameters& params, ceres::Problem* problem, double* q,
+                          const ceres::Solver::Summary& summary, const FitOutcome& outcome, CalibrationResult& result) {
+  const Config& config = c.config;
+  const std::vector<Window>& windows = c.windows;
+  const int h = config.label.horizon;
+  const double dt = config.model.dt;
   const double (&p)[5] = params.p;
   const std::array<double, 2>* const (&bounds)[5] = params.bounds;
   const bool (&fitted)[5] = params.fitted;
@@ -616,46 +667,7 @@ void estimate_uncertainty(const FitContext& c, const Parameters& params, ceres::
       a_inv(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = v;
       a_inv(static_cast<Eigen::Index>(j), static_cast<Eigen::Index>(i)) = v;
     }
-  Eigen::MatrixXd sandwich = a_inv;
-  if (k > 0) {
-    Eigen::MatrixXd b = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(k));
-    Eigen::VectorXd g_cluster = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(k));
-    std::vector<double> r(3 * static_cast<std::size_t>(h));
-    std::vector<std::vector<double>> jac(5, std::vector<double>(r.size()));
-    double* jac_ptr[5] = {jac[0].data(), jac[1].data(), jac[2].data(), jac[3].data(), jac[4].data()};
-    const double* params[5] = {&q[0], &q[1], &q[2], &q[3], &q[4]};
-    std::size_t clusters = 0;
-    long current = -1;
-    std::size_t current_run = 0;
-    double run_t0 = 0.0;
-    for (std::size_t wi = 0; wi < windows.size(); ++wi) {
-      const Window& w = windows[wi];
-      if (wi == 0 || w.run != current_run) { current_run = w.run; run_t0 = w.t0; current = -1; }
-      const long cluster = static_cast<long>(std::floor((w.t0 - run_t0) / (h * dt) + 1e-9));
-      if (cluster != current) {
-        if (wi > 0) { b += g_cluster * g_cluster.transpose(); ++clusters; }
-        g_cluster.setZero();
-        current = cluster;
-      }
-      const ceres::AutoDiffCostFunction<WindowCost, ceres::DYNAMIC, 1, 1, 1, 1, 1> cost(
-          new WindowCost{&runs[w.run].commands, &w, dt, h, config.label.heading_weight, history}, 3 * h);
-      cost.Evaluate(params, r.data(), jac_ptr);
-      double s2 = 0.0;
-      for (double v : r) s2 += v * v;
-      double rho[3] = {s2, 1.0, 0.0};
-      if (loss) loss->Evaluate(s2, rho);
-      for (std::size_t i = 0; i < k; ++i) {
-        const int block = static_cast<int>(free_blocks[i] - q);
-        double dot = 0.0;
-        for (std::size_t n = 0; n < r.size(); ++n) dot += jac[static_cast<std::size_t>(block)][n] * r[n];
-        g_cluster(static_cast<Eigen::Index>(i)) += rho[1] * dot;  // d(rho(s)/2)/dparam
-      }
-    }
-    b += g_cluster * g_cluster.transpose();
-    ++clusters;
-    if (clusters > 1) b *= static_cast<double>(clusters) / static_cast<double>(clusters - 1);
-    sandwich = a_inv * b * a_inv;
-  }
+  const Eigen::MatrixXd sandwich = cluster_robust_covariance(c, q, free_blocks, a_inv);
   auto free_index = [&](int i) {
     for (std::size_t j = 0; j < k; ++j) if (free_blocks[j] == &q[i]) return static_cast<Eigen::Index>(j);
     return Eigen::Index(-1);

@@ -27,6 +27,16 @@ DropCounts& DropCounts::operator+=(const DropCounts& o) {
   return *this;
 }
 
+void LabeledSamples::reserve(std::size_t n) {
+  const auto h = static_cast<std::size_t>(horizon), f = static_cast<std::size_t>(frames);
+  for (auto* a : {&t, &tau, &x0, &y0, &yaw0}) a->reserve(n);
+  for (auto* a : {&v, &omega, &deviations}) a->reserve(n * h);
+  grid_index.reserve(n);
+  segment.reserve(n);
+  images.reserve(n * f);
+  counterfactual.reserve(n);
+}
+
 std::size_t LabeledSamples::counterfactual_count() const {
   return static_cast<std::size_t>(std::count(counterfactual.begin(), counterfactual.end(), std::uint8_t{1}));
 }
@@ -209,14 +219,7 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   DubinsModeld::States states(horizon + 1, 3), realized(horizon + 1, 3);
   Eigen::VectorXd deviations(horizon);
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
-  out.grid_index.reserve(reserve);
-  out.t.reserve(reserve);
-  out.tau.reserve(reserve);
-  out.deviations.reserve(reserve * static_cast<std::size_t>(horizon));
-  out.counterfactual.reserve(reserve);
-  out.v.reserve(reserve * static_cast<std::size_t>(horizon));
-  out.omega.reserve(reserve * static_cast<std::size_t>(horizon));
-  out.images.reserve(reserve * static_cast<std::size_t>(frames));
+  out.reserve(reserve);
 
   for (std::ptrdiff_t k = 0; k < n; ++k) {
     const int s = g.segment[static_cast<std::size_t>(k)];
@@ -317,19 +320,7 @@ void ModelErrorLabeler::add_counterfactuals(LabeledRun& run, const Counterfactua
   LabeledSamples out;
   out.horizon = in.horizon;
   out.frames = in.frames;
-  const std::size_t total = in.size() + attached;
-  out.grid_index.reserve(total);
-  out.segment.reserve(total);
-  out.t.reserve(total);
-  out.tau.reserve(total);
-  out.x0.reserve(total);
-  out.y0.reserve(total);
-  out.yaw0.reserve(total);
-  out.v.reserve(total * h);
-  out.omega.reserve(total * h);
-  out.deviations.reserve(total * h);
-  out.images.reserve(total * frames);
-  out.counterfactual.reserve(total);
+  out.reserve(in.size() + attached);
   auto copy_row = [](std::vector<double>& to, const std::vector<double>& from, std::size_t row, std::size_t width) {
     to.insert(to.end(), from.begin() + static_cast<std::ptrdiff_t>(row * width),
               from.begin() + static_cast<std::ptrdiff_t>((row + 1) * width));

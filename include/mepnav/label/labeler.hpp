@@ -79,6 +79,8 @@ struct LabeledSamples {
   /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
   std::vector<int> images;
   std::size_t size() const { return t.size(); }
+  /// Reserves every array for n samples (horizon and frames must be set).
+  void reserve(std::size_t n);
   /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
   std::size_t counterfactual_count() const;
 };
