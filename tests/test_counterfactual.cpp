@@ -15,6 +15,7 @@
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/sim/counterfactual.hpp"
+#include "mepnav/sim/explore_driver.hpp"
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/sim/simulation.hpp"
 #include "mepnav/sim/world.hpp"

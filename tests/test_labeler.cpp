@@ -431,7 +431,6 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
   log.dir = temp / "runs/r1";
   Config config;
   config.label.horizon = 5;
-  config.planner.horizon = 5;  // must agree (config cross-check)
   const ModelErrorLabeler labeler(config.model, config.label);
   std::vector<LabeledRun> runs{labeler.label(log, "runs/r1")};
   write_dataset(temp / "out/ds", runs, config, temp / "out/traj.csv");
@@ -525,7 +524,6 @@ TEST(Counterfactuals, RowsJoinTheirExecutedSiblingAndTheRestAreCounted) {
   log.dir = temp / "runs/r1";
   Config config;
   config.label.horizon = 5;
-  config.planner.horizon = 5;
   const ModelErrorLabeler labeler(config.model, config.label);
   LabeledRun run = labeler.label(log, "runs/r1");
   const std::size_t executed = run.samples.size();
@@ -592,7 +590,6 @@ TEST(Counterfactuals, TheLabelerReadsTheFileFromTheRunDirectory) {
   fs::create_directories(log.dir);
   Config config;
   config.label.horizon = 5;
-  config.planner.horizon = 5;
   const CounterfactualTable table = concat({counterfactual_rows(2.0, 2, 5), counterfactual_rows(2.05, 1, 5)});
   write_counterfactuals(log.dir / "counterfactuals.csv", table);
   const CounterfactualTable back = read_counterfactuals(log.dir / "counterfactuals.csv", 5);
@@ -603,7 +600,7 @@ TEST(Counterfactuals, TheLabelerReadsTheFileFromTheRunDirectory) {
   EXPECT_EQ(run.samples.counterfactual_count(), 2u);
   EXPECT_EQ(run.dropped.counterfactual_without_sample, 1u);
   // A horizon that is not label.horizon is one clear error naming the file.
-  config.label.horizon = config.planner.horizon = 6;
+  config.label.horizon = 6;
   try {
     ModelErrorLabeler(config.model, config.label).label(log, "runs/r1");
     FAIL() << "no error";

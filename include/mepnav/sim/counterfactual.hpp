@@ -18,7 +18,7 @@
 #include "mepnav/label/counterfactuals.hpp"
 #include "mepnav/model/dubins.hpp"
 #include "mepnav/model/trajectory_error.hpp"
-#include "mepnav/sim/rng.hpp"
+#include "mepnav/random.hpp"
 #include "mepnav/sim/robot.hpp"
 
 namespace mepnav::sim {
@@ -43,7 +43,7 @@ class CounterfactualRecorder {
     std::vector<std::pair<std::string, std::string>> problems() const;
   };
 
-  /// Candidates are H = label.horizon (= planner.horizon) actions around the executed command: with mu = the command
+  /// Candidates are H = label.horizon actions around the executed command: with mu = the command
   /// u_k held for H steps and u_{-1} = u_k, eps_t ~ N(0, diag(planner.noise_std^2)),
   ///   c_t = beta (mu + eps_t) + (1 - beta) c_{t-1},   beta = planner.smoothing,
   /// then clipped to [v_min, model.v_max] x [-model.omega_max, model.omega_max] (v_min = -v_max with
