@@ -23,7 +23,22 @@ DropCounts& DropCounts::operator+=(const DropCounts& o) {
   horizon_past_segment_end += o.horizon_past_segment_end;
   no_image += o.no_image;
   no_history_image += o.no_history_image;
+  counterfactual_without_sample += o.counterfactual_without_sample;
   return *this;
+}
+
+void LabeledSamples::reserve(std::size_t n) {
+  const auto h = static_cast<std::size_t>(horizon), f = static_cast<std::size_t>(frames);
+  for (auto* a : {&t, &tau, &x0, &y0, &yaw0}) a->reserve(n);
+  for (auto* a : {&v, &omega, &deviations}) a->reserve(n * h);
+  grid_index.reserve(n);
+  segment.reserve(n);
+  images.reserve(n * f);
+  counterfactual.reserve(n);
+}
+
+std::size_t LabeledSamples::counterfactual_count() const {
+  return static_cast<std::size_t>(std::count(counterfactual.begin(), counterfactual.end(), std::uint8_t{1}));
 }
 
 namespace {
@@ -123,13 +138,9 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
   g.image.assign(static_cast<std::size_t>(n), -1);
   g.segment.assign(static_cast<std::size_t>(n), -1);
 
-  // Yaw is unwrapped along the odometry stream before interpolating (consecutive samples are
-  // assumed less than pi apart), so that interpolating across +-pi goes the short way round.
-  std::vector<double> yaw_unwrapped(odo.size());
-  yaw_unwrapped[0] = odo.yaw[0];
-  for (std::size_t i = 1; i < odo.size(); ++i) {
-    yaw_unwrapped[i] = yaw_unwrapped[i - 1] + wrap_angle_fast(odo.yaw[i] - odo.yaw[i - 1]);
-  }
+  // Realized states: the one odometry resampler (yaw unwrapped along the stream, interpolated,
+  // wrapped), driven by this loop's cursor.
+  const OdometryInterpolator odometry(odo);
 
   StreamCursor co(odo.t, label.max_gap), cc(cmd.t, label.max_gap), ci(img.t, label.max_gap);
   const bool hold = label.command_interpolation == CommandInterpolation::kHold;
@@ -142,9 +153,10 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
     co.advance(t);
     cc.advance(tc);
     ci.advance(t);
-    g.x(k) = co.linear(odo.x, t);
-    g.y(k) = co.linear(odo.y, t);
-    g.yaw(k) = wrap_angle_fast(co.linear(yaw_unwrapped, t));
+    const Eigen::Vector3d pose = odometry.pose(t, co.index());
+    g.x(k) = pose(0);
+    g.y(k) = pose(1);
+    g.yaw(k) = pose(2);
     g.v(k) = hold ? cc.hold(cmd.v, tc + kTimeSlack) : cc.linear(cmd.v, tc);
     g.omega(k) = hold ? cc.hold(cmd.omega, tc + kTimeSlack) : cc.linear(cmd.omega, tc);
     g.image[static_cast<std::size_t>(k)] = ci.nearest(t, label.image_tolerance);
@@ -162,7 +174,7 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
 }
 
 ModelErrorLabeler::ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label)
-    : model_options_(model), label_(label), model_(model) {
+    : model_options_(model), label_(label), norm_(StateErrorNorm::from(label)), model_(model) {
   auto problems = check(model);
   const auto label_problems = check(label);
   problems.insert(problems.end(), label_problems.begin(), label_problems.end());
@@ -172,9 +184,7 @@ ModelErrorLabeler::ModelErrorLabeler(const ModelOptions& model, const LabelOptio
 }
 
 double ModelErrorLabeler::state_error(double dx, double dy, double dyaw) const {
-  if (label_.error_norm == ErrorNorm::kPosition) return std::sqrt(dx * dx + dy * dy);
-  const double h = label_.heading_weight * wrap_angle_fast(dyaw);
-  return std::sqrt(dx * dx + dy * dy + h * h);
+  return mepnav::state_error(dx, dy, dyaw, norm_);
 }
 
 LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) const {
@@ -206,14 +216,10 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   }
 
   DubinsModeld::Controls u(horizon, 2);
-  DubinsModeld::States states(horizon + 1, 3);
+  DubinsModeld::States states(horizon + 1, 3), realized(horizon + 1, 3);
+  Eigen::VectorXd deviations(horizon);
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
-  out.grid_index.reserve(reserve);
-  out.t.reserve(reserve);
-  out.tau.reserve(reserve);
-  out.v.reserve(reserve * static_cast<std::size_t>(horizon));
-  out.omega.reserve(reserve * static_cast<std::size_t>(horizon));
-  out.images.reserve(reserve * static_cast<std::size_t>(frames));
+  out.reserve(reserve);
 
   for (std::ptrdiff_t k = 0; k < n; ++k) {
     const int s = g.segment[static_cast<std::size_t>(k)];
@@ -245,16 +251,17 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     u.col(1) = g.omega.segment(k, horizon).matrix();
     const Eigen::Vector3d x0(g.x(k), g.y(k), g.yaw(k));
     model_.rollout(x0, u, states);
-    double tau = 0.0;  // j = 0 contributes 0 by construction
-    for (int j = 1; j <= horizon; ++j) {
-      const double e = state_error(states(j, 0) - g.x(k + j), states(j, 1) - g.y(k + j), states(j, 2) - g.yaw(k + j));
-      tau = std::max(tau, e);
-    }
+    realized.col(0) = g.x.segment(k, horizon + 1).matrix();
+    realized.col(1) = g.y.segment(k, horizon + 1).matrix();
+    realized.col(2) = g.yaw.segment(k, horizon + 1).matrix();
+    const double tau = trajectory_deviations(states, realized, norm_, deviations);
 
     out.grid_index.push_back(static_cast<std::size_t>(k));
     out.segment.push_back(s);
     out.t.push_back(g.t(k));
     out.tau.push_back(tau);
+    out.deviations.insert(out.deviations.end(), deviations.data(), deviations.data() + horizon);
+    out.counterfactual.push_back(0);
     out.x0.push_back(g.x(k));
     out.y0.push_back(g.y(k));
     out.yaw0.push_back(g.yaw(k));
@@ -264,7 +271,86 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     }
     for (int f = 0; f < frames; ++f) out.images.push_back(g.image[static_cast<std::size_t>(k - f * spacing)]);
   }
+
+  if (!log.dir.empty()) {
+    const fs::path file = log.dir / "counterfactuals.csv";
+    std::error_code ec;
+    if (fs::is_regular_file(file, ec)) add_counterfactuals(run, read_counterfactuals(file, horizon), file.string());
+  }
   return run;
+}
+
+void ModelErrorLabeler::add_counterfactuals(LabeledRun& run, const CounterfactualTable& table,
+                                            const std::string& file) const {
+  // A counterfactual's t is the simulator's clock (steps dt + reset gaps), the grid's t_start + k dt:
+  // the same instants computed two ways, so they are matched with a tolerance far below dt.
+  constexpr double kGridMatch = 1e-6;
+  LabeledSamples& in = run.samples;
+  const std::size_t h = static_cast<std::size_t>(label_.horizon);
+  if (table.size() == 0) return;
+  if (table.horizon != label_.horizon) {
+    throw Error({file, 1, 0, "v_0"}, "counterfactual sequences of " + std::to_string(table.horizon) +
+                                         " actions, but label.horizon is " + std::to_string(label_.horizon));
+  }
+  if (in.counterfactual_count() > 0) throw Error({file}, "the run already has counterfactual samples");
+  const ResampledRun& g = run.grid;
+  const auto n = static_cast<long long>(g.size());
+  // rows_of[s]: the table rows attached to executed sample s, in file order.
+  std::vector<std::vector<std::size_t>> rows_of(in.size());
+  std::size_t attached = 0;
+  for (std::size_t r = 0; r < table.size(); ++r) {
+    const long long k = n == 0 ? -1 : std::llround((table.t[r] - g.t_start) / g.dt);
+    if (k < 0 || k >= n || std::abs(g.t(static_cast<Eigen::Index>(k)) - table.t[r]) > kGridMatch) {
+      ++run.dropped.counterfactual_without_sample;
+      continue;
+    }
+    const auto it = std::lower_bound(in.grid_index.begin(), in.grid_index.end(), static_cast<std::size_t>(k));
+    if (it == in.grid_index.end() || *it != static_cast<std::size_t>(k)) {
+      ++run.dropped.counterfactual_without_sample;
+      continue;
+    }
+    rows_of[static_cast<std::size_t>(it - in.grid_index.begin())].push_back(r);
+    ++attached;
+  }
+  if (attached == 0) return;
+
+  // Rebuild the arrays with each executed sample followed by its counterfactual siblings, so that
+  // rows stay sorted by time within the run.
+  const std::size_t frames = static_cast<std::size_t>(in.frames);
+  LabeledSamples out;
+  out.horizon = in.horizon;
+  out.frames = in.frames;
+  out.reserve(in.size() + attached);
+  auto copy_row = [](std::vector<double>& to, const std::vector<double>& from, std::size_t row, std::size_t width) {
+    to.insert(to.end(), from.begin() + static_cast<std::ptrdiff_t>(row * width),
+              from.begin() + static_cast<std::ptrdiff_t>((row + 1) * width));
+  };
+  auto push_sibling = [&](std::size_t s, std::uint8_t counterfactual) {
+    out.grid_index.push_back(in.grid_index[s]);
+    out.segment.push_back(in.segment[s]);
+    out.t.push_back(in.t[s]);
+    out.x0.push_back(in.x0[s]);
+    out.y0.push_back(in.y0[s]);
+    out.yaw0.push_back(in.yaw0[s]);
+    out.images.insert(out.images.end(), in.images.begin() + static_cast<std::ptrdiff_t>(s * frames),
+                      in.images.begin() + static_cast<std::ptrdiff_t>((s + 1) * frames));
+    out.counterfactual.push_back(counterfactual);
+  };
+  for (std::size_t s = 0; s < in.size(); ++s) {
+    push_sibling(s, 0);
+    out.tau.push_back(in.tau[s]);
+    copy_row(out.v, in.v, s, h);
+    copy_row(out.omega, in.omega, s, h);
+    copy_row(out.deviations, in.deviations, s, h);
+    for (const std::size_t r : rows_of[s]) {
+      push_sibling(s, 1);
+      out.tau.push_back(table.tau[r]);
+      copy_row(out.v, table.v, r, h);
+      copy_row(out.omega, table.omega, r, h);
+      copy_row(out.deviations, table.deviations, r, h);
+    }
+  }
+  in = std::move(out);
 }
 
 void ModelErrorLabeler::trajectories(const LabeledRun& run, std::size_t s, DubinsModeld::States& canonical,
@@ -312,7 +398,8 @@ nlohmann::json to_json(const DropCounts& d) {
           {"horizon_past_segment_end", d.horizon_past_segment_end},
           {"no_image", d.no_image},
           {"no_history_image", d.no_history_image},
-          {"total", d.total()}};
+          {"total", d.total()},
+          {"counterfactual_without_sample", d.counterfactual_without_sample}};
 }
 
 nlohmann::json to_json(const RunLogDrops& d) {
@@ -373,8 +460,9 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
   io::write_file_atomically(out_dir / "labels.csv", [&](std::ostream& out) {
     out << "run,segment,t,tau,x0,y0,yaw0";
     for (int j = 0; j < horizon; ++j) out << ",v_" << j << ",omega_" << j;
+    for (int j = 1; j <= horizon; ++j) out << ",e_" << j;
     for (int f = 0; f < frames; ++f) out << ",image_" << f;
-    out << '\n';
+    out << ",source\n";
     std::string line;
     for (std::size_t r = 0; r < runs.size(); ++r) {
       const LabeledSamples& s = runs[r].samples;
@@ -393,11 +481,15 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
           line += ',';
           line += io::format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
         }
+        for (int j = 0; j < horizon; ++j) {
+          line += ',';
+          line += io::format_double(s.deviations[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+        }
         for (int f = 0; f < frames; ++f) {
           line += ',';
           line += image_paths[r][static_cast<std::size_t>(s.images[i * static_cast<std::size_t>(frames) + static_cast<std::size_t>(f)])];
         }
-        line += '\n';
+        line += s.counterfactual[i] ? ",counterfactual\n" : ",executed\n";
         out << line;
       }
     }
@@ -412,6 +504,7 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
       for (const LabeledRun& run : runs) {
         const LabeledSamples& s = run.samples;
         for (std::size_t i = 0; i < s.size(); ++i) {
+          if (s.counterfactual[i]) continue;  // not driven: no realized trajectory in the log
           labeler.trajectories(run, i, canonical, realized);
           for (int j = 0; j <= s.horizon; ++j) {
             line.clear();
@@ -429,13 +522,19 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
   }
 
   nlohmann::json summary;
-  std::vector<double> all_tau;
+  std::vector<double> all_tau, all_counterfactual_tau;
   DropCounts dropped;
   RunLogDrops log_drops;
   std::size_t grid_times = 0;
   nlohmann::json run_list = nlohmann::json::array();
   for (const LabeledRun& run : runs) {
-    all_tau.insert(all_tau.end(), run.samples.tau.begin(), run.samples.tau.end());
+    // Executed and counterfactual rows apart: samples + dropped.total = grid_times holds for the
+    // executed ones, and their tau statistics describe what the robot did.
+    std::vector<double> tau, counterfactual_tau;
+    for (std::size_t i = 0; i < run.samples.size(); ++i)
+      (run.samples.counterfactual[i] ? counterfactual_tau : tau).push_back(run.samples.tau[i]);
+    all_tau.insert(all_tau.end(), tau.begin(), tau.end());
+    all_counterfactual_tau.insert(all_counterfactual_tau.end(), counterfactual_tau.begin(), counterfactual_tau.end());
     dropped += run.dropped;
     log_drops.odometry_duplicates += run.log_drops.odometry_duplicates;
     log_drops.command_duplicates += run.log_drops.command_duplicates;
@@ -446,12 +545,16 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
                         {"t_end", run.grid.t_end},
                         {"grid_times", run.grid.size()},
                         {"segments", run.grid.segments},
-                        {"samples", run.samples.size()},
+                        {"samples", tau.size()},
+                        {"counterfactual_samples", counterfactual_tau.size()},
                         {"dropped", to_json(run.dropped)},
                         {"dropped_rows", to_json(run.log_drops)},
-                        {"tau", to_json(tau_stats(run.samples.tau))}});
+                        {"tau", to_json(tau_stats(tau))},
+                        {"counterfactual_tau", to_json(tau_stats(counterfactual_tau))}});
   }
   summary["samples"] = all_tau.size();
+  summary["counterfactual_samples"] = all_counterfactual_tau.size();
+  summary["counterfactual_tau"] = to_json(tau_stats(all_counterfactual_tau));
   summary["grid_times"] = grid_times;
   summary["dropped"] = to_json(dropped);
   summary["dropped_rows"] = to_json(log_drops);

@@ -9,13 +9,17 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/label/counterfactuals.hpp"
+#include "mepnav/label/odometry_interpolator.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/dubins.hpp"
+#include "mepnav/model/trajectory_error.hpp"
 
 namespace mepnav {
 
@@ -45,6 +49,10 @@ struct DropCounts {
   std::size_t horizon_past_segment_end = 0;      ///< k + H is past the last grid time of k's segment
   std::size_t no_image = 0;                      ///< no image within image_tolerance of t_k
   std::size_t no_history_image = 0;              ///< ... of one of t_{k-n}, ..., t_{k-mn}
+  /// Not a grid time and not in total(): rows of counterfactuals.csv whose t is not the grid time
+  /// of an executed sample (off the grid, past its ends, or a grid time dropped above).
+  std::size_t counterfactual_without_sample = 0;
+  /// Grid times without a sample (samples + total() = grid times).
   std::size_t total() const {
     return in_gap + history_before_segment_start + horizon_past_segment_end + no_image + no_history_image;
   }
@@ -58,6 +66,12 @@ struct LabeledSamples {
   std::vector<std::size_t> grid_index;  ///< k of each sample
   std::vector<int> segment;             ///< segment of each sample
   std::vector<double> t, tau;           ///< s; model error (Eq. 1), m (or m + w rad for pose)
+  /// Row-major (N, H): the per-step deviations, e_{j+1} of sample s is deviations[s * H + j]
+  /// (trajectory_deviations, paper Eq. 1's terms; e_0 = 0 is not stored). tau[s] is exactly their
+  /// maximum.
+  std::vector<double> deviations;
+  /// (N) 1 for a counterfactual row (docs/data-format.md, counterfactuals.csv), 0 for an executed one.
+  std::vector<std::uint8_t> counterfactual;
   std::vector<double> x0, y0, yaw0;     ///< realized start state xhat_k, yaw0 wrapped to (-pi, pi]
   /// Row-major (N, H): action j of sample s is v[s * H + j], omega[s * H + j] (u_{k+j}).
   std::vector<double> v, omega;
@@ -65,6 +79,10 @@ struct LabeledSamples {
   /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
   std::vector<int> images;
   std::size_t size() const { return t.size(); }
+  /// Reserves every array for n samples (horizon and frames must be set).
+  void reserve(std::size_t n);
+  /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
+  std::size_t counterfactual_count() const;
 };
 
 /// One labeled run.
@@ -90,12 +108,26 @@ class ModelErrorLabeler {
   ModelErrorLabeler(const ModelOptions& model, const LabelOptions& label);
 
   /// Labels one run. `name` is the run's name in labels.csv (defaults to log.dir as a string).
+  /// When log.dir holds counterfactuals.csv (a simulated run recorded with --counterfactual), its
+  /// rows are read and added as by add_counterfactuals.
   LabeledRun label(const RunLog& log, const std::string& name = "") const;
 
-  /// The state error of the configured norm between a canonical and a realized state:
+  /// Adds the counterfactual sequences of `table` to an executed-only run (docs/labeling.md,
+  /// "Counterfactual samples"): a row whose t is within 1 microsecond of the grid time of an
+  /// executed sample becomes a sample right after it with counterfactual = 1, the executed
+  /// sample's grid index, segment, t, start state and images, and the row's actions, tau and
+  /// deviations. Every other row is counted in run.dropped.counterfactual_without_sample. `file`
+  /// names the table in messages. Throws mepnav::Error when the table's horizon is not
+  /// label.horizon or the run already has counterfactual rows.
+  void add_counterfactuals(LabeledRun& run, const CounterfactualTable& table, const std::string& file = "") const;
+
+  /// The state error of the configured norm between a canonical and a realized state, d =
+  /// canonical - realized (mepnav::state_error with norm(), model/trajectory_error.hpp):
   ///   pose:     sqrt(dx^2 + dy^2 + (w wrap(dyaw))^2),  w = label.heading_weight
   ///   position: sqrt(dx^2 + dy^2)
   double state_error(double dx, double dy, double dyaw) const;
+  /// The configured norm (label.error_norm, label.heading_weight).
+  const StateErrorNorm& norm() const { return norm_; }
 
   /// The canonical and realized trajectories of sample s of run: (H + 1, 3) each, row j = state at
   /// grid time k + j as (x, y, yaw), yaw wrapped to (-pi, pi]. The sample's tau is the maximum of
@@ -109,6 +141,7 @@ class ModelErrorLabeler {
  private:
   ModelOptions model_options_;
   LabelOptions label_;
+  StateErrorNorm norm_;
   DubinsModeld model_;
 };
 
@@ -121,11 +154,13 @@ struct TauStats {
 TauStats tau_stats(std::vector<double> tau);
 
 /// Writes the dataset into out_dir, each file atomically:
-///   labels.csv    run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,...,v_{H-1},omega_{H-1},image_0,...,image_m
-///                 image paths relative to out_dir (image_0 current)
+///   labels.csv    run,segment,t,tau,x0,y0,yaw0,v_0,omega_0,...,v_{H-1},omega_{H-1},e_1,...,e_H,
+///                 image_0,...,image_m,source
+///                 image paths relative to out_dir (image_0 current); source executed|counterfactual
 ///   summary.json  samples, dropped by reason, tau stats, the config (YAML text), per-run figures
-/// and, when trajectories_file is not empty, the canonical and realized trajectory of every sample
-/// (docs/data-format.md). `config` must be the configuration the runs were labeled with.
+/// and, when trajectories_file is not empty, the canonical and realized trajectory of every
+/// executed sample (docs/data-format.md). `config` must be the configuration the runs were labeled
+/// with.
 /// Throws mepnav::Error when a run name or image path cannot be written as a CSV field.
 void write_dataset(const std::filesystem::path& out_dir, const std::vector<LabeledRun>& runs, const Config& config,
                    const std::filesystem::path& trajectories_file = {});

@@ -46,7 +46,8 @@ class OraclePredictor : public ErrorPredictor {
   DubinsModeld canonical_;
   int horizon_, history_frames_;
   DubinsModeld::Controls controls_;
-  DubinsModeld::States states_;
+  DubinsModeld::States states_, realized_;
+  Eigen::VectorXd deviations_;
 };
 
 }  // namespace mepnav::sim

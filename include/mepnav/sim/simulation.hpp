@@ -33,6 +33,8 @@
 
 namespace mepnav::sim {
 
+class CounterfactualRecorder;
+
 class Simulation {
  public:
   /// Throws mepnav::Error if config fails check(). The world must outlive the simulation.
@@ -43,8 +45,12 @@ class Simulation {
   /// finish_log() renames onto out_dir. out_dir must not exist, be empty, or be an earlier run
   /// (it has a run.yaml); anything else is refused (mepnav::Error) rather than deleted.
   void start_log(const std::filesystem::path& out_dir, const std::string& notes_yaml = "");
-  /// Writes the CSVs and run.yaml (write_run_log) and moves the run into place.
+  /// Writes the CSVs and run.yaml (write_run_log), counterfactuals.csv when a recorder with K > 0
+  /// is set, and moves the run into place.
   void finish_log(const RunSummary& summary);
+  /// Counterfactual labels (sim/counterfactual.hpp): step() hands the recorder every control step's
+  /// true state and command before the robot moves. Not owned; null (the default) = none.
+  void set_counterfactual_recorder(CounterfactualRecorder* recorder) { counterfactuals_ = recorder; }
 
   /// What the driver sees at the current time: time, odometry, the latest frame and the bumper.
   Observation observation() const;
@@ -85,6 +91,7 @@ class Simulation {
   cv::Mat image_;
   double image_t_ = -1;
   std::size_t steps_ = 0, frames_ = 0;
+  CounterfactualRecorder* counterfactuals_ = nullptr;
   // Logging.
   bool logging_ = false;
   std::filesystem::path out_dir_, tmp_dir_;
