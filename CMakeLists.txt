@@ -38,6 +38,12 @@ find_package(Ceres 2.1 REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+# Bag import (src/bag): sqlite3 for rosbag2 .db3, zstd / lz4 / bz2 for compressed chunks and messages.
+find_package(SQLite3 REQUIRED)
+find_package(BZip2 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MEPNAV_ZSTD REQUIRED libzstd)
+pkg_check_modules(MEPNAV_LZ4 REQUIRED liblz4)
 
 # The library: header-mostly; src/ holds the non-template parts, one .cpp per header that needs one.
 file(GLOB_RECURSE MEPNAV_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp)
@@ -50,6 +56,12 @@ target_compile_features(mepnav PUBLIC cxx_std_17)
 target_link_libraries(mepnav PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} Ceres::ceres yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)
 target_include_directories(mepnav SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+# Private (no public header includes them), by full library path so that the exported static
+# library's link interface needs no extra find_dependency in mepnavConfig.cmake.
+target_include_directories(mepnav PRIVATE ${SQLite3_INCLUDE_DIRS} ${BZIP2_INCLUDE_DIRS}
+  ${MEPNAV_ZSTD_INCLUDE_DIRS} ${MEPNAV_LZ4_INCLUDE_DIRS})
+target_link_libraries(mepnav PRIVATE ${SQLite3_LIBRARIES} ${BZIP2_LIBRARIES}
+  ${MEPNAV_ZSTD_LINK_LIBRARIES} ${MEPNAV_LZ4_LINK_LIBRARIES})
 if(MEPNAV_NATIVE)
   target_compile_options(mepnav PUBLIC -march=native)
 endif()

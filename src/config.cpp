@@ -74,12 +74,19 @@ template <class V> void visit(CalibrateOptions& o, V& v) {
   v("lag_bounds", o.lag_bounds); v("min_speed", o.min_speed); v("min_turn_rate", o.min_turn_rate);
   v("max_iterations", o.max_iterations); v("lag_history", o.lag_history);
 }
+template <class V> void visit(ImportOptions& o, V& v) {
+  v("odometry_topic", o.odometry_topic); v("command_topic", o.command_topic); v("image_topic", o.image_topic);
+  v("odometry_time", o.odometry_time); v("command_time", o.command_time); v("image_time", o.image_time);
+  v("max_clock_offset", o.max_clock_offset); v("image_rate", o.image_rate); v("image_width", o.image_width);
+  v("image_height", o.image_height); v("start", o.start); v("end", o.end); v("skip_bad_images", o.skip_bad_images);
+}
 template <class V> void visit(Config& c, V& v) {
   v.section("model", c.model); v.section("label", c.label); v.section("network", c.network);
   v.section("train", c.train); v.section("planner", c.planner); v.section("reward", c.reward);
   v.section("sim", c.sim);
   v.section("navigator", c.navigator); v.section("camera", c.camera);
   v.section("calibrate", c.calibrate);
+  v.section("import", c.import);
 }
 
 // ---- enums as words ----
@@ -92,7 +99,10 @@ const std::map<std::string, TraversabilityForm> kForms{
 const std::map<std::string, RobustLoss> kLosses{
     {"cauchy", RobustLoss::kCauchy}, {"huber", RobustLoss::kHuber}, {"none", RobustLoss::kNone}};
 
+const std::map<std::string, TimeSource> kTimeSources{{"header", TimeSource::kHeader}, {"log", TimeSource::kLog}};
+
 const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
+const std::map<std::string, TimeSource>& words(TimeSource*) { return kTimeSources; }
 const std::map<std::string, RobustLoss>& words(RobustLoss*) { return kLosses; }
 const std::map<std::string, CommandInterpolation>& words(CommandInterpolation*) { return kInterpolations; }
 const std::map<std::string, TraversabilityForm>& words(TraversabilityForm*) { return kForms; }
@@ -288,6 +298,20 @@ std::vector<ConfigProblem> check(const CalibrateOptions& o) {
   c.in_range("lag_history", o.lag_history, 0, 100000);
   return c.take();
 }
+std::vector<ConfigProblem> check(const ImportOptions& o) {
+  Checker c("import");
+  if (o.odometry_topic.empty()) c.add("odometry_topic", "must name a topic");
+  if (o.command_topic.empty()) c.add("command_topic", "must name a topic");
+  c.in_range("max_clock_offset", o.max_clock_offset, 0.0, 1e9);
+  c.in_range("image_rate", o.image_rate, 0.0, 1e4);
+  c.in_range("image_width", o.image_width, 0, 16384);
+  c.in_range("image_height", o.image_height, 0, 16384);
+  if ((o.image_width == 0) != (o.image_height == 0)) c.add("image_width", "image_width and image_height must both be 0 or both be > 0");
+  c.in_range("start", o.start, 0.0, 1e12);
+  c.in_range("end", o.end, 0.0, 1e12);
+  if (o.end > 0 && !(o.end > o.start)) c.add("end", "must be 0 (to the end) or > start (" + Checker::num(o.start) + "), got " + Checker::num(o.end));
+  return c.take();
+}
 std::vector<ConfigProblem> check(const Config& cfg) {
   std::vector<ConfigProblem> all;
   auto append = [&](std::vector<ConfigProblem> p) { all.insert(all.end(), p.begin(), p.end()); };
@@ -299,6 +323,7 @@ std::vector<ConfigProblem> check(const Config& cfg) {
                                           Checker::num(cfg.sim.reset_gap));
   append(check(cfg.planner)); append(check(cfg.reward)); append(check(cfg.navigator)); append(check(cfg.camera));
   append(check(cfg.calibrate));
+  append(check(cfg.import));
   if (cfg.planner.horizon != cfg.label.horizon) {
     all.emplace_back("planner.horizon", "must equal label.horizon (" + std::to_string(cfg.label.horizon) +
                                             "), the horizon the network predicts over; got " +
@@ -316,6 +341,7 @@ std::string to_string(ErrorNorm v) { return word(v); }
 std::string to_string(CommandInterpolation v) { return word(v); }
 std::string to_string(TraversabilityForm v) { return word(v); }
 std::string to_string(RobustLoss v) { return word(v); }
+std::string to_string(TimeSource v) { return word(v); }
 
 // ---- YAML reading ----
 namespace {
@@ -373,6 +399,12 @@ class Reader {
         values.push_back(static_cast<int>(v));
       }
       out = values;
+    }
+  }
+  void operator()(const char* key, std::string& out) {
+    if (auto n = get(key)) {
+      if (!n.IsScalar()) throw Error(at(file_, n, name(key)), "expected a text value, got " + describe(n));
+      out = n.Scalar();
     }
   }
   void operator()(const char* key, std::array<double, 2>& out) {
@@ -476,6 +508,9 @@ class Writer {
   void operator()(const char* key, int v) { out_ << YAML::Key << key << YAML::Value << v; }
   void operator()(const char* key, std::uint64_t v) { out_ << YAML::Key << key << YAML::Value << v; }
   void operator()(const char* key, bool v) { out_ << YAML::Key << key << YAML::Value << v; }
+  void operator()(const char* key, const std::string& v) {
+    out_ << YAML::Key << key << YAML::Value << YAML::DoubleQuoted << v;
+  }
   void operator()(const char* key, const std::vector<int>& v) {
     out_ << YAML::Key << key << YAML::Value << YAML::Flow << v;
   }

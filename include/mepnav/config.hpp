@@ -162,6 +162,32 @@ struct CalibrateOptions {
   int lag_history = 30;         ///< grid steps of commands a lag filter runs over before each window
 };
 
+/// Which clock an imported message's time comes from.
+enum class TimeSource {
+  kHeader,  ///< the message's header stamp (falls back to the log time for types without a header, e.g. Twist)
+  kLog,     ///< the time the recorder logged the message
+};
+
+/// `import:` turning a ROS bag into a run log (mepnav-import, docs/bags.md). Topics left empty or at
+/// their defaults must exist in the bag; image_topic empty = the bag's only image topic.
+struct ImportOptions {
+  std::string odometry_topic = "/odom";    ///< nav_msgs/Odometry or geometry_msgs/PoseStamped
+  std::string command_topic = "/cmd_vel";  ///< geometry_msgs/Twist, TwistStamped or TwistWithCovarianceStamped
+  std::string image_topic;                 ///< sensor_msgs/Image or CompressedImage; empty = the only one
+  TimeSource odometry_time = TimeSource::kHeader;
+  TimeSource command_time = TimeSource::kHeader;
+  TimeSource image_time = TimeSource::kHeader;
+  /// s: a header stamp further than this from its log time is an error (two clocks that disagree
+  /// would misalign the streams); 0 = no check.
+  double max_clock_offset = 1.0;
+  double image_rate = 0.0;  ///< Hz, keep at most this many frames per second; 0 = every frame
+  int image_width = 0;      ///< resize frames to this size; 0 and 0 = keep the recorded size
+  int image_height = 0;
+  double start = 0.0;       ///< s after the bag's first message (log time): import from here
+  double end = 0.0;         ///< s after the bag's first message: import up to here; 0 = to the end
+  bool skip_bad_images = false;  ///< count and skip undecodable frames instead of failing
+};
+
 /// The whole of mepnav.yaml. Sections and keys not given keep their defaults. A top-level `fit:`
 /// section (written by mepnav-calibrate next to `model:`) is informational: accepted and ignored.
 struct Config {
@@ -175,6 +201,7 @@ struct Config {
   SimOptions sim;
   CameraOptions camera;
   CalibrateOptions calibrate;
+  ImportOptions import;
 };
 
 /// A problem with one key: ("label.horizon", "must be >= 1, got 0").
@@ -191,6 +218,7 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o);
 std::vector<ConfigProblem> check(const SimOptions& o);
 std::vector<ConfigProblem> check(const CameraOptions& o);
 std::vector<ConfigProblem> check(const CalibrateOptions& o);
+std::vector<ConfigProblem> check(const ImportOptions& o);
 /// All sections plus the cross-section rules (planner.horizon == label.horizon, ...).
 std::vector<ConfigProblem> check(const Config& c);
 
@@ -216,5 +244,6 @@ std::string to_string(ErrorNorm v);
 std::string to_string(CommandInterpolation v);
 std::string to_string(TraversabilityForm v);
 std::string to_string(RobustLoss v);
+std::string to_string(TimeSource v);
 
 }  // namespace mepnav
