@@ -3,7 +3,8 @@
 set -euo pipefail
 packages=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libceres-dev libyaml-cpp-dev
           libcli11-dev nlohmann-json3-dev libgtest-dev libbenchmark-dev
-          libsqlite3-dev libzstd-dev liblz4-dev libbz2-dev python3-rosbag)
+          libsqlite3-dev libzstd-dev liblz4-dev libbz2-dev
+          python3-rosbag python3-geometry-msgs python3-nav-msgs python3-sensor-msgs)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
