@@ -268,7 +268,8 @@ inline void write_rosbag2_sqlite(const std::filesystem::path& dir, const std::ve
 struct McapOptions {
   std::string compression;       ///< "", "zstd" or "lz4"
   std::size_t chunk_bytes = 1 << 16;  ///< start a new chunk past this many uncompressed bytes
-  bool crc = true;               ///< write chunk and data-section CRCs
+  bool crc = true;               ///< write chunk CRCs
+  bool data_crc = true;          ///< write the data-section CRC (DataEnd)
   bool summary = true;           ///< repeat schemas and channels after DataEnd
   bool channels_in_chunks = true;  ///< schemas/channels inside the first chunk that uses them (else before the chunks)
 };
@@ -342,7 +343,7 @@ inline void write_mcap(const std::filesystem::path& path, const std::vector<Topi
   }
   flush();
   std::string de;
-  M::append_le(de, o.crc ? crc32_ref(file) : 0, 4);
+  M::append_le(de, o.data_crc ? crc32_ref(file) : 0, 4);
   file += M::record(0x0F, de);
   const std::uint64_t summary_start = o.summary ? file.size() : 0;
   if (o.summary) for (const auto& d : defs) file += d;
