@@ -214,5 +214,36 @@ TEST(BagImport, CliImportThenLabelAndCalibrateAcceptTheRun) {
   }
 }
 
+TEST(ImportConfig, ReadsTheSectionAndRejectsBadValues) {
+  const Config c = parse_config(
+      "import:\n  odometry_topic: /odometry/filtered\n  image_topic: /cam/image_raw\n  command_time: log\n"
+      "  image_rate: 5\n  image_width: 128\n  image_height: 96\n  start: 1.5\n  end: 60\n");
+  EXPECT_EQ(c.import.odometry_topic, "/odometry/filtered");
+  EXPECT_EQ(c.import.command_topic, "/cmd_vel");
+  EXPECT_EQ(c.import.image_topic, "/cam/image_raw");
+  EXPECT_EQ(c.import.command_time, TimeSource::kLog);
+  EXPECT_EQ(c.import.odometry_time, TimeSource::kHeader);
+  EXPECT_EQ(c.import.image_width, 128);
+  EXPECT_EQ(c.import.end, 60.0);
+  // Round trip through to_yaml, strings included.
+  EXPECT_EQ(parse_config(to_yaml(c)).import.image_topic, "/cam/image_raw");
+  auto error = [](const std::string& yaml) {
+    try {
+      parse_config(yaml, "m.yaml");
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("(no error)");
+  };
+  EXPECT_EQ(error("import:\n  image_time: camera\n"),
+            "m.yaml:2:15: field 'import.image_time': expected one of header, log, got 'camera'");
+  EXPECT_EQ(error("import:\n  image_width: 64\n"),
+            "m.yaml:2:16: field 'import.image_width': image_width and image_height must both be 0 or both be > 0");
+  EXPECT_EQ(error("import:\n  start: 10\n  end: 5\n"),
+            "m.yaml:3:8: field 'import.end': must be 0 (to the end) or > start (10), got 5");
+  EXPECT_EQ(error("import:\n  odometry_topic: [a, b]\n"),
+            "m.yaml:2:19: field 'import.odometry_topic': expected a text value, got a list");
+}
+
 }  // namespace
 }  // namespace mepnav::bag
