@@ -38,12 +38,19 @@ find_package(Ceres 2.1 REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+# Bag import (src/bag): sqlite3 for rosbag2 .db3, zstd / lz4 / bz2 for compressed chunks and messages.
+find_package(SQLite3 REQUIRED)
+find_package(BZip2 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MEPNAV_ZSTD REQUIRED libzstd)
+pkg_check_modules(MEPNAV_LZ4 REQUIRED liblz4)
 
 # The library: header-mostly; src/MODULE/ holds the non-template parts of include/mepnav/MODULE/.
 # One static library per module of the data flow (docs/architecture.md, "Modules and targets"); a
 # module links only the modules below it, so the layering is a link error, not a habit:
 #   core        config, error, io/, model/, log/, camera, random   (no stage)
 #   label       the model-error labeler (Eq. 1)                    -> core         (no network)
+#   bag         ROS bags (rosbag2 sqlite3 / MCAP, ROS 1) -> run logs -> core
 #   nn          layers, ModelErrorNet, safetensors, ErrorPredictor -> core         (no planning)
 #   train       dataset, Trainer                                   -> nn
 #   plan        MPPI, rewards, Navigator, overlay                  -> nn           (no simulator, no trainer)
@@ -80,6 +87,13 @@ if(MEPNAV_NATIVE)
   target_compile_options(mepnav_core PUBLIC -march=native)
 endif()
 mepnav_add_module(label DEPENDS mepnav::core)
+# ROS bag import: sqlite3, zstd, lz4 and bz2 private (no public header includes them), by full library
+# path so that the exported static library's link interface needs no extra find_dependency.
+mepnav_add_module(bag DEPENDS mepnav::core)
+target_include_directories(mepnav_bag PRIVATE ${SQLite3_INCLUDE_DIRS} ${BZIP2_INCLUDE_DIRS}
+  ${MEPNAV_ZSTD_INCLUDE_DIRS} ${MEPNAV_LZ4_INCLUDE_DIRS})
+target_link_libraries(mepnav_bag PRIVATE ${SQLite3_LIBRARIES} ${BZIP2_LIBRARIES}
+  ${MEPNAV_ZSTD_LINK_LIBRARIES} ${MEPNAV_LZ4_LINK_LIBRARIES})
 # The ONNX exporter (src/nn/onnx_export.cpp) is its own library below: only mepnav-export and its test
 # need libonnx/protobuf.
 file(GLOB MEPNAV_NN_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/nn/*.cpp)
