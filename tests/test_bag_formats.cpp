@@ -95,6 +95,8 @@ void expect_same_labels(const std::filesystem::path& a, const std::filesystem::p
     for (std::size_t c = 1; c < x[r].size(); ++c) {  // column 0 is the run name
       if (x[0][c].rfind("image_", 0) == 0) {
         EXPECT_EQ(frame_of(x[r][c]), frame_of(y[r][c])) << "row " << r << " " << x[0][c];
+      } else if (x[0][c] == "source") {  // executed | counterfactual
+        EXPECT_EQ(x[r][c], y[r][c]) << "row " << r;
       } else {
         EXPECT_NEAR(std::stod(x[r][c]), std::stod(y[r][c]), 1e-6) << "row " << r << " " << x[0][c];
       }
