@@ -19,6 +19,18 @@ option(MEPNAV_INSTALL "Generate install rules" ${MEPNAV_TOP_LEVEL})
 # them breaks the ABI of fixed-size Eigen members). Turn it off for a portable package.
 option(MEPNAV_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
 
+# libFuzzer targets (tests/fuzz, docs/reliability.md). Needs clang and libclang-rt-dev; the whole
+# build (library included) is instrumented for coverage, ASan and UBSan, so use a build folder of its own.
+option(MEPNAV_FUZZ "Build the libFuzzer targets in tests/fuzz (clang only)" OFF)
+if(MEPNAV_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "MEPNAV_FUZZ needs clang: -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
@@ -103,4 +115,7 @@ if(MEPNAV_BUILD_TESTS)
 endif()
 if(MEPNAV_BUILD_BENCHMARKS)
   add_subdirectory(tests/benchmarks)
+endif()
+if(MEPNAV_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

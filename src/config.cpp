@@ -124,6 +124,7 @@ class Checker {
   std::vector<ConfigProblem> take() { return std::move(problems_); }
   static std::string num(double v) {
     std::ostringstream s;
+    s.precision(6);  // never 300 digits
     s << v;
     return s.str();
   }
@@ -138,8 +139,10 @@ class Checker {
 std::vector<ConfigProblem> check(const ModelOptions& o) {
   Checker c("model");
   c.in_range("dt", o.dt, 1e-4, 10.0);
-  c.positive("v_max", o.v_max);
-  c.positive("omega_max", o.omega_max);
+  // The planner works in float: a limit like 1e-300 becomes 0 there and every sample is clipped to
+  // nothing (issue 14, defect 12).
+  c.in_range("v_max", o.v_max, 1e-3, 100.0);
+  c.in_range("omega_max", o.omega_max, 1e-3, 100.0);
   c.in_range("speed_gain", o.speed_gain, 0.01, 100.0);
   c.in_range("yaw_rate_gain", o.yaw_rate_gain, 0.01, 100.0);
   c.in_range("delay", o.delay, 0.0, 10.0);
@@ -165,9 +168,9 @@ std::vector<ConfigProblem> check(const NetworkOptions& o) {
   if (o.conv_channels.empty()) c.add("conv_channels", "must list at least one convolution");
   if (o.conv_kernels.size() != o.conv_channels.size()) c.add("conv_kernels", "must have as many entries as conv_channels");
   if (o.conv_strides.size() != o.conv_channels.size()) c.add("conv_strides", "must have as many entries as conv_channels");
-  for (int v : o.conv_channels) if (v < 1) c.add("conv_channels", "entries must be >= 1");
-  for (int v : o.conv_kernels) if (v < 1) c.add("conv_kernels", "entries must be >= 1");
-  for (int v : o.conv_strides) if (v < 1) c.add("conv_strides", "entries must be >= 1");
+  for (int v : o.conv_channels) if (v < 1 || v > 4096) c.add("conv_channels", "entries must be in [1, 4096]");
+  for (int v : o.conv_kernels) if (v < 1 || v > 4096) c.add("conv_kernels", "entries must be in [1, 4096]");
+  for (int v : o.conv_strides) if (v < 1 || v > 4096) c.add("conv_strides", "entries must be in [1, 4096]");
   // The convolution stack must leave at least a 1 x 1 map (valid padding).
   if (o.conv_kernels.size() == o.conv_channels.size() && o.conv_strides.size() == o.conv_channels.size()) {
     int rows = o.image_rows, cols = o.image_cols;
@@ -188,7 +191,7 @@ std::vector<ConfigProblem> check(const NetworkOptions& o) {
   c.in_range("action_hidden", o.action_hidden, 1, 1 << 16);
   c.in_range("action_embedding", o.action_embedding, 1, 1 << 16);
   c.in_range("lstm_hidden", o.lstm_hidden, 1, 1 << 14);
-  for (int v : o.head_hidden) if (v < 1) c.add("head_hidden", "entries must be >= 1");
+  for (int v : o.head_hidden) if (v < 1 || v > (1 << 16)) c.add("head_hidden", "entries must be in [1, 65536]");
   c.in_range("leaky_slope", o.leaky_slope, 0.0, 1.0);
   return c.take();
 }
@@ -208,9 +211,15 @@ std::vector<ConfigProblem> check(const PlannerOptions& o) {
   Checker c("planner");
   c.in_range("samples", o.samples, 1, 1 << 20);
   c.in_range("horizon", o.horizon, 1, 10000);
-  if (!(o.noise_std[0] >= 0 && o.noise_std[1] >= 0 && std::isfinite(o.noise_std[0]) && std::isfinite(o.noise_std[1])))
-    c.add("noise_std", "entries must be finite and >= 0");
-  c.in_range("smoothing", o.smoothing, 0.0, 1.0);
+  // Each of these validated before and broke the planner (issue 14, defect 12): a zero noise never
+  // explores and a zero smoothing ignores the samples (the command stays at 0 forever, status ok);
+  // a noise beyond float range makes every sample infinite (planner_failed every step).
+  if (!(o.noise_std[0] > 0 && o.noise_std[1] > 0 && o.noise_std[0] <= 1000 && o.noise_std[1] <= 1000))
+    c.add("noise_std", "entries must be in (0, 1000] (0 never explores, so the command stays where it is; got [" +
+                           Checker::num(o.noise_std[0]) + ", " + Checker::num(o.noise_std[1]) + "])");
+  if (!(o.smoothing > 0 && o.smoothing <= 1))
+    c.add("smoothing", "must be in (0, 1] (0 ignores every sample and keeps the previous command forever), got " +
+                           Checker::num(o.smoothing));
   c.in_range("gamma", o.gamma, 0.0, 1e6);
   c.in_range("iterations", o.iterations, 1, 1000);
   return c.take();
@@ -369,7 +378,9 @@ class Reader {
       std::vector<int> values;
       for (const auto& item : n) {
         const double v = scalar_double(item, key);
-        if (v != std::floor(v)) throw Error(at(file_, item, name(key)), "expected an integer, got " + describe(item));
+        // Checked before the cast: 1e10 does not fit an int (issue 14, defect 13).
+        if (v != std::floor(v) || std::fabs(v) > std::numeric_limits<int>::max())
+          throw Error(at(file_, item, name(key)), "expected an integer, got " + describe(item));
         values.push_back(static_cast<int>(v));
       }
       out = values;

@@ -34,7 +34,11 @@ if(MEPNAV_INSTALL)
   set_tests_properties(package.install PROPERTIES FIXTURES_SETUP mepnav_installed)
   add_test(NAME package.examples_configure
     COMMAND ${CMAKE_COMMAND} -S ${PROJECT_SOURCE_DIR}/examples -B ${MEPNAV_EXAMPLES_BUILD}
-      -DCMAKE_PREFIX_PATH=${MEPNAV_TEST_PREFIX} -DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE})
+      -DCMAKE_PREFIX_PATH=${MEPNAV_TEST_PREFIX} -DCMAKE_BUILD_TYPE=${CMAKE_BUILD_TYPE}
+      # The same compiler and flags as this build: a sanitizer build's library needs its runtime
+      # in the examples too (scripts/sanitize.sh).
+      -DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER} "-DCMAKE_CXX_FLAGS=${CMAKE_CXX_FLAGS}"
+      "-DCMAKE_EXE_LINKER_FLAGS=${CMAKE_EXE_LINKER_FLAGS}")
   set_tests_properties(package.examples_configure PROPERTIES
     FIXTURES_REQUIRED mepnav_installed FIXTURES_SETUP mepnav_examples_configured)
   add_test(NAME package.examples_build

@@ -11,16 +11,11 @@
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
-// Counting malloc: this test binary's malloc replaces glibc's for every caller (the library, Eigen,
-// operator new), so a test can assert that the warm planning path allocates nothing.
-#include <atomic>
-extern "C" void* __libc_malloc(std::size_t);
-static std::atomic<bool> g_count_mallocs{false};
-static std::atomic<long> g_mallocs{0};
-extern "C" void* malloc(std::size_t n) {
-  if (g_count_mallocs.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(n);
-}
+// Counting allocations (tests/alloc_counter.hpp, plain and ASan builds alike), so a test can assert
+// that the warm planning path allocates nothing.
+#include "alloc_counter.hpp"
+static auto& g_count_mallocs = mepnav::test::g_count_allocations;
+static auto& g_mallocs = mepnav::test::g_allocations;
 
 namespace {
 

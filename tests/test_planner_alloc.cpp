@@ -1,6 +1,6 @@
 // The control loop allocates nothing once warmed up (issue 4: "no allocation per step after
-// warm-up"). malloc is interposed in this test binary (glibc's __libc_malloc does the work) and counts
-// calls while a flag is set; Eigen's aligned allocations go through malloc, so they are counted too.
+// warm-up"). tests/alloc_counter.hpp counts malloc calls while a flag is set (interposed malloc, or
+// ASan's hook in a sanitizer build); Eigen's aligned allocations go through malloc, so they count too.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -11,17 +11,12 @@
 #include "mepnav/plan/navigator.hpp"
 #include "mepnav/plan/rewards.hpp"
 
-extern "C" void* __libc_malloc(std::size_t size);
+#include "alloc_counter.hpp"  // plain build: malloc interposed; ASan build: the sanitizer's hook
 
 namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_mallocs{0};
+auto& g_counting = mepnav::test::g_count_allocations;
+auto& g_mallocs = mepnav::test::g_allocations;
 }  // namespace
-
-extern "C" void* malloc(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) g_mallocs.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
 
 namespace mepnav {
 namespace {

@@ -1,5 +1,6 @@
 // mepnav-label: run logs -> model-error dataset (labels.csv + summary.json). docs/labeling.md.
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <set>
 #include <string>
@@ -8,6 +9,7 @@
 #include "cli_common.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/io/atomic_directory.hpp"
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 
@@ -49,7 +51,10 @@ int main(int argc, char** argv) {
                 << " segment(s), " << run.samples.size() << " samples, " << run.dropped.total()
                 << " grid times without a sample, " << run.log_drops.total() << " duplicate rows dropped\n";
     }
-    mepnav::write_dataset(out_dir, runs, config, trajectories);
+    // labels.csv and summary.json are replaced together: written into a hidden sibling directory,
+    // fsync'ed and swapped in (issue 14, defect 10: a kill mixed a new labels.csv with an old summary).
+    mepnav::io::replace_directory_atomically(
+        out_dir, [&](const std::filesystem::path& temp) { mepnav::write_dataset(temp, runs, config, trajectories); });
 
     std::size_t samples = 0, grid = 0;
     mepnav::DropCounts dropped;

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli_common.hpp"
+#include "mepnav/io/image_file.hpp"
 #include "mepnav/camera.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
@@ -44,8 +45,9 @@ std::vector<double> parse_numbers(const std::string& text, std::size_t count, co
 }
 
 cv::Mat read_image(const std::string& path) {
-  cv::Mat m = cv::imread(path, cv::IMREAD_COLOR);
-  if (m.empty()) throw mepnav::Error({path, 0, 0, ""}, "cannot read the image (missing or not an image file)");
+  std::string problem;
+  cv::Mat m = mepnav::io::read_image_file(path, cv::IMREAD_COLOR, problem);  // no libpng line on stderr
+  if (m.empty()) throw mepnav::Error({path, 0, 0, ""}, "cannot read the image (missing or not an image file): " + problem);
   return m;
 }
 

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cli_common.hpp"
+#include "mepnav/io/image_file.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/nn/model_error_net.hpp"
@@ -31,8 +32,10 @@ int main(int argc, char** argv) {
     auto predictor = mepnav::load_error_predictor(weights, config);
     std::vector<cv::Mat> frames;
     for (const auto& path : images) {
-      cv::Mat m = cv::imread(path, cv::IMREAD_COLOR);
-      if (m.empty()) throw mepnav::Error(mepnav::SourceLocation{path}, "cannot read image (missing or not decodable)");
+      std::string problem;
+      cv::Mat m = mepnav::io::read_image_file(path, cv::IMREAD_COLOR, problem);  // no libpng line on stderr
+      if (m.empty())
+        throw mepnav::Error(mepnav::SourceLocation{path}, "cannot read image (missing or not decodable): " + problem);
       frames.push_back(m);
     }
     predictor->set_image_history(frames);

@@ -13,6 +13,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/csv.hpp"
+#include "mepnav/io/image_file.hpp"
 
 namespace mepnav {
 
@@ -107,17 +108,21 @@ void check_image(const fs::path& dir, const io::CsvTable& table, std::size_t r, 
     throw Error(where, "image file '" + name + "' not found (looked for " + path.string() + ")");
   }
   bool ok = false;
+  std::string problem;
   try {
     if (check == ImageCheck::kSignature) {
       ok = cv::haveImageReader(path.string());
     } else {
-      ok = !cv::imread(path.string(), cv::IMREAD_UNCHANGED).empty();
+      // Through io::read_image_file: a corrupt PNG is caught before libpng prints to stderr.
+      ok = !io::read_image_file(path.string(), cv::IMREAD_UNCHANGED, problem).empty();
+      if (problem.rfind("PNG", 0) != 0) problem.clear();  // only the structural finding adds anything
     }
   } catch (const cv::Exception&) {
     ok = false;
   }
   if (!ok) {
-    throw Error(where, "image file '" + name + "' cannot be decoded (not a PNG or JPEG that OpenCV can read, or truncated)");
+    throw Error(where, "image file '" + name + "' cannot be decoded (not a PNG or JPEG that OpenCV can read, or truncated)" +
+                           (problem.empty() ? "" : ": " + problem));
   }
 }
 

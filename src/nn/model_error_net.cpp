@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
@@ -431,6 +432,8 @@ void read_action_sequences(const std::string& path, int horizon, Eigen::ArrayXXf
     throw Error(SourceLocation{path, 1, static_cast<int>(table.column(extra)) + 1, extra},
                 "the sequences are longer than the network's horizon " + std::to_string(horizon) +
                     " (label.horizon)");
+  // A header alone used to print nothing and exit 0 (issue 14, defect 11).
+  if (table.rows() == 0) throw Error(SourceLocation{path}, "no action sequences: the file has a header but no rows");
   const auto rows = static_cast<Eigen::Index>(table.rows());
   v.resize(rows, horizon);
   omega.resize(rows, horizon);
@@ -438,8 +441,15 @@ void read_action_sequences(const std::string& path, int horizon, Eigen::ArrayXXf
     const std::size_t cv = table.column("v_" + std::to_string(t));
     const std::size_t cw = table.column("omega_" + std::to_string(t));
     for (Eigen::Index r = 0; r < rows; ++r) {
-      v(r, t) = static_cast<float>(table.number(static_cast<std::size_t>(r), cv));
-      omega(r, t) = static_cast<float>(table.number(static_cast<std::size_t>(r), cw));
+      // Finite in double but not in float (1e300) would become inf in the network.
+      for (const std::size_t c : {cv, cw}) {
+        const double value = table.number(static_cast<std::size_t>(r), c);
+        if (!(std::fabs(value) <= static_cast<double>(std::numeric_limits<float>::max())))
+          throw Error(SourceLocation{path, table.line(static_cast<std::size_t>(r)), static_cast<int>(c) + 1,
+                                     table.header()[c]},
+                      "value " + table.text(static_cast<std::size_t>(r), c) + " is outside the range of float");
+        (c == cv ? v : omega)(r, t) = static_cast<float>(value);
+      }
     }
   }
 }

@@ -2,6 +2,7 @@
 #include "mepnav/nn/safetensors.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -32,6 +33,39 @@ bool is_non_negative_integer(const nlohmann::json& j) {
   return j.is_number_unsigned() || (j.is_number_integer() && j.get<std::int64_t>() >= 0);
 }
 
+// A JSON value for a message: at most 120 characters (a shape of a million entries must not become
+// a megabyte-long line). The depth limit below keeps dump()'s recursion shallow.
+std::string shown(const nlohmann::json& j) {
+  std::string text = j.dump();
+  if (text.size() > 120) text = text.substr(0, 100) + "... (" + std::to_string(text.size()) + " characters)";
+  return text;
+}
+
+// The deepest nesting of [ and { outside strings, stopping as soon as it passes limit: nlohmann's
+// parser is iterative, but dump() and the destructor of a deep value recurse, and a 100,000-deep
+// header overflowed the stack (issue 14, defect 3). Returns the byte offset where the limit was
+// passed, or npos.
+std::size_t find_excess_depth(const char* text, std::size_t size, int limit) {
+  int depth = 0;
+  bool in_string = false, escaped = false;
+  for (std::size_t i = 0; i < size; ++i) {
+    const char c = text[i];
+    if (in_string) {
+      if (escaped) escaped = false;
+      else if (c == '\\') escaped = true;
+      else if (c == '"') in_string = false;
+      continue;
+    }
+    if (c == '"') in_string = true;
+    else if (c == '[' || c == '{') {
+      if (++depth > limit) return i;
+    } else if (c == ']' || c == '}') {
+      --depth;
+    }
+  }
+  return std::string::npos;
+}
+
 }  // namespace
 
 SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& name) {
@@ -40,9 +74,17 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& n
                        " bytes, fewer than the 8-byte header length");
   const std::uint64_t header_len = read_u64_le(bytes);
   const std::uint64_t available = bytes.size() - 8;
+  if (header_len > kSafetensorsMaxHeaderBytes)
+    fail(name, "", "header length " + std::to_string(header_len) + " exceeds the limit of " +
+                       std::to_string(kSafetensorsMaxHeaderBytes) + " bytes (not a safetensors file?)");
   if (header_len > available)
     fail(name, "", "not a safetensors file: header length " + std::to_string(header_len) + " exceeds the " +
                        std::to_string(available) + " bytes after the length field");
+  if (const std::size_t at = find_excess_depth(bytes.data() + 8, static_cast<std::size_t>(header_len),
+                                               kSafetensorsMaxJsonDepth);
+      at != std::string::npos)
+    fail(name, "", "safetensors header nests deeper than the limit of " + std::to_string(kSafetensorsMaxJsonDepth) +
+                       " (at header byte " + std::to_string(at) + ")");
   nlohmann::json header;
   try {
     header = nlohmann::json::parse(bytes.begin() + 8, bytes.begin() + 8 + static_cast<std::ptrdiff_t>(header_len));
@@ -79,36 +121,54 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& n
     if (dtype != "F32") fail(name, key, "dtype '" + dtype + "' is not supported (mepnav reads F32 only)");
     const auto& shape_j = v["shape"];
     if (!shape_j.is_array()) fail(name, key, "shape must be an array of non-negative integers");
+    if (shape_j.size() > kSafetensorsMaxRank)
+      fail(name, key, "shape has " + std::to_string(shape_j.size()) + " dimensions, beyond the limit of " +
+                          std::to_string(kSafetensorsMaxRank));
     SafetensorsTensor t;
     std::uint64_t count = 1;
     for (const auto& d : shape_j) {
-      if (!is_non_negative_integer(d)) fail(name, key, "shape must be an array of non-negative integers, got " + shape_j.dump());
-      t.shape.push_back(d.get<std::int64_t>());
-      count *= d.get<std::uint64_t>();
-      if (count > (std::uint64_t{1} << 40)) fail(name, key, "shape " + shape_j.dump() + " is implausibly large");
+      if (!is_non_negative_integer(d)) fail(name, key, "shape must be an array of non-negative integers, got " + shown(shape_j));
+      // Each dimension and the running product are checked before multiplying, so neither a
+      // dimension >= 2^63 (negative as int64) nor a product that wraps 64 bits gets through.
+      const std::uint64_t dim = d.get<std::uint64_t>();
+      if (dim > kSafetensorsMaxElements || (dim != 0 && count > kSafetensorsMaxElements / dim))
+        fail(name, key, "shape " + shown(shape_j) + " has more than the limit of 2^40 elements");
+      t.shape.push_back(static_cast<std::int64_t>(dim));
+      count *= dim;
     }
     const auto& off = v["data_offsets"];
     if (!off.is_array() || off.size() != 2 || !is_non_negative_integer(off[0]) || !is_non_negative_integer(off[1]))
-      fail(name, key, "data_offsets must be [begin, end] with non-negative integers, got " + off.dump());
+      fail(name, key, "data_offsets must be [begin, end] with non-negative integers, got " + shown(off));
     const std::uint64_t begin = off[0].get<std::uint64_t>(), end = off[1].get<std::uint64_t>();
-    if (begin > end) fail(name, key, "data_offsets " + off.dump() + " has begin > end");
+    if (begin > end) fail(name, key, "data_offsets " + shown(off) + " has begin > end");
     if (end > data_size)
-      fail(name, key, "data_offsets " + off.dump() + " run past the end of the data (" + std::to_string(data_size) +
+      fail(name, key, "data_offsets " + shown(off) + " run past the end of the data (" + std::to_string(data_size) +
                           " bytes; the file is truncated or the offsets are wrong)");
     if (end - begin != 4 * count)
-      fail(name, key, "data_offsets " + off.dump() + " span " + std::to_string(end - begin) + " bytes but shape " +
+      fail(name, key, "data_offsets " + shown(off) + " span " + std::to_string(end - begin) + " bytes but shape " +
                           shape_to_string(t.shape) + " of F32 needs " + std::to_string(4 * count));
     t.data.resize(count);
     if (count) std::memcpy(t.data.data(), data + begin, 4 * count);
+    // A NaN or Inf weight makes every prediction NaN and the Navigator stop forever (defect 7).
+    for (std::uint64_t i = 0; i < count; ++i)
+      if (!std::isfinite(t.data[i]))
+        fail(name, key, "element " + std::to_string(i) + " is " + (std::isnan(t.data[i]) ? "NaN" : "infinite") +
+                            "; every value must be finite");
     spans.push_back({begin, end, key});
     out.tensors.emplace(key, std::move(t));
   }
+  // Empty tensors occupy no bytes and overlap nothing; among the others, each must start at or after
+  // the furthest end so far (comparing neighbours only missed [0,8] and [6,10] around an empty [4,4]).
+  spans.erase(std::remove_if(spans.begin(), spans.end(), [](const Span& s) { return s.begin == s.end; }), spans.end());
   std::sort(spans.begin(), spans.end(), [](const Span& a, const Span& b) {
     return a.begin != b.begin ? a.begin < b.begin : a.end < b.end;
   });
-  for (std::size_t i = 1; i < spans.size(); ++i)
-    if (spans[i].begin < spans[i - 1].end && spans[i].end > spans[i].begin)
-      fail(name, spans[i].name, "data overlaps tensor '" + spans[i - 1].name + "'");
+  std::size_t furthest = 0;
+  for (std::size_t i = 1; i < spans.size(); ++i) {
+    if (spans[i].begin < spans[furthest].end)
+      fail(name, spans[i].name, "data overlaps tensor '" + spans[furthest].name + "'");
+    if (spans[i].end > spans[furthest].end) furthest = i;
+  }
   return out;
 }
 

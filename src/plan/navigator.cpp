@@ -31,12 +31,16 @@ const Config& validated(const Config& c) {
   return c;
 }
 
-std::string seconds(double s) {
+// Milliseconds for ordinary ages, three significant digits for absurd ones: an image stamped 1e300 s
+// ago printed a 300-digit number (issue 14, defect 13).
+std::string short_number(double v) {
   std::ostringstream out;
+  if (std::fabs(v) < 1e6) out << std::fixed;
   out.precision(3);
-  out << std::fixed << s << " s";
+  out << v;
   return out.str();
 }
+std::string seconds(double s) { return short_number(s) + " s"; }
 
 }  // namespace
 
@@ -123,7 +127,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
     const double distance = (goal - state.head<2>()).norm();
     if (distance <= config_.navigator.goal_radius) {
       planner_.reset();
-      return stop(NavStatus::kGoalReached, "within " + std::to_string(config_.navigator.goal_radius) + " m of the goal");
+      return stop(NavStatus::kGoalReached, "within " + short_number(config_.navigator.goal_radius) + " m of the goal");
     }
     if (predictor_) {
       std::string message;

@@ -104,6 +104,11 @@ void Renderer::shade_ground(float gx, float gy, float t, float* rgb) const {
 
 void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
   if (out.rows != height_ || out.cols != width_ || out.type() != CV_8UC3) out.create(height_, width_, CV_8UC3);
+  // A pose that is not a number has no view; black, rather than casting NaN texture coordinates.
+  if (!pose.allFinite()) {
+    out.setTo(cv::Scalar::all(0));
+    return;
+  }
   const Eigen::Vector3d origin = camera_.position(pose);
   const float ox = static_cast<float>(origin(0)), oy = static_cast<float>(origin(1)), oz = static_cast<float>(origin(2));
   const float cy = static_cast<float>(std::cos(pose(2))), sy = static_cast<float>(std::sin(pose(2)));
@@ -188,7 +193,8 @@ void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
         for (int it = 0; it < 256 && t < t1; ++it) {
           const float px = ox + t * dx, py = oy + t * dy;
           const float gxf = (px - bxmin) * inv_cell, gyf = (py - bymin) * inv_cell;
-          if (gxf < 0 || gyf < 0 || gxf >= gcols || gyf >= grows) break;  // outside: open ground
+          // Written so that NaN fails it too: outside (or not a number) is open ground.
+          if (!(gxf >= 0 && gyf >= 0 && gxf < gcols && gyf < grows)) break;
           const std::size_t cell_index = static_cast<std::size_t>(gyf) * gcols + static_cast<std::size_t>(gxf);
           const float d = tall_dist[cell_index];
           if (d <= 0) {

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -17,6 +18,13 @@ namespace mepnav::sim {
 
 namespace {
 constexpr double kPi = 3.14159265358979323846;
+
+// A number in a message: three significant digits, never 300 of them.
+std::string short_number(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.3g", v);
+  return buffer;
+}
 }
 
 const std::vector<TerrainType>& builtin_terrain_types() {
@@ -38,6 +46,19 @@ const std::vector<TerrainType>& builtin_terrain_types() {
       {"rock",        true,  0.0,   0.0,      0.0, 0.4,  {128, 128, 124}},
   };
   return kTypes;
+}
+
+void TerrainPatch::bounding_box(double& x0, double& y0, double& x1, double& y1) const {
+  if (is_circle) {
+    x0 = center.x() - radius; x1 = center.x() + radius;
+    y0 = center.y() - radius; y1 = center.y() + radius;
+    return;
+  }
+  x0 = y0 = 1e300; x1 = y1 = -1e300;
+  for (const auto& v : polygon) {
+    x0 = std::min(x0, v.x()); x1 = std::max(x1, v.x());
+    y0 = std::min(y0, v.y()); y1 = std::max(y1, v.y());
+  }
 }
 
 bool TerrainPatch::contains(const Eigen::Vector2d& p) const {
@@ -78,10 +99,10 @@ class WorldParser {
     if (root["terrain_types"]) parse_types(root["terrain_types"], w);
 
     const YAML::Node bounds = required(root, "bounds", root);
-    const auto b = numbers(bounds, "bounds", 4);
+    const auto b = coordinates(bounds, "bounds", 4);
     w.bounds_ = rect(bounds, "bounds", b);
     const YAML::Node start = required(root, "start", root);
-    const auto s = numbers(start, "start", 3);
+    const auto s = coordinates(start, "start", 3);
     w.start_ = Eigen::Vector3d(s[0], s[1], s[2]);
     if (!w.bounds_.contains(w.start_.head<2>())) throw Error(at(start, "start"), "the start lies outside the bounds");
 
@@ -90,22 +111,24 @@ class WorldParser {
       for (const auto& kv : regions) {
         const std::string name = kv.first.Scalar();
         const std::string key = "regions." + name;
-        w.regions_[name] = rect(kv.second, key, numbers(kv.second, key, 4));
+        w.regions_[name] = rect(kv.second, key, coordinates(kv.second, key, 4));
       }
     }
     if (const YAML::Node terrain = root["terrain"]) {
       list(terrain, "terrain");
+      check_count(terrain, "terrain", terrain.size(), WorldLimits::kMaxPatches, "terrain patches");
       for (std::size_t i = 0; i < terrain.size(); ++i) w.patches_.push_back(parse_patch(terrain[i], "terrain[" + std::to_string(i) + "]", w));
     }
     if (const YAML::Node obstacles = root["obstacles"]) {
       list(obstacles, "obstacles");
+      check_count(obstacles, "obstacles", obstacles.size(), WorldLimits::kMaxObstacles, "obstacles");
       for (std::size_t i = 0; i < obstacles.size(); ++i)
         w.obstacles_.push_back(parse_obstacle(obstacles[i], "obstacles[" + std::to_string(i) + "]", w));
     }
     if (const YAML::Node waypoints = root["waypoints"]) {
       list(waypoints, "waypoints");
       for (std::size_t i = 0; i < waypoints.size(); ++i) {
-        const auto p = numbers(waypoints[i], "waypoints[" + std::to_string(i) + "]", 2);
+        const auto p = coordinates(waypoints[i], "waypoints[" + std::to_string(i) + "]", 2);
         w.waypoints_.emplace_back(p[0], p[1]);
       }
     }
@@ -115,6 +138,7 @@ class WorldParser {
       list(generate, "generate");
       for (std::size_t i = 0; i < generate.size(); ++i) parse_generate(generate[i], "generate[" + std::to_string(i) + "]", w);
     }
+    check_raster_work(w, root);
     w.build_grid();
     const int hit = w.box_hits_obstacle(w.start_, 0.99, 0.67);
     if (hit >= 0 && static_cast<std::size_t>(hit) < listed_obstacles) {
@@ -166,6 +190,49 @@ class WorldParser {
     const double v = number(n, key);
     if (v != std::floor(v) || v < 0 || v > 100000) throw Error(at(n, key), "expected a count (integer 0..100000), got " + describe(n));
     return static_cast<int>(v);
+  }
+  // A count of entries against its limit (WorldLimits), before anything is built from them.
+  void check_count(const YAML::Node& n, const std::string& key, std::size_t count, std::size_t limit,
+                   const std::string& what) const {
+    if (count > limit)
+      throw Error(at(n, key), std::to_string(count) + " " + what + " exceed the limit of " + std::to_string(limit) +
+                                  " per world");
+  }
+  // Numbers that are positions or lengths: |v| <= WorldLimits::kMaxCoordinate.
+  std::vector<double> coordinates(const YAML::Node& n, const std::string& key, std::size_t size) const {
+    auto out = numbers(n, key, size);
+    for (std::size_t i = 0; i < size; ++i)
+      if (!(std::fabs(out[i]) <= WorldLimits::kMaxCoordinate))
+        throw Error(at(n[i], key), "coordinate " + describe(n[i]) + " is beyond the limit of +-1e6 m");
+    return out;
+  }
+  double length(const YAML::Node& n, const std::string& key) const {
+    const double v = number(n, key);
+    if (!(std::fabs(v) <= WorldLimits::kMaxCoordinate)) throw Error(at(n, key), "length " + describe(n) + " is beyond the limit of 1e6 m");
+    return v;
+  }
+  // Rasterising the patches costs, per patch, its bounding box in raster cells (plus rows x vertices
+  // for a polygon's scanlines); the sum is bounded so that a load takes about a second at most.
+  void check_raster_work(const World& w, const YAML::Node& root) const {
+    double cell = 0.05;
+    const double width = w.bounds_.width(), height = w.bounds_.height();
+    while (std::max(1.0, std::ceil(width / cell)) * std::max(1.0, std::ceil(height / cell)) > WorldLimits::kMaxRasterCells) cell *= 2;
+    double work = 0;
+    for (const auto& p : w.patches_) {
+      double x0, y0, x1, y1;
+      p.bounding_box(x0, y0, x1, y1);
+      x0 = std::max(x0, w.bounds_.xmin); x1 = std::min(x1, w.bounds_.xmax);
+      y0 = std::max(y0, w.bounds_.ymin); y1 = std::min(y1, w.bounds_.ymax);
+      if (!(x0 <= x1 && y0 <= y1)) continue;
+      const double rows = std::floor((y1 - y0) / cell) + 2, cols = std::floor((x1 - x0) / cell) + 2;
+      work += rows * cols + (p.is_circle ? 0.0 : rows * static_cast<double>(p.polygon.size()));
+    }
+    if (work > WorldLimits::kMaxRasterWork) {
+      const YAML::Node terrain = root["terrain"] ? root["terrain"] : root;
+      throw Error(at(terrain, "terrain"), "the terrain patches cover about " + short_number(work) +
+                                              " raster cell visits, beyond the limit of 2e8 (use fewer or smaller"
+                                              " patches, fewer polygon vertices, or smaller bounds)");
+    }
   }
   std::vector<double> numbers(const YAML::Node& n, const std::string& key, std::size_t size) const {
     if (!n.IsSequence() || n.size() != size)
@@ -247,18 +314,22 @@ class WorldParser {
     if (!circle && !polygon) throw Error(at(n, key), "missing required key circle: or polygon:");
     if (circle) {
       only_keys(circle, key + ".circle", {"center", "radius"});
-      const auto c = numbers(required(circle, "center", circle, key + ".circle."), key + ".circle.center", 2);
+      const auto c = coordinates(required(circle, "center", circle, key + ".circle."), key + ".circle.center", 2);
       const YAML::Node r = required(circle, "radius", circle, key + ".circle.");
       p.is_circle = true;
       p.center = Eigen::Vector2d(c[0], c[1]);
-      p.radius = number(r, key + ".circle.radius");
+      p.radius = length(r, key + ".circle.radius");
       if (!(p.radius > 0)) throw Error(at(r, key + ".circle.radius"), "must be > 0");
     } else {
       if (!polygon.IsSequence() || polygon.size() < 3)
         throw Error(at(polygon, key + ".polygon"), "expected a list of at least 3 [x, y] points, got " + describe(polygon));
+      check_count(polygon, key + ".polygon", polygon.size(), WorldLimits::kMaxPolygonVertices, "vertices");
+      total_vertices_ += polygon.size();
+      check_count(polygon, key + ".polygon", total_vertices_, WorldLimits::kMaxTotalVertices,
+                  "polygon vertices (all polygons so far)");
       p.is_circle = false;
       for (std::size_t i = 0; i < polygon.size(); ++i) {
-        const auto v = numbers(polygon[i], key + ".polygon[" + std::to_string(i) + "]", 2);
+        const auto v = coordinates(polygon[i], key + ".polygon[" + std::to_string(i) + "]", 2);
         p.polygon.emplace_back(v[0], v[1]);
       }
     }
@@ -269,7 +340,7 @@ class WorldParser {
     only_keys(n, key, {"type", "center", "radius", "height"});
     Obstacle o;
     o.type = type_of(n, key, w, true);
-    const auto c = numbers(required(n, "center", n, key + "."), key + ".center", 2);
+    const auto c = coordinates(required(n, "center", n, key + "."), key + ".center", 2);
     o.center = Eigen::Vector2d(c[0], c[1]);
     const YAML::Node r = required(n, "radius", n, key + ".");
     o.radius = number(r, key + ".radius");
@@ -292,18 +363,30 @@ class WorldParser {
       if (it == w.regions_.end()) throw Error(at(region, key + ".region"), "unknown region " + describe(region));
       r = it->second;
     } else {
-      r = rect(region, key + ".region", numbers(region, key + ".region", 4));
+      r = rect(region, key + ".region", coordinates(region, key + ".region", 4));
     }
     const YAML::Node seed = required(n, "seed", n, key + ".");
     const double sv = number(seed, key + ".seed");
     if (sv != std::floor(sv) || sv < 0 || sv > 9.007199254740992e15) throw Error(at(seed, key + ".seed"), "expected a non-negative integer");
     auto get = [&](const char* k) { return n[k] ? count(n[k], key + "." + k) : 0; };
-    generate(w, r, static_cast<std::uint64_t>(sv), get("tall_grass"), get("mud"), get("shrubs"), get("trees"), get("rocks"));
+    // The totals are checked before generating: placement tests every earlier obstacle (quadratic).
+    const std::size_t patches = w.patches_.size() + static_cast<std::size_t>(get("tall_grass")) + get("mud");
+    const std::size_t obstacles = w.obstacles_.size() + static_cast<std::size_t>(get("shrubs")) + get("trees") + get("rocks");
+    check_count(n, key, patches, WorldLimits::kMaxPatches, "terrain patches (listed and generated so far)");
+    check_count(n, key, obstacles, WorldLimits::kMaxObstacles, "obstacles (listed and generated so far)");
+    if (!generate(w, r, static_cast<std::uint64_t>(sv), get("tall_grass"), get("mud"), get("shrubs"), get("trees"),
+                  get("rocks")))
+      throw Error(at(n, key), "the region is too crowded: placing the obstacles took more than the limit of 2e8 "
+                              "clearance tests (use a larger region or fewer obstacles)");
   }
 
   // Seeded content: patches are irregular blobs (polygons), obstacles keep clear of each other and
   // of the start (2.5 m) so that the robot always starts free, and of the waypoints (1.5 m).
-  static void generate(World& w, const Rect& r, std::uint64_t seed, int grass, int mud, int shrubs, int trees, int rocks) {
+  // Returns false when placement gives up: every attempt tests every earlier obstacle, so a crowded
+  // region with thousands of obstacles took minutes (issue 14, defect 13). The budget never binds on
+  // a world that places its obstacles in a few attempts each.
+  static bool generate(World& w, const Rect& r, std::uint64_t seed, int grass, int mud, int shrubs, int trees, int rocks) {
+    double tests = 0;
     Rng rng(mix_seed(seed, 101));
     auto blob = [&](int type, double rmin, double rmax) {
       TerrainPatch p;
@@ -332,6 +415,8 @@ class WorldParser {
         o.center = Eigen::Vector2d(rng.uniform(r.xmin, r.xmax), rng.uniform(r.ymin, r.ymax));
         o.radius = rng.uniform(rmin, rmax);
         o.height = rng.uniform(hmin, hmax);
+        tests += 1 + static_cast<double>(w.waypoints_.size() + w.obstacles_.size());
+        if (tests > WorldLimits::kMaxPlacementTests) return false;
         if ((o.center - w.start_.head<2>()).norm() < o.radius + 2.5) continue;
         bool clear = true;
         for (const auto& wp : w.waypoints_)  // a course's waypoints stay reachable
@@ -340,15 +425,18 @@ class WorldParser {
           if ((other.center - o.center).norm() < other.radius + o.radius + 0.3) { clear = false; break; }
         if (!clear) continue;
         w.obstacles_.push_back(o);
-        return;
+        return true;
       }
+      return true;
     };
-    for (int i = 0; i < shrubs; ++i) place(3, 0.4, 0.8, 0.8, 1.3);
-    for (int i = 0; i < trees; ++i) place(4, 0.15, 0.3, 3.0, 6.0);
-    for (int i = 0; i < rocks; ++i) place(5, 0.2, 0.4, 0.25, 0.45);
+    for (int i = 0; i < shrubs; ++i) if (!place(3, 0.4, 0.8, 0.8, 1.3)) return false;
+    for (int i = 0; i < trees; ++i) if (!place(4, 0.15, 0.3, 3.0, 6.0)) return false;
+    for (int i = 0; i < rocks; ++i) if (!place(5, 0.2, 0.4, 0.25, 0.45)) return false;
+    return true;
   }
 
   std::string file_;
+  mutable std::size_t total_vertices_ = 0;
 };
 
 World World::load(const std::string& path) {
@@ -390,33 +478,54 @@ int World::terrain_at_exact(double x, double y) const {
 
 void World::build_grid() {
   // 5 cm cells unless the world is huge (cap the raster at 16 M cells).
+  // Whole cells are counted (ceil, at least one per axis), so that a long thin world cannot make
+  // one axis overflow int (issue 14, defect 1); the coordinate limit keeps the loop short.
   cell_ = 0.05;
-  while ((bounds_.width() / cell_) * (bounds_.height() / cell_) > 16e6) cell_ *= 2;
+  while (std::max(1.0, std::ceil(bounds_.width() / cell_)) * std::max(1.0, std::ceil(bounds_.height() / cell_)) >
+         WorldLimits::kMaxRasterCells)
+    cell_ *= 2;
   inv_cell_ = 1.0 / cell_;
   grid_cols_ = std::max(1, static_cast<int>(std::ceil(bounds_.width() * inv_cell_)));
   grid_rows_ = std::max(1, static_cast<int>(std::ceil(bounds_.height() * inv_cell_)));
   terrain_grid_.assign(static_cast<std::size_t>(grid_rows_) * grid_cols_, 0);
+  std::vector<double> crossings;
   for (const auto& p : patches_) {
     double x0, y0, x1, y1;
-    if (p.is_circle) {
-      x0 = p.center.x() - p.radius; x1 = p.center.x() + p.radius;
-      y0 = p.center.y() - p.radius; y1 = p.center.y() + p.radius;
-    } else {
-      x0 = y0 = 1e300; x1 = y1 = -1e300;
-      for (const auto& v : p.polygon) {
-        x0 = std::min(x0, v.x()); x1 = std::max(x1, v.x());
-        y0 = std::min(y0, v.y()); y1 = std::max(y1, v.y());
+    p.bounding_box(x0, y0, x1, y1);
+    const int c0 = static_cast<int>(std::clamp(std::floor((x0 - bounds_.xmin) * inv_cell_), 0.0, grid_cols_ - 1.0));
+    const int c1 = static_cast<int>(std::clamp(std::floor((x1 - bounds_.xmin) * inv_cell_), -1.0, grid_cols_ - 1.0));
+    const int r0 = static_cast<int>(std::clamp(std::floor((y0 - bounds_.ymin) * inv_cell_), 0.0, grid_rows_ - 1.0));
+    const int r1 = static_cast<int>(std::clamp(std::floor((y1 - bounds_.ymin) * inv_cell_), -1.0, grid_rows_ - 1.0));
+    const auto type = static_cast<std::uint8_t>(p.type);
+    for (int r = r0; r <= r1; ++r) {
+      std::uint8_t* row = terrain_grid_.data() + static_cast<std::size_t>(r) * grid_cols_;
+      const double yc = bounds_.ymin + (r + 0.5) * cell_;
+      if (p.is_circle) {
+        for (int c = c0; c <= c1; ++c) {
+          const Eigen::Vector2d centre(bounds_.xmin + (c + 0.5) * cell_, yc);
+          if (p.contains(centre)) row[c] = type;
+        }
+        continue;
+      }
+      // Scanline: the even-odd rule of TerrainPatch::contains on this row's cell centres, with the
+      // same crossing formula, so the result equals the per-cell test in O(vertices + cells) per row.
+      crossings.clear();
+      const std::size_t n = p.polygon.size();
+      for (std::size_t i = 0, j = n - 1; i < n; j = i++) {
+        const Eigen::Vector2d& a = p.polygon[i];
+        const Eigen::Vector2d& b = p.polygon[j];
+        if ((a.y() > yc) != (b.y() > yc)) crossings.push_back(a.x() + (yc - a.y()) * (b.x() - a.x()) / (b.y() - a.y()));
+      }
+      if (crossings.empty()) continue;
+      std::sort(crossings.begin(), crossings.end());
+      // Inside iff an odd number of crossings lie strictly right of the centre.
+      std::size_t k = 0;  // crossings <= x so far
+      for (int c = c0; c <= c1; ++c) {
+        const double xc = bounds_.xmin + (c + 0.5) * cell_;
+        while (k < crossings.size() && crossings[k] <= xc) ++k;
+        if ((crossings.size() - k) % 2 == 1) row[c] = type;
       }
     }
-    const int c0 = std::max(0, static_cast<int>(std::floor((x0 - bounds_.xmin) * inv_cell_)));
-    const int c1 = std::min(grid_cols_ - 1, static_cast<int>(std::floor((x1 - bounds_.xmin) * inv_cell_)));
-    const int r0 = std::max(0, static_cast<int>(std::floor((y0 - bounds_.ymin) * inv_cell_)));
-    const int r1 = std::min(grid_rows_ - 1, static_cast<int>(std::floor((y1 - bounds_.ymin) * inv_cell_)));
-    for (int r = r0; r <= r1; ++r)
-      for (int c = c0; c <= c1; ++c) {
-        const Eigen::Vector2d centre(bounds_.xmin + (c + 0.5) * cell_, bounds_.ymin + (r + 0.5) * cell_);
-        if (p.contains(centre)) terrain_grid_[static_cast<std::size_t>(r) * grid_cols_ + c] = static_cast<std::uint8_t>(p.type);
-      }
   }
   // Distance to the nearest tall cell, so that the renderer's ray march strides through open ground.
   max_patch_height_ = 0;
@@ -440,7 +549,12 @@ void World::build_grid() {
         tall_distance_[static_cast<std::size_t>(r) * grid_cols_ + c] = d > 0 ? std::max(0.0f, (d - 1.5f) * float(cell_)) : 0.0f;
       }
   }
-  // Obstacle buckets.
+  // Obstacle buckets: 2 m, doubled until the grid has at most WorldLimits::kMaxBuckets (a 60 km
+  // world asked for 21.6 GB of 2 m buckets before, issue 14 defect 4).
+  bucket_ = 2.0;
+  while (std::max(1.0, std::ceil(bounds_.width() / bucket_)) * std::max(1.0, std::ceil(bounds_.height() / bucket_)) >
+         WorldLimits::kMaxBuckets)
+    bucket_ *= 2;
   bucket_cols_ = std::max(1, static_cast<int>(std::ceil(bounds_.width() / bucket_)));
   bucket_rows_ = std::max(1, static_cast<int>(std::ceil(bounds_.height() / bucket_)));
   buckets_.assign(static_cast<std::size_t>(bucket_rows_) * bucket_cols_, {});

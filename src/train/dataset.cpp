@@ -24,6 +24,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/csv.hpp"
+#include "mepnav/io/image_file.hpp"
 #include "mepnav/nn/image_input.hpp"
 
 namespace mepnav::train {
@@ -269,6 +270,13 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     const std::size_t c_segment = table.column("segment");
     const std::size_t c_t = table.column("t");
     const std::size_t c_tau = table.column("tau");
+    // The realized start state is not trained on, but a NaN or junk there means a broken file.
+    const std::size_t c_state[3] = {table.column("x0"), table.column("y0"), table.column("yaw0")};
+    // Executed samples are unique per (run, t); counterfactual rows (source=counterfactual) share
+    // their executed sibling's (run, t) by design.
+    const bool has_source = table.has_column("source");
+    const std::size_t c_source = has_source ? table.column("source") : 0;
+    std::map<std::pair<std::string, double>, int> executed_lines;
     const int h = count_indexed_columns(table, "v_");
     if (h == 0) table.column("v_0");  // throws "missing column"
     if (h != H) {
@@ -302,6 +310,13 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
       const double t = table.number(r, c_t);
       const double tau = as_float(table, r, c_tau);
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
+      for (std::size_t c : c_state) (void)table.number(r, c);  // throws naming the cell
+      if (!has_source || table.text(r, c_source) != "counterfactual") {
+        const auto [it, fresh] = executed_lines.emplace(std::make_pair(run, t), table.line(r));
+        if (!fresh)
+          throw Error(cell(table, r, c_t), "duplicate sample: run '" + run + "' at t = " + table.text(r, c_t) +
+                                               " already on line " + std::to_string(it->second));
+      }
 
       auto [run_it, new_run] = run_ids.emplace(run, static_cast<int>(d.run_names_.size()));
       if (new_run) d.run_names_.push_back(run);
@@ -388,10 +403,8 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
           if (!fs::is_regular_file(path, ec)) {
             reason = "file not found";
           } else {
-            const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
-            if (image.empty()) {
-              reason = "cannot decode image (not a PNG/JPEG OpenCV can read, or truncated)";
-            } else {
+            const cv::Mat image = io::read_image_file(path, cv::IMREAD_COLOR, reason);  // no libpng line
+            if (!image.empty()) {
               nn::preprocess_frame(image, d.rows_, d.cols_, d.pixels_.data() + i * bytes);
             }
           }

@@ -1,5 +1,6 @@
 // Trainer: see include/mepnav/train/trainer.hpp and docs/training.md ("Trainer").
 #include "mepnav/train/trainer.hpp"
+#include "mepnav/train/dataset_fingerprint.hpp"
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -166,10 +167,12 @@ struct RunState {
   std::vector<EpochRecord> log;
 };
 
-nlohmann::json run_identity(const Config& c, std::size_t samples) {
+// "data" is the contents' fingerprint: the count alone let --resume continue on changed data
+// (issue 14, defect 6).
+nlohmann::json run_identity(const Config& c, const Dataset& data) {
   return {{"seed", c.train.seed},   {"lr", c.train.lr},         {"batch", c.train.batch},
           {"epochs", c.train.epochs}, {"patience", c.train.patience}, {"min_delta", c.train.min_delta},
-          {"val_fraction", c.train.val_fraction}, {"samples", samples}};
+          {"val_fraction", c.train.val_fraction}, {"samples", data.size()}, {"data", dataset_fingerprint(data)}};
 }
 
 void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
@@ -303,7 +306,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   std::mt19937_64 rng(tr.seed ^ 0x6a09e667f3bcc908ull);  // shuffling; the initialisation uses the seed itself
   RunState st;
   std::vector<float> best;
-  const nlohmann::json identity = run_identity(config_, data.size());
+  const nlohmann::json identity = run_identity(config_, data);
   const std::string checkpoint = checkpoint_path(request.out);
   if (request.resume) {
     read_checkpoint(checkpoint, net, best, adam, rng, st, identity);

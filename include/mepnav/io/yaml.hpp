@@ -5,6 +5,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cstddef>
 #include <string>
 
 #include "mepnav/error.hpp"
@@ -19,7 +20,12 @@ inline SourceLocation yaml_location(const std::string& file, const YAML::Node& n
   return yaml_location(file, node.Mark(), field);
 }
 
-/// YAML::Load(text); a syntax error becomes mepnav::Error "FILE:LINE:COL: YAML syntax error: ...".
+/// Nodes walked by the duplicate-key check, each use of an alias counted again (docs/configuration.md).
+inline constexpr std::size_t kYamlMaxNodes = 1000000;
+
+/// The one document of text. mepnav::Error "FILE:LINE:COL: ..." for a syntax error (yaml-cpp also
+/// rejects nesting deeper than its depth guard), a second document, a mapping that repeats a key
+/// (naming the second occurrence), or more than kYamlMaxNodes nodes. Empty text is a Null node.
 YAML::Node load_yaml(const std::string& text, const std::string& file);
 
 }  // namespace mepnav::io

@@ -6,12 +6,21 @@
 // file and tensor name (mepnav::Error).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
 
 namespace mepnav::nn {
+
+/// Limits checked before anything is allocated (docs/network.md, "Weights file"). The header limit
+/// is the safetensors project's own (100 MB); the depth limit keeps recursion in the JSON library and
+/// in messages shallow; 2^40 elements is 4 TiB of F32, far beyond any mepnav network.
+inline constexpr std::uint64_t kSafetensorsMaxHeaderBytes = 100000000;
+inline constexpr int kSafetensorsMaxJsonDepth = 64;
+inline constexpr std::size_t kSafetensorsMaxRank = 64;
+inline constexpr std::uint64_t kSafetensorsMaxElements = std::uint64_t{1} << 40;
 
 struct SafetensorsTensor {
   std::vector<std::int64_t> shape;  ///< row-major (last index fastest), as PyTorch
@@ -27,7 +36,9 @@ struct SafetensorsFile {
 /// Parses bytes (the whole file). `name` is used in error messages. Checks: file at least 8 bytes,
 /// header length within the file, header is a JSON object, every entry has dtype F32 (others are named
 /// as unsupported), a shape of non-negative integers, data_offsets [begin, end] with begin <= end <=
-/// data size, end - begin = 4 * product(shape), no two tensors overlapping, __metadata__ values strings.
+/// data size, end - begin = 4 * product(shape), no two tensors overlapping (empty ones overlap nothing),
+/// __metadata__ values strings, every value finite (NaN or Inf is named with its tensor and element),
+/// and the limits above (header length, nesting depth, rank, elements).
 SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& name);
 /// Reads and parses a file; a missing or unreadable file is reported as such.
 SafetensorsFile read_safetensors(const std::string& path);

@@ -37,7 +37,7 @@ class Renderer {
 
   /// Renders what the camera sees from the robot pose (x, y, yaw) into out: CV_8UC3, BGR (as
   /// cv::imread returns), camera.image_height rows x image_width columns. out is (re)allocated
-  /// only if its size or type differs.
+  /// only if its size or type differs. A pose with a NaN or Inf gives a black image.
   void render(const Eigen::Vector3d& pose, cv::Mat& out);
 
   const PinholeCamera& camera() const { return camera_; }

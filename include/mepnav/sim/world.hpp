@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <string>
@@ -29,6 +30,29 @@ struct TerrainType {
   std::array<double, 3> color{0, 0, 0};  ///< base colour, RGB in [0, 255] (the renderer varies it)
 };
 
+/// Limits of a world file, checked while it is read and before anything is allocated for it, so that
+/// a hand-edited or fuzzed file gets one clear mepnav::Error instead of a crash, a bad_alloc or a
+/// minutes-long load (docs/simulator.md, "Limits of a world file").
+struct WorldLimits {
+  /// m: every coordinate (bounds, start, centres, vertices, regions, waypoints) and every radius.
+  /// Keeps the world inside float's exact-to-centimetres range for the renderer.
+  static constexpr double kMaxCoordinate = 1e6;
+  static constexpr std::size_t kMaxObstacles = 10000;        ///< listed + generated
+  static constexpr std::size_t kMaxPatches = 10000;          ///< listed + generated
+  static constexpr std::size_t kMaxPolygonVertices = 10000;  ///< per polygon
+  static constexpr std::size_t kMaxTotalVertices = 200000;   ///< over all polygons
+  /// The terrain raster: cells double in size until the grid has at most this many.
+  static constexpr double kMaxRasterCells = 16e6;
+  /// Cell visits to rasterise all patches (each patch's bounding box in raster cells, plus rows x
+  /// vertices for a polygon's scanlines): a few seconds of work at most (2e9 took 50 s).
+  static constexpr double kMaxRasterWork = 2e8;
+  /// The obstacle bucket grid: buckets double in size (from 2 m) until there are at most this many.
+  static constexpr double kMaxBuckets = 262144;
+  /// Clearance tests (against the start, the waypoints and every earlier obstacle) that one
+  /// generate: entry may spend placing its obstacles by rejection.
+  static constexpr double kMaxPlacementTests = 2e8;
+};
+
 /// The built-in table (docs/simulator.md): ground, tall_grass, mud (drivable), shrub, tree, rock
 /// (rigid). Index order is fixed; World::types() starts as a copy with the file's overrides applied.
 const std::vector<TerrainType>& builtin_terrain_types();
@@ -41,6 +65,8 @@ struct TerrainPatch {
   double radius = 0;                   ///< circle
   std::vector<Eigen::Vector2d> polygon;  ///< polygon vertices in order (either winding)
   bool contains(const Eigen::Vector2d& p) const;
+  /// The axis-aligned box around the circle or the polygon's vertices.
+  void bounding_box(double& x0, double& y0, double& x1, double& y1) const;
 };
 
 /// A vertical cylinder of a rigid terrain type standing on the ground.
