@@ -58,7 +58,7 @@ TEST(Config, WrongType) {
 }
 
 TEST(Config, OutOfRange) {
-  EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be > 0, got -1");
+  EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be in [0.001, 100], got -1");
   EXPECT_EQ(parse_config("label: {horizon: 10}\n").planner.horizon, 10);  // follows label.horizon
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:20: field 'planner.horizon': must equal label.horizon (10), the horizon the network "

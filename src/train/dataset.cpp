@@ -17,6 +17,7 @@
 #include <random>
 #include <stdexcept>
 #include <thread>
+#include <tuple>
 #include <unordered_map>
 #include <utility>
 
@@ -271,12 +272,14 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     const std::size_t c_t = table.column("t");
     const std::size_t c_tau = table.column("tau");
     // The realized start state is not trained on, but a NaN or junk there means a broken file.
-    const std::size_t c_state[3] = {table.column("x0"), table.column("y0"), table.column("yaw0")};
-    // Executed samples are unique per (run, t); counterfactual rows (source=counterfactual) share
-    // their executed sibling's (run, t) by design.
+    std::vector<std::size_t> c_state;
+    for (const char* name : {"x0", "y0", "yaw0"})
+      if (table.has_column(name)) c_state.push_back(table.column(name));
+    // Executed samples are unique per (run, segment, t) (a run's segments never overlap in time);
+    // counterfactual rows (source=counterfactual) share their executed sibling's by design.
     const bool has_source = table.has_column("source");
     const std::size_t c_source = has_source ? table.column("source") : 0;
-    std::map<std::pair<std::string, double>, int> executed_lines;
+    std::map<std::tuple<std::string, double, double>, int> executed_lines;
     const int h = count_indexed_columns(table, "v_");
     if (h == 0) table.column("v_0");  // throws "missing column"
     if (h != H) {
@@ -312,7 +315,7 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
       for (std::size_t c : c_state) (void)table.number(r, c);  // throws naming the cell
       if (!has_source || table.text(r, c_source) != "counterfactual") {
-        const auto [it, fresh] = executed_lines.emplace(std::make_pair(run, t), table.line(r));
+        const auto [it, fresh] = executed_lines.emplace(std::make_tuple(run, segment, t), table.line(r));
         if (!fresh)
           throw Error(cell(table, r, c_t), "duplicate sample: run '" + run + "' at t = " + table.text(r, c_t) +
                                                " already on line " + std::to_string(it->second));

@@ -76,9 +76,10 @@ class Dataset {
  public:
   /// Reads each directory's labels.csv and its images. Throws mepnav::Error naming the file, line and
   /// column (or field) for: a missing directory or labels.csv; a labels.csv without samples; a
-  /// missing required column (run, segment, t, tau, x0, y0, yaw0, v_k, omega_k, image_k); an empty,
-  /// non-numeric or non-finite number, a negative tau, a segment that is not a non-negative integer; two
-  /// executed rows (source not "counterfactual") with the same (run, t); a horizon (count
+  /// missing required column (run, segment, t, tau, v_k, omega_k, image_k); an empty, non-numeric or
+  /// non-finite number (x0, y0, yaw0 included when present), a negative tau, a segment that is not a
+  /// non-negative integer; two executed rows (source not "counterfactual") with the same (run, segment,
+  /// t); a horizon (count
   /// of v_0, v_1, ... columns) or history (count of image_0, image_1, ... columns) that differs from
   /// options (both numbers are given); an image that is missing or cannot be decoded (the image path
   /// and the labels.csv line and column that first names it). Extra columns are ignored.
