@@ -39,21 +39,52 @@ void check_unique_keys(const YAML::Node& root, const std::string& file) {
   }
 }
 
+// A document marker ("---" or "...") at the start of a line after content begins another document
+// (YAML forbids the markers at column 0 inside content). Found by text: yaml-cpp 0.7's LoadAll never
+// returns on some malformed inputs (found by fuzz_config), so only YAML::Load, which reads the first
+// document, is used. Returns the 1-based line of the second document, or 0.
+int second_document_line(const std::string& text) {
+  bool content = false, ended = false;
+  int line_number = 0;
+  std::size_t start = 0;
+  while (start <= text.size()) {
+    std::size_t end = text.find('\n', start);
+    if (end == std::string::npos) end = text.size();
+    std::string line = text.substr(start, end - start);
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    ++line_number;
+    auto marker = [&](const char* m) {
+      return line.compare(0, 3, m) == 0 && (line.size() == 3 || line[3] == ' ' || line[3] == '\t');
+    };
+    const std::size_t first = line.find_first_not_of(" \t");
+    const bool blank = first == std::string::npos || line[first] == '#';
+    if (marker("---")) {
+      if (content || ended) return line_number;
+      content = line.find_first_not_of(" \t", 3) != std::string::npos && line[line.find_first_not_of(" \t", 3)] != '#';
+    } else if (marker("...")) {
+      ended = true;
+    } else if (!blank && !(line[0] == '%' && !content)) {
+      if (ended) return line_number;
+      content = true;
+    }
+    start = end + 1;
+  }
+  return 0;
+}
+
 }  // namespace
 
 YAML::Node load_yaml(const std::string& text, const std::string& file) {
-  std::vector<YAML::Node> documents;
+  if (const int line = second_document_line(text))
+    throw Error({file, line, 1}, "a second YAML document; the file must hold exactly one");
+  YAML::Node root;
   try {
-    documents = YAML::LoadAll(text);
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw Error(yaml_location(file, e.mark), "YAML syntax error: " + e.msg);
   }
-  if (documents.size() > 1)
-    throw Error(yaml_location(file, documents[1].Mark()),
-                "a second YAML document (after '---'); the file must hold exactly one");
-  if (documents.empty()) return YAML::Node(YAML::NodeType::Null);
-  check_unique_keys(documents.front(), file);
-  return documents.front();
+  check_unique_keys(root, file);
+  return root;
 }
 
 }  // namespace mepnav::io
