@@ -256,6 +256,16 @@ TEST(YamlStrictness, SecondDocumentIsRejected) {
   EXPECT_NO_THROW(parse_config("", "empty.yaml"));
 }
 
+TEST(YamlStrictness, MalformedFlowMappingDoesNotHang) {
+  // Found by fuzz_config: yaml-cpp 0.7's LoadAll never returned on this (the ctest timeout catches it).
+  // What matters is that it returns: yaml-cpp's Load reads it as it reads it, or reports an error.
+  try {
+    parse_config(", delay_Zounds: [0, 0,5]}\nnavigator: {ta\n", "h.yaml");
+  } catch (const Error&) {
+  }
+  EXPECT_CONTAINS(world_error(", delay_Zounds: [0, 0,5]}\nnavigator: {ta\n"), "w.yaml:");
+}
+
 TEST(YamlStrictness, DuplicateKeyInWorldIsRejected) {
   const std::string e = world_error("bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\nstart: [1, 1, 0]\n");
   EXPECT_CONTAINS(e, "w.yaml:3:1: field 'start': duplicate key");
