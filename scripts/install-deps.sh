@@ -7,7 +7,9 @@ packages=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libceres-
           libcli11-dev nlohmann-json3-dev libgtest-dev libbenchmark-dev
           libonnx-dev libprotobuf-dev protobuf-compiler
           libsqlite3-dev libzstd-dev liblz4-dev libbz2-dev
-          python3-rosbag python3-geometry-msgs python3-nav-msgs python3-sensor-msgs)
+          python3-rosbag python3-geometry-msgs python3-nav-msgs python3-sensor-msgs
+          # the sanitizer job (scripts/sanitize.sh: GCC's runtimes) and the fuzz targets (tests/fuzz: clang)
+          libasan8 libubsan1 clang-14 libclang-rt-14-dev)
 for arg in "$@"; do
   case "$arg" in
     --with-python) packages+=(python3 python3-torch python3-numpy python3-opencv python3-yaml) ;;

@@ -58,7 +58,7 @@ TEST(Config, WrongType) {
 }
 
 TEST(Config, OutOfRange) {
-  EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be > 0, got -1");
+  EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be in [0.001, 100], got -1");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "

@@ -17,6 +17,7 @@
 #include <random>
 #include <stdexcept>
 #include <thread>
+#include <tuple>
 #include <unordered_map>
 #include <utility>
 
@@ -24,6 +25,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/csv.hpp"
+#include "mepnav/io/image_file.hpp"
 #include "mepnav/nn/image_input.hpp"
 
 namespace mepnav::train {
@@ -270,6 +272,15 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     const std::size_t c_segment = table.column("segment");
     const std::size_t c_t = table.column("t");
     const std::size_t c_tau = table.column("tau");
+    // The realized start state is not trained on, but a NaN or junk there means a broken file.
+    std::vector<std::size_t> c_state;
+    for (const char* name : {"x0", "y0", "yaw0"})
+      if (table.has_column(name)) c_state.push_back(table.column(name));
+    // Executed samples are unique per (run, segment, t) (a run's segments never overlap in time);
+    // counterfactual rows (source=counterfactual) share their executed sibling's by design.
+    const bool has_source = table.has_column("source");
+    const std::size_t c_source = has_source ? table.column("source") : 0;
+    std::map<std::tuple<std::string, double, double>, int> executed_lines;
     const int h = count_indexed_columns(table, "v_");
     if (h == 0) table.column("v_0");  // throws "missing column"
     if (h != H) {
@@ -307,8 +318,6 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
     std::vector<std::size_t> c_e(static_cast<std::size_t>(ne));
     for (int j = 0; j < ne; ++j) c_e[static_cast<std::size_t>(j)] = table.column("e_" + std::to_string(j + 1));
     if (ne == 0 && d.without_deviations_.empty()) d.without_deviations_ = labels;
-    const bool has_source = table.has_column("source");
-    const std::size_t c_source = has_source ? table.column("source") : 0;
 
     for (std::size_t r = 0; r < table.rows(); ++r) {
       const std::string& run = table.text(r, c_run);
@@ -321,6 +330,13 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
       const double t = table.number(r, c_t);
       const double tau = as_float(table, r, c_tau);
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
+      for (std::size_t c : c_state) (void)table.number(r, c);  // throws naming the cell
+      if (!has_source || table.text(r, c_source) != "counterfactual") {
+        const auto [it, fresh] = executed_lines.emplace(std::make_tuple(run, segment, t), table.line(r));
+        if (!fresh)
+          throw Error(cell(table, r, c_t), "duplicate sample: run '" + run + "' at t = " + table.text(r, c_t) +
+                                               " already on line " + std::to_string(it->second));
+      }
 
       auto [run_it, new_run] = run_ids.emplace(run, static_cast<int>(d.run_names_.size()));
       if (new_run) d.run_names_.push_back(run);
@@ -438,10 +454,8 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
           if (!fs::is_regular_file(path, ec)) {
             reason = "file not found";
           } else {
-            const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
-            if (image.empty()) {
-              reason = "cannot decode image (not a PNG/JPEG OpenCV can read, or truncated)";
-            } else {
+            const cv::Mat image = io::read_image_file(path, cv::IMREAD_COLOR, reason);  // no libpng line
+            if (!image.empty()) {
               nn::preprocess_frame(image, d.rows_, d.cols_, d.pixels_.data() + i * bytes);
             }
           }
