@@ -213,4 +213,42 @@ TEST(Lstm, FloatMatchesDouble) {
   EXPECT_LT((hsf.cast<double>() - hs).cwiseAbs().maxCoeff(), 1e-5);
 }
 
+// The float forward's fused step (register-blocked gates, detail::lstm_step_block) against the
+// double generic path (GEMMs + element-wise non-linearities), for batch sizes that exercise every
+// sequence-block width (6, 4, 2, 1) and two blocks of hidden units.
+TEST(Lstm, FusedFloatStepMatchesGenericDouble) {
+  const int I = 5, H = 2 * mepnav::nn::detail::kFloatLanes, T = 4;
+  ParameterLayout layout, layout_f;
+  Lstm<double> ld(layout, "lstm", I, H);
+  Lstm<float> lf(layout_f, "lstm", I, H);
+  ASSERT_TRUE(lf.fused());
+  ASSERT_FALSE(ld.fused());
+  for (int N : {1, 3, 5, 13, 16}) {
+    std::mt19937_64 rng(static_cast<std::uint64_t>(20 + N));
+    const Vec p = random_vector(rng, static_cast<Eigen::Index>(layout.size()), 0.6);
+    const Eigen::VectorXf pf = p.cast<float>();
+    const Mat x = random_vector(rng, I * T * N).reshaped(I, T * N) * 2.0;
+    const Eigen::MatrixXf xf = x.cast<float>();
+    Mat hs(H, (T + 1) * N), cs(H, (T + 1) * N), g(4 * H, T * N);
+    hs.leftCols(N) = random_vector(rng, H * N).reshaped(H, N);
+    cs.leftCols(N) = random_vector(rng, H * N).reshaped(H, N) * 3.0;
+    Eigen::MatrixXf hsf = hs.cast<float>(), csf = cs.cast<float>(), gf(4 * H, T * N);
+    ld.forward(p.data(), x, T, N, hs, cs, g);
+    Eigen::VectorXf packed;
+    lf.forward(pf.data(), xf, T, N, hsf, csf, gf, &packed);
+    EXPECT_LT((hsf.cast<double>() - hs).cwiseAbs().maxCoeff(), 2e-6) << "N = " << N;
+    EXPECT_LT((csf.cast<double>() - cs).cwiseAbs().maxCoeff(), 1e-5) << "N = " << N;
+    EXPECT_LT((gf.cast<double>() - g).cwiseAbs().maxCoeff(), 2e-6) << "N = " << N;
+    // Planning: without keep_gates the gate matrix is not touched, h and c are the same.
+    Eigen::MatrixXf hs2 = hs.cast<float>(), cs2 = cs.cast<float>();
+    hs2.leftCols(N) = hsf.leftCols(N);
+    cs2.leftCols(N) = csf.leftCols(N);
+    Eigen::MatrixXf untouched = Eigen::MatrixXf::Constant(4 * H, T * N, 7.0f);
+    lf.forward(pf.data(), xf, T, N, hs2, cs2, untouched, &packed, /*keep_gates=*/false);
+    EXPECT_EQ(hs2, hsf);
+    EXPECT_EQ(cs2, csf);
+    EXPECT_TRUE((untouched.array() == 7.0f).all());
+  }
+}
+
 }  // namespace

@@ -95,6 +95,7 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
   const auto& n = shape_.network;
   ws.batch = B;
+  ws.training = training;
   ws.act_in.resize(2, T * B);
   ws.act1.resize(n.action_hidden, T * B);
   ws.act2.resize(n.action_embedding, T * B);
@@ -156,7 +157,7 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
   act1_.forward(p, ws.act_in, ws.act1);
   relu_inplace(ws.act1);
   act2_.forward(p, ws.act1, ws.act2);
-  lstm_.forward(p, ws.act2, T, N, ws.hs, ws.cs, ws.gates);
+  lstm_.forward(p, ws.act2, T, N, ws.hs, ws.cs, ws.gates, &ws.lstm_packed, /*keep_gates=*/ws.training);
   // The head sees the H outputs of one sequence concatenated in time order (paper: "we flatten the
   // output of the LSTM into a single feature vector").
   for (int t = 0; t < T; ++t)

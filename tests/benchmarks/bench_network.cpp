@@ -1,7 +1,8 @@
-// Issue 3 section 7 (a): one planning evaluation of the default network, one thread: the image branch
-// on one history plus N = 128 action sequences of H = 20 through action branch, LSTM and head.
-// Target <= 2 ms. Run: bench_network --benchmark_format=json --benchmark_repetitions=5
-//   --benchmark_report_aggregates_only=true
+// Issue 3 section 7 (a) and issue 15: one planning evaluation of the default network, one thread: the
+// image branch on one history plus N = 128 action sequences of H = 20 (the paper's) or H = 40 (the
+// simulator experiments' 4 s) through action branch, LSTM and head. Arguments: N, H.
+// scripts/bench_vs_pytorch.py runs these beside PyTorch. Run: bench_network --benchmark_format=json
+//   --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Core>
@@ -15,11 +16,17 @@ namespace {
 using mepnav::nn::ModelErrorNet;
 using mepnav::nn::NetworkShape;
 
+NetworkShape shape_with_horizon(int horizon) {
+  NetworkShape shape = NetworkShape::from_config(mepnav::Config{});
+  shape.horizon = horizon;
+  return shape;
+}
+
 struct Setup {
-  ModelErrorNet<float> net{NetworkShape::from_config(mepnav::Config{})};
+  ModelErrorNet<float> net;
   std::vector<float> image;
   Eigen::ArrayXXf v, omega;
-  explicit Setup(int N) {
+  explicit Setup(int N, int horizon = 20) : net(shape_with_horizon(horizon)) {
     Eigen::setNbThreads(1);
     net.initialize(0);
     std::mt19937_64 rng(1);
@@ -33,7 +40,7 @@ struct Setup {
 
 void BM_PlanningEvaluation(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  Setup s(N);
+  Setup s(N, static_cast<int>(state.range(1)));
   ModelErrorNet<float>::Workspace ws;
   std::vector<float> tau(N);
   s.net.encode_image(s.image.data(), ws);
@@ -45,7 +52,7 @@ void BM_PlanningEvaluation(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * N);
 }
-BENCHMARK(BM_PlanningEvaluation)->Arg(128)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_PlanningEvaluation)->Args({128, 20})->Args({128, 40})->Unit(benchmark::kMillisecond);
 
 void BM_ImageBranch(benchmark::State& state) {
   Setup s(1);
@@ -60,7 +67,7 @@ BENCHMARK(BM_ImageBranch)->Unit(benchmark::kMillisecond);
 
 void BM_SequenceBranch(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  Setup s(N);
+  Setup s(N, static_cast<int>(state.range(1)));
   ModelErrorNet<float>::Workspace ws;
   std::vector<float> tau(N);
   s.net.encode_image(s.image.data(), ws);
@@ -71,6 +78,6 @@ void BM_SequenceBranch(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * N);
 }
-BENCHMARK(BM_SequenceBranch)->Arg(128)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SequenceBranch)->Args({128, 20})->Args({128, 40})->Unit(benchmark::kMillisecond);
 
 }  // namespace

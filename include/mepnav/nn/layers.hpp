@@ -26,6 +26,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace mepnav::nn {
@@ -305,6 +306,81 @@ struct Conv2d {
 };
 
 // ---------------------------------------------------------------------------------------------------
+namespace detail {
+
+/// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
+using FloatPacket = Eigen::internal::packet_traits<float>::type;
+constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
+
+/// One fused LSTM step for NB sequences and one block of kFloatLanes hidden units j0..j0+P-1 (P =
+/// kFloatLanes): the four gate pre-activations of those units for the NB sequences are accumulated in
+/// 4 x NB registers over the I inputs and the H previous outputs, the non-linearities, c_t and h_t are
+/// computed in the same registers and only c_t, h_t (and, for training, the post-activation gates) are
+/// stored. Memory layouts (all column-major, column = one sequence, pointers at the block's first column):
+///   w:      packed weights of this unit block, (I + H) x 4 x P floats, k-major: w[(k*4 + g)*P + l] =
+///           [W_ih | W_hh][g*H + j0 + l, k] (Lstm::pack);  bias: 4 x P floats, b_ih + b_hh likewise;
+///   x:      input x_t, column s at x + s*ldx (rows 0..I-1);  h: h_{t-1}, column s at h + s*ldh;
+///   c_prev, c_out, h_out: rows j0.. of c_{t-1}, c_t, h_t (column stride ldc for c, ldo for h_out);
+///   gates:  rows j0.. of gate 0 (then + H, + 2H, + 3H for f, g, o), column stride ldg; nullptr = not kept.
+template <int NB>
+inline void lstm_step_block(const float* w, const float* bias, int I, int H, const float* x, std::ptrdiff_t ldx,
+                            const float* h, std::ptrdiff_t ldh, const float* c_prev, float* c_out, std::ptrdiff_t ldc,
+                            float* h_out, std::ptrdiff_t ldo, float* gates, std::ptrdiff_t ldg) {
+  static_assert(NB >= 1 && NB <= 6, "lstm_step_block: 1 to 6 sequences");
+  using namespace Eigen::internal;
+  using Packet = FloatPacket;
+  constexpr int P = kFloatLanes;
+  // The 4 x NB accumulators are named variables, not an array: GCC keeps an array of 24 vectors on
+  // the stack (stored every iteration), named ones stay in registers (24 of the 32 zmm).
+  const Packet b0 = pload<Packet>(bias), b1 = pload<Packet>(bias + P), b2 = pload<Packet>(bias + 2 * P),
+               b3 = pload<Packet>(bias + 3 * P);
+#define MEPNAV_LSTM_ACC(s) Packet i##s = b0, f##s = b1, g##s = b2, o##s = b3;
+  MEPNAV_LSTM_ACC(0) MEPNAV_LSTM_ACC(1) MEPNAV_LSTM_ACC(2) MEPNAV_LSTM_ACC(3) MEPNAV_LSTM_ACC(4) MEPNAV_LSTM_ACC(5)
+#undef MEPNAV_LSTM_ACC
+#define MEPNAV_LSTM_FMA(s, src, ld)                      \
+  if constexpr (NB > s) {                                \
+    const Packet v = pset1<Packet>(src[s * ld + k]);     \
+    i##s = pmadd(w0, v, i##s);                           \
+    f##s = pmadd(w1, v, f##s);                           \
+    g##s = pmadd(w2, v, g##s);                           \
+    o##s = pmadd(w3, v, o##s);                           \
+  }
+#define MEPNAV_LSTM_K_LOOP(count, src, ld)                                                                  \
+  for (int k = 0; k < count; ++k, w += 4 * P) {                                                             \
+    const Packet w0 = pload<Packet>(w), w1 = pload<Packet>(w + P), w2 = pload<Packet>(w + 2 * P),          \
+                 w3 = pload<Packet>(w + 3 * P);                                                             \
+    MEPNAV_LSTM_FMA(0, src, ld) MEPNAV_LSTM_FMA(1, src, ld) MEPNAV_LSTM_FMA(2, src, ld)                     \
+    MEPNAV_LSTM_FMA(3, src, ld) MEPNAV_LSTM_FMA(4, src, ld) MEPNAV_LSTM_FMA(5, src, ld)                     \
+  }
+  MEPNAV_LSTM_K_LOOP(I, x, ldx)
+  MEPNAV_LSTM_K_LOOP(H, h, ldh)
+#undef MEPNAV_LSTM_K_LOOP
+#undef MEPNAV_LSTM_FMA
+  const scalar_logistic_op<float> logistic;  // the same approximations as Eigen's .logistic(), .tanh()
+  auto finish = [&](int s, Packet pi, Packet pf, Packet pg, Packet po) {
+    const Packet gi = logistic.packetOp(pi), gf = logistic.packetOp(pf);
+    const Packet gg = ptanh(pg), go = logistic.packetOp(po);
+    const Packet c = padd(pmul(gf, ploadu<Packet>(c_prev + s * ldc)), pmul(gi, gg));
+    pstoreu(c_out + s * ldc, c);
+    pstoreu(h_out + s * ldo, pmul(go, ptanh(c)));
+    if (gates) {
+      float* gs = gates + s * ldg;
+      pstoreu(gs, gi);
+      pstoreu(gs + H, gf);
+      pstoreu(gs + 2 * H, gg);
+      pstoreu(gs + 3 * H, go);
+    }
+  };
+  finish(0, i0, f0, g0, o0);
+  if constexpr (NB > 1) finish(1, i1, f1, g1, o1);
+  if constexpr (NB > 2) finish(2, i2, f2, g2, o2);
+  if constexpr (NB > 3) finish(3, i3, f3, g3, o3);
+  if constexpr (NB > 4) finish(4, i4, f4, g4, o4);
+  if constexpr (NB > 5) finish(5, i5, f5, g5, o5);
+}
+
+}  // namespace detail
+
 /// One-layer LSTM with PyTorch's equations and gate order (nn.LSTM, num_layers=1, batch_first or not):
 ///   [i; f; g; o] = W_ih x_t + b_ih + W_hh h_{t-1} + b_hh     (rows 0..H-1 = i, H..2H-1 = f, ...)
 ///   i, f, o = sigmoid(.), g = tanh(.);  c_t = f * c_{t-1} + i * g;  h_t = o * tanh(c_t).
@@ -315,8 +391,16 @@ struct Conv2d {
 ///   x:      (I, T*N),     column t*N + n = input of sequence n at step t;
 ///   hs, cs: (H, (T+1)*N), block 0 (columns 0..N-1) = h0 / c0 (set by the caller), block t+1 = h_t / c_t;
 ///   gates:  (4H, T*N),    post-activation [i; f; g; o] of step t in block t (kept for backward).
-/// The input projection W_ih x + b is ONE GEMM over all T*N columns; each step is one (4H x H) * (H x N)
-/// GEMM for the four gates of all N sequences at once.
+///
+/// Forward, two implementations with the same results up to float rounding:
+///  * fused (float, H a multiple of the SIMD width): per step and per block of SIMD-width hidden units,
+///    the gate pre-activations of a few sequences at a time are accumulated in registers over
+///    [x_t; h_{t-1}] with the weights [W_ih | W_hh] packed once per call (pack()), and the
+///    non-linearities, c_t and h_t follow in the same registers (detail::lstm_step_block): no gate
+///    matrix goes through memory, and the gates are stored only when kept for backward;
+///  * generic (double for the gradient checks, other sizes): the input projection W_ih x + b as ONE
+///    GEMM over all T*N columns, then per step one (4H x H) * (H x N) GEMM for the four gates of all N
+///    sequences and the non-linearities over the gate matrix.
 template <class Scalar>
 struct Lstm {
   using Mat = MatrixX<Scalar>;
@@ -335,9 +419,56 @@ struct Lstm {
     bias_hh = layout.add(name + ".bias_hh_l0", {G}, hidden_size, hidden_size);
   }
 
+  /// True when forward() takes the fused path.
+  bool fused() const {
+    return std::is_same<Scalar, float>::value && hidden % detail::kFloatLanes == 0 && hidden > 0;
+  }
+  /// Scalars of the fused path's packed weights: (I + H) x 4H weights then 4H summed biases.
+  std::size_t packed_size() const { return static_cast<std::size_t>(4 * hidden) * (input + hidden + 1); }
+  /// Packs [W_ih | W_hh] and b_ih + b_hh for detail::lstm_step_block: for each block of P =
+  /// kFloatLanes hidden units j0, (I + H) x 4 x P weights (k-major), all blocks back to back, then per
+  /// block 4 x P biases.
+  void pack(const Scalar* params, Scalar* packed) const {
+    const int H = hidden, I = input, P = detail::kFloatLanes;
+    const Scalar *Wih = params + weight_ih, *Whh = params + weight_hh;
+    Scalar* w = packed;
+    for (int j0 = 0; j0 < H; j0 += P)
+      for (int k = 0; k < I + H; ++k)
+        for (int g = 0; g < 4; ++g)
+          for (int l = 0; l < P; ++l, ++w) {
+            const int row = g * H + j0 + l;
+            *w = k < I ? Wih[static_cast<std::size_t>(row) * I + k] : Whh[static_cast<std::size_t>(row) * H + (k - I)];
+          }
+    for (int j0 = 0; j0 < H; j0 += P)
+      for (int g = 0; g < 4; ++g)
+        for (int l = 0; l < P; ++l, ++w) {
+          const int row = g * H + j0 + l;
+          *w = params[bias_ih + row] + params[bias_hh + row];
+        }
+  }
+
   /// hs, cs block 0 must hold h0, c0. Sizes: see the struct comment; hs, cs, gates must be preallocated.
+  /// scratch: the fused path's packed weights (resized to packed_size(); pass a workspace member so a
+  /// warm call does not allocate; nullptr = a temporary). keep_gates = false (planning) lets the fused
+  /// path skip storing the gates; the generic path always fills them.
   void forward(const Scalar* params, const Eigen::Ref<const Mat>& x, int T, int N, Eigen::Ref<Mat> hs,
-               Eigen::Ref<Mat> cs, Eigen::Ref<Mat> gates) const {
+               Eigen::Ref<Mat> cs, Eigen::Ref<Mat> gates, VectorX<Scalar>* scratch = nullptr,
+               bool keep_gates = true) const {
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (fused()) {
+        VectorX<Scalar> local;
+        VectorX<Scalar>& packed = scratch ? *scratch : local;
+        packed.resize(static_cast<Eigen::Index>(packed_size()));
+        pack(params, packed.data());
+        forward_fused(packed.data(), x, T, N, hs, cs, keep_gates ? gates.data() : nullptr, gates.outerStride());
+        return;
+      }
+    }
+    forward_generic(params, x, T, N, hs, cs, gates);
+  }
+
+  void forward_generic(const Scalar* params, const Eigen::Ref<const Mat>& x, int T, int N, Eigen::Ref<Mat> hs,
+                       Eigen::Ref<Mat> cs, Eigen::Ref<Mat> gates) const {
     const int H = hidden;
     ConstRowMap Wih(params + weight_ih, 4 * H, input);
     ConstRowMap Whh(params + weight_hh, 4 * H, H);
@@ -358,6 +489,36 @@ struct Lstm {
       auto c = cs.middleCols(static_cast<Eigen::Index>(t + 1) * N, N).array();
       c = G.middleRows(H, H).array() * c_prev + G.topRows(H).array() * G.middleRows(2 * H, H).array();
       hs.middleCols(static_cast<Eigen::Index>(t + 1) * N, N).array() = G.bottomRows(H).array() * c.tanh();
+    }
+  }
+
+  /// The fused forward (float only; packed = pack()'s output; gates nullptr = not stored).
+  void forward_fused(const float* packed, const Eigen::Ref<const MatrixX<float>>& x, int T, int N,
+                     Eigen::Ref<MatrixX<float>> hs, Eigen::Ref<MatrixX<float>> cs, float* gates,
+                     std::ptrdiff_t ldg) const {
+    constexpr int P = detail::kFloatLanes;
+    const int H = hidden, I = input;
+    const std::ptrdiff_t ldx = x.outerStride(), ldh = hs.outerStride(), ldc = cs.outerStride();
+    const float* bias = packed + static_cast<std::size_t>(4 * H) * (I + H);
+    for (int t = 0; t < T; ++t) {
+      const std::ptrdiff_t col = static_cast<std::ptrdiff_t>(t) * N;
+      for (int j0 = 0; j0 < H; j0 += P) {
+        const float* w = packed + static_cast<std::size_t>(j0) * 4 * (I + H);
+        const float* b = bias + static_cast<std::size_t>(j0) * 4;
+        auto block = [&](auto nb, int n) {
+          constexpr int NB = decltype(nb)::value;
+          const std::ptrdiff_t c0 = col + n;
+          detail::lstm_step_block<NB>(w, b, I, H, x.data() + c0 * ldx, ldx, hs.data() + c0 * ldh, ldh,
+                                      cs.data() + c0 * ldc + j0, cs.data() + (c0 + N) * ldc + j0, ldc,
+                                      hs.data() + (c0 + N) * ldh + j0, ldh, gates ? gates + c0 * ldg + j0 : nullptr,
+                                      ldg);
+        };
+        int n = 0;
+        for (; n + 6 <= N; n += 6) block(std::integral_constant<int, 6>{}, n);
+        if (n + 4 <= N) block(std::integral_constant<int, 4>{}, n), n += 4;
+        if (n + 2 <= N) block(std::integral_constant<int, 2>{}, n), n += 2;
+        if (n < N) block(std::integral_constant<int, 1>{}, n);
+      }
     }
   }
 

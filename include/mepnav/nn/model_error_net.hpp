@@ -56,11 +56,13 @@ class ModelErrorNet {
   /// bit-identical) and only reallocated when the batch size changes.
   struct Workspace {
     int batch = 0;                       ///< B (training) or N (planning) of the last forward
+    bool training = false;               ///< last forward was forward() (gates kept for backward)
     std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
     Mat cols, dcols;                     ///< im2col workspaces (largest layer)
     Mat fc1, fc2, init1, init2;          ///< (width, B)
     Mat act_in, act1, act2;              ///< (2 | act widths, H*B), column t*B + b (time-major)
     Mat hs, cs, gates;                   ///< LSTM, see Lstm<Scalar>
+    VectorX<Scalar> lstm_packed;         ///< LSTM weights packed for its fused step (Lstm::pack)
     Mat head_in;                         ///< (H*lstm_hidden, B): column b = [h_1; ...; h_H] of sample b
     std::vector<Mat> head;               ///< per head layer output (width, B); last is (1, B)
     // backward
