@@ -8,7 +8,9 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <exception>
+#include <functional>
 #include <filesystem>
 #include <iomanip>
 #include <limits>
@@ -38,28 +40,91 @@ struct Worker {
   std::vector<float> pred, dtau;
 };
 
-/// Runs fn(chunk, worker) for every chunk on up to workers.size() threads. Which thread runs which
-/// chunk does not matter: every chunk writes only its own outputs.
-template <class F>
-void parallel_chunks(int chunks, std::vector<Worker>& workers, F&& fn) {
-  const int threads = std::min<int>(static_cast<int>(workers.size()), chunks);
-  std::atomic<int> next{0};
-  std::exception_ptr error;
-  std::mutex mutex;
-  auto body = [&](int w) {
-    try {
-      for (int c; (c = next.fetch_add(1)) < chunks;) fn(c, workers[static_cast<std::size_t>(w)]);
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(mutex);
-      if (!error) error = std::current_exception();
-      next = chunks;
+/// Persistent worker threads for the whole training run (the calling thread is worker 0): run(tasks,
+/// fn) calls fn(task, worker) once for every task in [0, tasks) on up to `threads` threads and returns
+/// when all are done, rethrowing the first exception. Which worker runs which task does not matter to
+/// the results: every task writes only its own outputs. Threads are started once, not per batch (a
+/// batch runs two parallel phases: the chunks' forward/backward, then Adam over parameter ranges).
+class WorkerPool {
+ public:
+  explicit WorkerPool(int threads) {
+    for (int w = 1; w < threads; ++w) threads_.emplace_back([this, w] { loop(w); });
+  }
+  ~WorkerPool() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
     }
-  };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(body, w);
-  body(0);
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+    wake_.notify_all();
+    for (auto& t : threads_) t.join();
+  }
+  int size() const { return static_cast<int>(threads_.size()) + 1; }
+
+  template <class F>
+  void run(int tasks, F&& fn) {
+    std::function<void(int, int)> job = [&fn](int task, int worker) { fn(task, worker); };
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      job_ = &job;
+      tasks_ = tasks;
+      next_ = 0;
+      error_ = nullptr;
+      busy_ = static_cast<int>(threads_.size());
+      ++generation_;
+    }
+    wake_.notify_all();
+    work(0);
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [this] { return busy_ == 0; });
+    job_ = nullptr;
+    if (error_) std::rethrow_exception(error_);
+  }
+
+ private:
+  void work(int worker) {
+    for (int c; (c = next_.fetch_add(1)) < tasks_;) {
+      try {
+        (*job_)(c, worker);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        if (!error_) error_ = std::current_exception();
+        next_ = tasks_;
+      }
+    }
+  }
+  void loop(int worker) {
+    std::uint64_t seen = 0;
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        wake_.wait(lock, [&] { return stop_ || generation_ != seen; });
+        if (stop_) return;
+        seen = generation_;
+      }
+      work(worker);
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        --busy_;
+      }
+      done_.notify_one();
+    }
+  }
+
+  std::vector<std::thread> threads_;
+  std::mutex mutex_;
+  std::condition_variable wake_, done_;
+  const std::function<void(int, int)>* job_ = nullptr;
+  std::atomic<int> next_{0};
+  int tasks_ = 0, busy_ = 0;
+  std::uint64_t generation_ = 0;
+  bool stop_ = false;
+  std::exception_ptr error_;
+};
+
+/// Runs fn(chunk, worker) for every chunk on the pool, worker w using workers[w].
+template <class F>
+void parallel_chunks(WorkerPool& pool, int chunks, std::vector<Worker>& workers, F&& fn) {
+  pool.run(chunks, [&](int c, int w) { fn(c, workers[static_cast<std::size_t>(w)]); });
 }
 
 /// Fills w.batch with `count` samples, runs the forward pass into w.pred and returns the chunk's sum
@@ -82,12 +147,12 @@ double forward_chunk(const Net& net, const Dataset& data, const std::size_t* ind
 
 /// Mean squared error of the network over `indices` (fixed chunks, reduced in order).
 double evaluate(const Net& net, const Dataset& data, const std::vector<std::size_t>& indices,
-                std::vector<Worker>& workers) {
+                std::vector<Worker>& workers, WorkerPool& pool) {
   if (indices.empty()) return 0.0;
   const int n = static_cast<int>(indices.size());
   const int chunks = (n + Trainer::kChunk - 1) / Trainer::kChunk;
   std::vector<double> sse(static_cast<std::size_t>(chunks), 0.0);
-  parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+  parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
     const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
     sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, indices.data() + start, count, w, 0);
   });
@@ -322,12 +387,18 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   result.threads = tr.threads > 0 ? tr.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
   std::vector<Worker> workers(static_cast<std::size_t>(result.threads));
+  WorkerPool pool(result.threads);
   const int batch = tr.batch;
   const int max_chunks = (batch + kChunk - 1) / kChunk;
   const std::size_t P = net.layout().size();
   std::vector<Eigen::VectorXf> grads(static_cast<std::size_t>(max_chunks), Eigen::VectorXf::Zero(static_cast<Eigen::Index>(P)));
   std::vector<double> chunk_sse(static_cast<std::size_t>(max_chunks));
-  Eigen::VectorXf total(static_cast<Eigen::Index>(P));
+  std::vector<const float*> grad_ptrs(static_cast<std::size_t>(max_chunks));
+  for (int c = 0; c < max_chunks; ++c) grad_ptrs[static_cast<std::size_t>(c)] = grads[static_cast<std::size_t>(c)].data();
+  // Adam runs on the pool over ranges of the flat parameter array (element-wise: any split gives the
+  // same bits); 64 K floats per range keeps the per-task overhead negligible.
+  constexpr std::size_t kAdamRange = std::size_t{1} << 16;
+  const int adam_ranges = static_cast<int>((P + kAdamRange - 1) / kAdamRange);
   const std::filesystem::path out_dir = std::filesystem::absolute(request.out).parent_path();
   std::ostream* log = request.progress;
   if (log)
@@ -351,21 +422,24 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       const std::size_t* idx = order.data() + static_cast<std::size_t>(bi) * batch;
       const int B = static_cast<int>(std::min<std::size_t>(batch, n - static_cast<std::size_t>(bi) * batch));
       const int chunks = (B + kChunk - 1) / kChunk;
-      parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+      parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
         const int start = c * kChunk, count = std::min(kChunk, B - start);
         chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, data, idx + start, count, w, B);
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
       });
-      // Fixed-order reduction: the result does not depend on which thread computed which chunk.
-      total = grads[0];
+      // Fixed-order reduction (chunk 0 + chunk 1 + ..., element by element), fused into Adam's update
+      // and split over the threads by parameter ranges: the result does not depend on which thread
+      // computed which chunk or which range.
       double sse = chunk_sse[0];
-      for (int c = 1; c < chunks; ++c) {
-        total += grads[static_cast<std::size_t>(c)];
-        sse += chunk_sse[static_cast<std::size_t>(c)];
-      }
-      adam.step(net.layout(), net.parameters().data(), total.data());
+      for (int c = 1; c < chunks; ++c) sse += chunk_sse[static_cast<std::size_t>(c)];
+      adam.begin_step(net.layout());
+      pool.run(adam_ranges, [&](int r, int) {
+        const std::size_t begin = static_cast<std::size_t>(r) * kAdamRange;
+        adam.update_range(net.layout(), net.parameters().data(), grad_ptrs.data(), chunks, begin,
+                          std::min(P, begin + kAdamRange));
+      });
       loss_sum += sse / B;
       samples_seen += static_cast<std::size_t>(B);
       const auto now = Clock::now();
@@ -383,7 +457,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     EpochRecord rec;
     rec.epoch = epoch;
     rec.train_loss = loss_sum / batches;
-    rec.validation_loss = split.validation.empty() ? rec.train_loss : evaluate(net, data, split.validation, workers);
+    rec.validation_loss = split.validation.empty() ? rec.train_loss : evaluate(net, data, split.validation, workers, pool);
     rec.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     st.log.push_back(rec);
     if (rec.validation_loss < st.best_val) {
