@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <ostream>
@@ -237,24 +238,53 @@ nlohmann::json run_identity(const Config& c, std::size_t samples) {
           {"val_fraction", c.train.val_fraction}, {"samples", samples}};
 }
 
+/// One tensor of a checkpoint: its shape and a pointer to its data in the trainer's own arrays.
+struct TensorView {
+  std::vector<std::int64_t> shape;
+  const float* data = nullptr;
+  std::size_t size = 0;
+};
+
+/// Writes a safetensors file (atomically) straight from the views: the same bytes as
+/// nn::write_safetensors of a SafetensorsFile holding copies (tensors in name order, header padded to
+/// 8 bytes), without first copying the 40 MB of weights, best weights and Adam moments into tensors
+/// and then into one string.
+void write_safetensors_streamed(const std::string& path, const std::map<std::string, std::string>& metadata,
+                                const std::map<std::string, TensorView>& tensors) {
+  nlohmann::json header = nlohmann::json::object();
+  std::uint64_t offset = 0;
+  for (const auto& [name, t] : tensors) {
+    const std::uint64_t bytes = 4 * static_cast<std::uint64_t>(t.size);
+    header[name] = {{"dtype", "F32"}, {"shape", t.shape}, {"data_offsets", {offset, offset + bytes}}};
+    offset += bytes;
+  }
+  header["__metadata__"] = metadata;
+  std::string h = header.dump();
+  while (h.size() % 8) h += ' ';
+  io::write_file_atomically(path, [&](std::ostream& o) {
+    char length[8];
+    const std::uint64_t n = h.size();
+    for (int i = 0; i < 8; ++i) length[i] = static_cast<char>((n >> (8 * i)) & 0xff);
+    o.write(length, 8);
+    o.write(h.data(), static_cast<std::streamsize>(h.size()));
+    for (const auto& [name, t] : tensors)
+      o.write(reinterpret_cast<const char*>(t.data), static_cast<std::streamsize>(4 * t.size));
+  }, true);
+}
+
 void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
                       const std::mt19937_64& rng, const RunState& st, const nlohmann::json& identity) {
-  nn::SafetensorsFile f;
-  f.has_metadata = true;
-  f.metadata = nn::weights_metadata(net.shape());
-  f.metadata["format"] = kCheckpointFormat;
-  nn::add_parameters(net, f, "weights.");
+  std::map<std::string, std::string> metadata = nn::weights_metadata(net.shape());
+  metadata["format"] = kCheckpointFormat;
+  std::map<std::string, TensorView> tensors;
   nlohmann::json steps = nlohmann::json::object();
   for (const auto& p : net.layout().entries()) {
-    nn::SafetensorsTensor b;
-    b.shape = p.shape;
-    b.data.assign(best.begin() + static_cast<std::ptrdiff_t>(p.offset),
-                  best.begin() + static_cast<std::ptrdiff_t>(p.offset + p.size));
-    f.tensors["best." + p.name] = std::move(b);
+    tensors["weights." + p.name] = {p.shape, net.parameters().data() + p.offset, p.size};
+    tensors["best." + p.name] = {p.shape, best.data() + p.offset, p.size};
     auto it = adam.state().find(p.name);
     if (it == adam.state().end()) continue;
-    f.tensors["adam.m." + p.name] = {p.shape, it->second.m};
-    f.tensors["adam.v." + p.name] = {p.shape, it->second.v};
+    tensors["adam.m." + p.name] = {p.shape, it->second.m.data(), it->second.m.size()};
+    tensors["adam.v." + p.name] = {p.shape, it->second.v.data(), it->second.v.size()};
     steps[p.name] = it->second.step;
   }
   std::ostringstream rng_text;
@@ -272,8 +302,8 @@ void write_checkpoint(const std::string& path, const Net& net, const std::vector
                        {"adam_steps", steps},
                        {"rng", rng_text.str()},
                        {"run", identity}};
-  f.metadata["trainer_state"] = state.dump();
-  nn::write_safetensors(path, f);
+  metadata["trainer_state"] = state.dump();
+  write_safetensors_streamed(path, metadata, tensors);
 }
 
 void read_checkpoint(const std::string& path, Net& net, std::vector<float>& best, nn::Adam& adam,
