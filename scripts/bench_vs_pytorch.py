@@ -20,7 +20,10 @@ alike; the printed figures are medians over the repetitions, and the ratios are 
 (absolute times drift with the machine's load).
 
     python3 scripts/bench_vs_pytorch.py BUILD_DIR [--reps 5] [--cpu 1] [--cpus2 0,1] [--json OUT]
-        [--skip-training]
+        [--skip-training] [--baseline OTHER_BUILD_DIR]
+
+--baseline also runs another build's benchmark binaries (e.g. of the commit before an optimisation)
+in the same alternation, so that a before / after comparison sees the same load.
 
 Needs BUILD_DIR/tests/benchmarks/bench_network and bench_training (Release build).
 """
@@ -157,6 +160,7 @@ def main():
     ap.add_argument("--cpus2", default="0,1", help="CPUs for the two-thread runs")
     ap.add_argument("--json", help="also write all measurements here")
     ap.add_argument("--skip-training", action="store_true")
+    ap.add_argument("--baseline", help="another build directory to measure in the same run")
     ap.add_argument("--torch-worker")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seconds", type=float, default=1.0)
@@ -180,19 +184,19 @@ def main():
                      (training, "BM_TrainingEpoch/1/", args.cpu, 0), "samples/s"))
         rows.append(("training batch 32, 2 threads", ("train", 2, args.cpus2),
                      (training, "BM_TrainingEpoch/2/", args.cpus2, 0), "samples/s"))
-    results = {label: {"torch": [], "mepnav": []} for label, *_ in rows}
+    results = {label: {"torch": [], "mepnav": [], "baseline": []} for label, *_ in rows}
+    baseline = pathlib.Path(args.baseline).resolve() / "tests" / "benchmarks" if args.baseline else None
     context = None
     load_before = os.getloadavg()
     for rep in range(args.reps):
         for label, (what, threads, cpus), (binary, name, mcpus, min_time), kind in rows:
             t = torch_measure(cpus, what, threads, 1.0 if kind == "ms" else 5.0)
             m, context = mepnav_measure(binary, mcpus, name, min_time)
-            if kind == "ms":
-                results[label]["torch"].append(t["ms"])
-                results[label]["mepnav"].append(to_ms(m))
-            else:
-                results[label]["torch"].append(t["samples_per_s"])
-                results[label]["mepnav"].append(m["items_per_second"])
+            value = (lambda b: to_ms(b)) if kind == "ms" else (lambda b: b["items_per_second"])
+            results[label]["torch"].append(t["ms"] if kind == "ms" else t["samples_per_s"])
+            results[label]["mepnav"].append(value(m))
+            if baseline:
+                results[label]["baseline"].append(value(mepnav_measure(baseline / binary.name, mcpus, name, min_time)[0]))
             torch_version = t["torch"]
         print(f"repetition {rep + 1}/{args.reps} done (load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
     load_after = os.getloadavg()
@@ -215,6 +219,10 @@ def main():
             ratio = m / t
             print(f"{label:45s} PyTorch {t:8.1f} /s    mepnav {m:8.1f} /s    mepnav / PyTorch rate = {ratio:.2f}x")
         summary[label] = {"torch": t, "mepnav": m, "ratio": ratio, "all": results[label]}
+        if baseline:
+            bl = statistics.median(results[label]["baseline"])
+            print(f"{'':45s} baseline {bl:8.3f}: baseline / PyTorch = {bl / t:.3f}x, this build / baseline = {m / bl:.3f}x")
+            summary[label]["baseline"] = bl
     one, two = "training batch 32, 1 thread", "training batch 32, 2 threads"
     if one in summary and two in summary:
         print(f"{'training, 2 threads / 1 thread':45s} PyTorch {summary[two]['torch'] / summary[one]['torch']:.2f}x"
