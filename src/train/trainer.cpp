@@ -425,8 +425,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   std::vector<double> chunk_sse(static_cast<std::size_t>(max_chunks));
   std::vector<const float*> grad_ptrs(static_cast<std::size_t>(max_chunks));
   for (int c = 0; c < max_chunks; ++c) grad_ptrs[static_cast<std::size_t>(c)] = grads[static_cast<std::size_t>(c)].data();
-  // Adam runs on the pool over ranges of the flat parameter array (element-wise: any split gives the
-  // same bits); 64 K floats per range keeps the per-task overhead negligible.
+  // Adam runs on the pool over FIXED ranges of the flat parameter array (element-wise, so whichever
+  // thread takes which range the bits are the same); 64 K floats per range keeps the per-task
+  // overhead negligible.
   constexpr std::size_t kAdamRange = std::size_t{1} << 16;
   const int adam_ranges = static_cast<int>((P + kAdamRange - 1) / kAdamRange);
   const std::filesystem::path out_dir = std::filesystem::absolute(request.out).parent_path();

@@ -45,8 +45,8 @@ class Adam {
 
   /// The same update split for threads: begin_step once (state, step counts, bias corrections), then
   /// update_range over ranges of the flat array that together cover [0, layout.size()) exactly once,
-  /// in any order and on any threads. Every element's arithmetic is the same whatever the split, so
-  /// the result is bit-identical with any number of threads.
+  /// in any order and on any threads. For a fixed set of ranges every element's arithmetic is the
+  /// same whichever thread runs which range, so the result is bit-identical with any thread count.
   void begin_step(const ParameterLayout& layout) {
     prepared_.clear();
     for (const auto& p : layout.entries()) {
@@ -70,32 +70,46 @@ class Adam {
   /// Updates the elements [begin, end) of the flat parameter array from the element-wise sum of
   /// `count` gradient arrays (layout order), summed in index order: g = ((grads[0] + grads[1]) + ...),
   /// the fixed-order reduction of the trainer's per-chunk gradients fused into the update (one pass
-  /// over memory instead of a summed copy and a second pass). Vectorised (Eigen arrays: sqrt and
-  /// division are IEEE-exact, so the result equals the scalar loop's for the same expression order).
+  /// over memory instead of a summed copy and a second pass). Vectorised with Eigen arrays on aligned
+  /// blocks copied into L1 and padded to whole packets: under EIGEN_FAST_MATH Eigen's packet sqrt (a
+  /// Newton-refined reciprocal square root) differs from std::sqrt in the last bit, and on unaligned
+  /// memory Eigen would send a run-time (address-dependent) head and tail through the scalar path, so
+  /// the same inputs could give other bits in another allocation. On the padded blocks every element
+  /// takes the packet path: the result depends only on the values.
   void update_range(const ParameterLayout& layout, float* params, const float* const* grads, int count,
                     std::size_t begin, std::size_t end) {
     (void)layout;
-    constexpr std::size_t kBlock = 2048;  // 8 KB per array: the summed block stays in L1
-    alignas(64) float sum[kBlock];
+    constexpr std::size_t kBlock = 1024;  // 4 KB per array: the four blocks stay in L1
+    constexpr Eigen::Index kPad = 16;     // a multiple of every float packet size (SSE 4 ... AVX-512 16)
+    alignas(64) float gb[kBlock], mb[kBlock], vb[kBlock], wb[kBlock];
+    using Block = Eigen::Map<Eigen::ArrayXf, Eigen::Aligned64>;
     const float b1 = static_cast<float>(options_.beta1), b2 = static_cast<float>(options_.beta2);
     const float eps = static_cast<float>(options_.eps);
     for (const Prepared& t : prepared_) {
       const std::size_t lo = std::max(begin, t.offset), hi = std::min(end, t.offset + t.size);
       for (std::size_t i = lo; i < hi; i += kBlock) {
-        const auto n = static_cast<Eigen::Index>(std::min(kBlock, hi - i));
-        const float* g0 = grads[0] + i;
-        if (count > 1) {
-          Eigen::Map<Eigen::ArrayXf> acc(sum, n);
-          acc = Eigen::Map<const Eigen::ArrayXf>(g0, n) + Eigen::Map<const Eigen::ArrayXf>(grads[1] + i, n);
-          for (int c = 2; c < count; ++c) acc += Eigen::Map<const Eigen::ArrayXf>(grads[c] + i, n);
-          g0 = sum;
-        }
-        Eigen::Map<const Eigen::ArrayXf> g(g0, n);
-        Eigen::Map<Eigen::ArrayXf> m(t.state->m.data() + (i - t.offset), n), v(t.state->v.data() + (i - t.offset), n);
-        Eigen::Map<Eigen::ArrayXf> w(params + i, n);
-        m = b1 * m + (1.0f - b1) * g;
-        v = b2 * v + (1.0f - b2) * g * g;
-        w -= t.step_size * m / (v.sqrt() * t.inv_sqrt_c2 + eps);
+        const std::size_t n = std::min(kBlock, hi - i);
+        const auto np = static_cast<Eigen::Index>((n + kPad - 1) / kPad * kPad);
+        float* m = t.state->m.data() + (i - t.offset);
+        float* v = t.state->v.data() + (i - t.offset);
+        float* w = params + i;
+        std::copy(grads[0] + i, grads[0] + i + n, gb);
+        for (int c = 1; c < count; ++c)
+          for (std::size_t j = 0; j < n; ++j) gb[j] += grads[c][i + j];
+        std::copy(m, m + n, mb);
+        std::copy(v, v + n, vb);
+        std::copy(w, w + n, wb);
+        std::fill(gb + n, gb + np, 0.0f);
+        std::fill(mb + n, mb + np, 0.0f);
+        std::fill(vb + n, vb + np, 0.0f);
+        std::fill(wb + n, wb + np, 0.0f);
+        Block G(gb, np), M(mb, np), V(vb, np), W(wb, np);
+        M = b1 * M + (1.0f - b1) * G;
+        V = b2 * V + (1.0f - b2) * G * G;
+        W -= t.step_size * M / (V.sqrt() * t.inv_sqrt_c2 + eps);
+        std::copy(mb, mb + n, m);
+        std::copy(vb, vb + n, v);
+        std::copy(wb, wb + n, w);
       }
     }
   }
