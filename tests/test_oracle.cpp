@@ -14,33 +14,19 @@
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/sim/robot.hpp"
 #include "mepnav/sim/world.hpp"
+#include "oracle_test_support.hpp"
 
 namespace mepnav::sim {
 namespace {
 
-World make_world(const std::string& body) {
-  return World::parse("bounds: [-20, -20, 20, 20]\nstart: [0, 0, 0]\n" + body, "oracle.yaml");
-}
-
-// Three sequences of H = 20: straight at v_max, a left arc, standing still.
-void candidates(Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega) {
-  v.resize(3, 20);
-  omega.resize(3, 20);
-  v.row(0).setConstant(0.8f);
-  omega.row(0).setZero();
-  v.row(1).setConstant(0.8f);
-  omega.row(1).setConstant(1.0f);
-  v.row(2).setZero();
-  omega.row(2).setZero();
-}
 
 // A robot at the world's start (default config: actuation noise on, which the probe must ignore)
 // and the oracle's tau of the three candidates from there.
 struct OracleAtStart {
   explicit OracleAtStart(const std::string& world_body)
-      : world(make_world(world_body)), robot(world, config.model, config.sim, 3), oracle(config, &robot) {
+      : world(test::oracle_world(world_body)), robot(world, config.model, config.sim, 3), oracle(config, &robot) {
     Eigen::ArrayXXf v, omega;
-    candidates(v, omega);
+    test::oracle_candidates(v, omega);
     oracle.predict(v, omega, tau);
   }
   const Config config;
@@ -84,13 +70,13 @@ TEST(Oracle, TallGrassCostsItsSpeedShortfall) {
 
 TEST(Oracle, TheRobotsStateAfterPredictingIsUntouched) {
   // Same seed, same commands: a robot the oracle probed drives exactly like one it did not.
-  const World w = make_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
+  const World w = test::oracle_world("terrain:\n  - {type: tall_grass, circle: {center: [0, 0], radius: 10}}\n");
   const Config config;
   SimRobot probed(w, config.model, config.sim, 9), plain(w, config.model, config.sim, 9);
   OraclePredictor oracle(config, &probed);
   Eigen::ArrayXXf v, omega;
   Eigen::ArrayXf tau;
-  candidates(v, omega);
+  test::oracle_candidates(v, omega);
   for (int k = 0; k < 30; ++k) {
     oracle.predict(v, omega, tau);
     probed.step(0.6, 0.2);
@@ -104,7 +90,7 @@ TEST(Oracle, WithoutARobotEveryPredictionIsNaNAndAWrongHistoryThrows) {
   OraclePredictor oracle(config);
   Eigen::ArrayXXf v, omega;
   Eigen::ArrayXf tau;
-  candidates(v, omega);
+  test::oracle_candidates(v, omega);
   oracle.predict(v, omega, tau);
   ASSERT_EQ(tau.size(), 3);
   for (int i = 0; i < 3; ++i) EXPECT_TRUE(std::isnan(tau[i]));

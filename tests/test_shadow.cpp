@@ -12,6 +12,7 @@
 #include "mepnav/experiment/shadow.hpp"
 #include "mepnav/sim/robot.hpp"
 #include "mepnav/sim/world.hpp"
+#include "oracle_test_support.hpp"
 
 namespace mepnav::experiment {
 namespace {
@@ -19,21 +20,6 @@ namespace {
 using sim::SimRobot;
 using sim::World;
 
-World make_world(const std::string& body) {
-  return World::parse("bounds: [-20, -20, 20, 20]\nstart: [0, 0, 0]\n" + body, "oracle.yaml");
-}
-
-// Three sequences of H = 20: straight at v_max, a left arc, standing still.
-void candidates(Eigen::ArrayXXf& v, Eigen::ArrayXXf& omega) {
-  v.resize(3, 20);
-  omega.resize(3, 20);
-  v.row(0).setConstant(0.8f);
-  omega.row(0).setZero();
-  v.row(1).setConstant(0.8f);
-  omega.row(1).setConstant(1.0f);
-  v.row(2).setZero();
-  omega.row(2).setZero();
-}
 
 TEST(Shadow, RankCorrelationIsSpearmans) {
   Eigen::ArrayXf a(5), b(5), c(5), flat(5);
@@ -66,7 +52,7 @@ class FixedPredictor : public ErrorPredictor {
 TEST(Shadow, TheShadowAnswersLikeTheNetworkAndRecordsHowWrongItWas) {
   // Shrub ahead: the oracle ranks straight (0) worst, the arc (1) and standing (2) low. A network
   // that ranks straight best is anti-correlated and its favourite has a large oracle regret.
-  const World w = make_world("obstacles:\n  - {type: shrub, center: [2.2, -0.3], radius: 0.7, height: 1.1}\n");
+  const World w = test::oracle_world("obstacles:\n  - {type: shrub, center: [2.2, -0.3], radius: 0.7, height: 1.1}\n");
   const Config config;
   SimRobot robot(w, config.model, config.sim, 3);
   Eigen::ArrayXf wrong(3);
@@ -75,7 +61,7 @@ TEST(Shadow, TheShadowAnswersLikeTheNetworkAndRecordsHowWrongItWas) {
   shadow.attach(&robot, [] { return 12.5; });
   Eigen::ArrayXXf v, omega;
   Eigen::ArrayXf tau;
-  candidates(v, omega);
+  test::oracle_candidates(v, omega);
   shadow.predict(v, omega, tau);
   ASSERT_EQ(tau.size(), 3);
   EXPECT_TRUE((tau == wrong).all());
