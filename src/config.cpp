@@ -63,6 +63,7 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("robot_width", o.robot_width); v("stuck_time", o.stuck_time); v("stuck_distance", o.stuck_distance);
   v("reset_gap", o.reset_gap); v("reset_clearance", o.reset_clearance); v("view_range", o.view_range);
   v("goal_time_limit", o.goal_time_limit); v("min_goal_distance", o.min_goal_distance);
+  v("counterfactual_sequences", o.counterfactual_sequences); v("counterfactual_every", o.counterfactual_every);
 }
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
@@ -280,6 +281,8 @@ std::vector<ConfigProblem> check(const SimOptions& o) {
   c.in_range("view_range", o.view_range, 1.0, 10000.0);
   c.in_range("goal_time_limit", o.goal_time_limit, 1.0, 1e6);
   c.in_range("min_goal_distance", o.min_goal_distance, 0.0, 1e4);
+  c.in_range("counterfactual_sequences", o.counterfactual_sequences, 0, 4096);
+  c.in_range("counterfactual_every", o.counterfactual_every, 1, 100000);
   return c.take();
 }
 std::vector<ConfigProblem> check(const CameraOptions& o) {

@@ -154,3 +154,39 @@ TEST(Experiment, SameSeedSameResults) {
 }
 
 }  // namespace
+
+// sim.counterfactual_sequences > 0: every collected run also writes counterfactuals.csv, and the
+// datasets the trainings use carry those rows (source = counterfactual) beside the executed ones.
+TEST(Experiment, CounterfactualLabelsReachTheDatasets) {
+  mepnav::test::TempDir with, without;
+  mepnav::Config config = tiny_config();
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 10);
+  o.pretrain_world.clear();
+  o.iterations = 0;
+  o.retrain_after_course = false;
+  o.baselines.clear();
+  o.course_seeds.clear();
+  const auto plain = mepnav::experiment::run_experiment(config, o, without.path(), nullptr);
+  config.sim.counterfactual_sequences = 4;
+  config.sim.counterfactual_every = 5;
+  const auto cf = mepnav::experiment::run_experiment(config, o, with.path(), nullptr);
+  ASSERT_EQ(cf.grassland.size(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(with / "grassland/explore/run/counterfactuals.csv"));
+  EXPECT_FALSE(std::filesystem::exists(without / "grassland/explore/run/counterfactuals.csv"));
+  std::ifstream labels(with / "grassland/explore/dataset/labels.csv");
+  std::string line;
+  std::size_t executed = 0, counterfactual = 0;
+  while (std::getline(labels, line)) {
+    if (line.find(",counterfactual") != std::string::npos) ++counterfactual;
+    else if (line.find(",executed") != std::string::npos) ++executed;
+  }
+  EXPECT_GT(executed, 0u);
+  // About K per recorded step: 4 rows every 5 control steps, i.e. 0.8 per executed sample (rows
+  // near a reset or the end of the run lack an executed sibling and are dropped, counted).
+  EXPECT_GT(counterfactual, executed / 2);
+  EXPECT_LE(counterfactual, executed);
+  // The executed samples are the same data with or without the recorder (its draws have their own
+  // generator): same sample count in the plain run.
+  EXPECT_EQ(plain.grassland[0].samples, executed);
+  EXPECT_EQ(cf.grassland[0].samples, executed + counterfactual);
+}

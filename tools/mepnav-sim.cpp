@@ -61,7 +61,7 @@ struct RunArgs {
   std::string region;
   double minutes = 1.0;
   std::string out;
-  sim::CounterfactualRecorder::Options counterfactual;
+  sim::CounterfactualRecorder::Options counterfactual{-1, -1};  ///< -1: from the config's sim section
 };
 
 void run_cmd(const RunArgs& a) {
@@ -82,8 +82,11 @@ void run_cmd(const RunArgs& a) {
   }
   sim::Simulation simulation(world, config, a.common.seed);
   std::unique_ptr<sim::CounterfactualRecorder> counterfactuals;
-  if (a.counterfactual.sequences > 0) {
-    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, a.counterfactual, a.common.seed);
+  sim::CounterfactualRecorder::Options co = a.counterfactual;
+  if (co.sequences < 0) co.sequences = config.sim.counterfactual_sequences;
+  if (co.every < 0) co.every = config.sim.counterfactual_every;
+  if (co.sequences > 0) {
+    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, co, a.common.seed);
     simulation.set_counterfactual_recorder(counterfactuals.get());
   }
   std::ostringstream notes;
@@ -242,11 +245,11 @@ int main(int argc, char** argv) {
   run_sub->add_option("--out", run.out, "run directory to write")->required();
   run_sub->add_option("--counterfactual", run.counterfactual.sequences,
                       "K: also write counterfactuals.csv, K candidate sequences with their exact tau per recorded "
-                      "step (docs/data-format.md)")
-      ->check(CLI::NonNegativeNumber)->default_val(0);
+                      "step (docs/data-format.md); default: sim.counterfactual_sequences of the config (0)")
+      ->check(CLI::NonNegativeNumber);
   run_sub->add_option("--counterfactual-every", run.counterfactual.every,
-                      "record counterfactuals every N control steps")
-      ->check(CLI::PositiveNumber)->default_val(10);
+                      "record counterfactuals every N control steps; default: sim.counterfactual_every (10)")
+      ->check(CLI::PositiveNumber);
 
   RenderArgs render;
   auto* render_sub = app.add_subcommand("render", "render one camera frame");

@@ -139,6 +139,12 @@ struct SimOptions {
   double view_range = 40.0;             ///< m, the renderer ignores obstacles farther than this
   double goal_time_limit = 60.0;        ///< s, navigate driver: a new goal after this long
   double min_goal_distance = 4.0;       ///< m, navigate driver: goals are at least this far away
+  /// Counterfactual labels (sim/counterfactual.hpp, issue 11 item 5) in the experiment's data
+  /// collection: K extra candidate sequences with their exact tau every counterfactual_every control
+  /// steps; 0 = off (the paper: executed sequences only). `mepnav-sim run --counterfactual K`
+  /// overrides it for one run.
+  int counterfactual_sequences = 0;
+  int counterfactual_every = 10;        ///< control steps between recorded steps (10 = 1 s at dt 0.1 s)
 };
 
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).

@@ -12,6 +12,7 @@
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/sim/counterfactual.hpp"
 #include "mepnav/sim/explore_driver.hpp"
 #include "mepnav/sim/navigate_driver.hpp"
 #include "mepnav/sim/simulation.hpp"
@@ -69,6 +70,15 @@ sim::RunSummary collect(const sim::World& world, const Config& config, sim::Driv
                         std::uint64_t seed, const fs::path& run_dir, const std::string& notes, const std::string& step,
                         Progress& progress) {
   sim::Simulation sim(world, config, seed);
+  // Counterfactual labels (issue 11 item 5): only the simulator can give them; off by default.
+  std::unique_ptr<sim::CounterfactualRecorder> counterfactuals;
+  if (config.sim.counterfactual_sequences > 0) {
+    sim::CounterfactualRecorder::Options co;
+    co.sequences = config.sim.counterfactual_sequences;
+    co.every = config.sim.counterfactual_every;
+    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, co, seed);
+    sim.set_counterfactual_recorder(counterfactuals.get());
+  }
   sim.start_log(run_dir, notes);
   const double chunk = 0.25;
   double done = 0;
