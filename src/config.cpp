@@ -46,7 +46,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
-  v("gamma", o.gamma); v("iterations", o.iterations); v("seed", o.seed); v("allow_reverse", o.allow_reverse);
+  v("gamma", o.gamma); v("gamma_reference_samples", o.gamma_reference_samples); v("iterations", o.iterations); v("seed", o.seed); v("allow_reverse", o.allow_reverse);
 }
 template <class V> void visit(RewardOptions& o, V& v) {
   v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
@@ -54,7 +54,8 @@ template <class V> void visit(RewardOptions& o, V& v) {
   v("ensemble_kappa", o.ensemble_kappa);
 }
 template <class V> void visit(NavigatorOptions& o, V& v) {
-  v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius);
+  v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius); v("stuck_time", o.stuck_time);
+  v("stuck_distance", o.stuck_distance); v("recovery_time", o.recovery_time); v("recovery_speed", o.recovery_speed);
 }
 template <class V> void visit(SimOptions& o, V& v) {
   v("physics_dt", o.physics_dt); v("camera_rate", o.camera_rate); v("odometry_noise", o.odometry_noise);
@@ -242,6 +243,7 @@ std::vector<ConfigProblem> check(const PlannerOptions& o) {
     c.add("smoothing", "must be in (0, 1] (0 ignores every sample and keeps the previous command forever), got " +
                            Checker::num(o.smoothing));
   c.in_range("gamma", o.gamma, 0.0, 1e6);
+  c.in_range("gamma_reference_samples", o.gamma_reference_samples, 0, 1 << 20);
   c.in_range("iterations", o.iterations, 1, 1000);
   return c.take();
 }
@@ -258,6 +260,10 @@ std::vector<ConfigProblem> check(const RewardOptions& o) {
 }
 std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   Checker c("navigator");
+  c.in_range("stuck_time", o.stuck_time, 0.0, 3600.0);
+  c.in_range("stuck_distance", o.stuck_distance, 0.0, 100.0);
+  c.in_range("recovery_time", o.recovery_time, 0.0, 60.0);
+  c.in_range("recovery_speed", o.recovery_speed, 0.0, 100.0);
   c.positive("max_image_age", o.max_image_age);
   c.finite("max_image_age", o.max_image_age);
   c.positive("goal_radius", o.goal_radius);
@@ -561,9 +567,9 @@ class Writer {
 
 }  // namespace
 
-Config parse_config(const std::string& yaml_text, const std::string& name) {
+Config parse_config(const std::string& yaml_text, const std::string& name, const Config& base) {
   YAML::Node root = io::load_yaml(yaml_text, name);
-  Config config;
+  Config config = base;
   if (!root || root.IsNull()) return config;
   if (!root.IsMap()) throw Error(at(name, root, ""), "expected a mapping of sections (model:, label:, ...)");
   ConfigReader reader(name, root);
@@ -581,16 +587,16 @@ Config parse_config(const std::string& yaml_text, const std::string& name) {
   return config;
 }
 
-Config load_config(const std::string& path) {
+Config load_config(const std::string& path, const Config& base) {
   std::ifstream in(path);
   if (!in) throw Error({path}, "cannot open config file (missing or unreadable)");
   std::ostringstream text;
   text << in.rdbuf();
-  return parse_config(text.str(), path);
+  return parse_config(text.str(), path, base);
 }
 
-Config load_config_or_default(const std::string& path) {
-  return path.empty() ? Config{} : load_config(path);
+Config load_config_or_default(const std::string& path, const Config& base) {
+  return path.empty() ? base : load_config(path, base);
 }
 
 std::string to_json(const NetworkOptions& o) {

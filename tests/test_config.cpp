@@ -37,6 +37,18 @@ TEST(Config, ReadsKeysAndKeepsOtherDefaults) {
   EXPECT_EQ(c.label.history_spacing, 10);
 }
 
+// A file over another base (the simulator commands' defaults): named keys replace, others stay.
+TEST(Config, FileOverABaseReplacesOnlyTheKeysItNames) {
+  Config base;
+  base.label.horizon = 40;
+  base.sim.counterfactual_sequences = 8;
+  const Config c = parse_config("label:\n  history_spacing: 5\nsim: {counterfactual_sequences: 0}\n", "x.yaml", base);
+  EXPECT_EQ(c.label.horizon, 40);
+  EXPECT_EQ(c.label.history_spacing, 5);
+  EXPECT_EQ(c.sim.counterfactual_sequences, 0);
+  EXPECT_EQ(parse_config("", "empty.yaml", base).label.horizon, 40);
+}
+
 TEST(Config, EmptyFileGivesDefaults) { EXPECT_EQ(parse_config("").label.horizon, 20); }
 
 TEST(Config, UnknownKeyNamesKeyAndLine) {

@@ -8,6 +8,7 @@
 #include "mepnav/model/angles.hpp"
 #include "mepnav/model/dubins.hpp"
 #include "mepnav/plan/mppi.hpp"
+#include "mepnav/random.hpp"
 #include "mepnav/plan/rewards.hpp"
 
 namespace mepnav {
@@ -38,6 +39,7 @@ PlannerOptions small_options() {
   o.noise_std = {0.5, 0.5};
   o.smoothing = 0.5;
   o.gamma = 50;
+  o.gamma_reference_samples = 0;  // the hand values below use gamma itself
   return o;
 }
 
@@ -328,3 +330,35 @@ TEST(Mppi, GoalOnlyPlannerWithThePaperClipReachesGoalsButSlowlyBehind) {
 
 }  // namespace
 }  // namespace mepnav
+
+// The temperature follows N (docs/planner.md, "Temperature and N"): rewards whose gap to the best is
+// uniform on [0, 1] give about 2 N / gamma effective samples with a fixed gamma; with gamma scaled by
+// N / N_ref the count stays near 2 N_ref / gamma for any N.
+TEST(Mppi, GammaFollowsN) {
+  auto mean_effective_samples = [](int n, int reference) {
+    PlannerOptions o;
+    o.samples = n;
+    o.gamma = 20;
+    o.gamma_reference_samples = reference;
+    FixedReward reward;
+    reward.values.resize(n);
+    mepnav::Rng rng(7);
+    double sum = 0;
+    const int trials = 20;
+    for (int k = 0; k < trials; ++k) {
+      for (int i = 0; i < n; ++i) reward.values[i] = static_cast<float>(rng.uniform());
+      FixedPlanner planner(o, kSmallHorizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+      planner.plan({0, 0, 0}, {1, 0});
+      sum += planner.effective_sample_size();
+    }
+    return sum / trials;
+  };
+  EXPECT_DOUBLE_EQ(effective_gamma(PlannerOptions{}, 128), 50.0);  // the paper's N: unchanged
+  EXPECT_DOUBLE_EQ(effective_gamma(PlannerOptions{}, 1024), 400.0);
+  const double at_128 = mean_effective_samples(128, 128);
+  const double at_1024 = mean_effective_samples(1024, 128);
+  const double fixed_1024 = mean_effective_samples(1024, 0);
+  EXPECT_NEAR(at_128, 2.0 * 128 / 20, 3.0);           // ~12.8
+  EXPECT_NEAR(at_1024 / at_128, 1.0, 0.25);           // the rule keeps the count
+  EXPECT_NEAR(fixed_1024 / at_128, 8.0, 2.0);         // without it the count grows like N
+}

@@ -2,6 +2,7 @@
 // predictor reports as high model error.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <opencv2/core.hpp>
 #include <stdexcept>
 
@@ -73,6 +74,54 @@ TEST(Navigator, GoalReachedStopsAndGoalOnlyNeedsNoImages) {
   EXPECT_EQ(c.status, NavStatus::kOk) << c.message;
   EXPECT_GT(c.v, 0.0);
   EXPECT_TRUE(c.message.empty());
+}
+
+// Stuck recovery (navigator.stuck_time): a robot held in place while the planner drives forward backs
+// up for recovery_time, then plans again; a robot that moves never triggers it; off by default.
+TEST(Navigator, StuckRobotBacksUpThenPlansAgain) {
+  Config cfg;
+  cfg.navigator.stuck_time = 1.0;
+  cfg.navigator.recovery_time = 0.5;
+  cfg.navigator.recovery_speed = 0.3;
+  Navigator held(cfg, nullptr);
+  const Eigen::Vector2d goal(10, 0);
+  double t = 0;
+  int planned = 0;
+  NavCommand c;
+  for (; t < 3.0; t += 0.1) {  // the robot never moves (a shrub holds it)
+    c = held.command(t, {0, 0, 0}, goal);
+    if (c.status != NavStatus::kOk) break;
+    EXPECT_GT(c.v, 0.0);
+    ++planned;
+  }
+  ASSERT_EQ(c.status, NavStatus::kRecovering) << to_string(c.status) << " at t = " << t;
+  EXPECT_GE(t, 1.0 - 1e-9);  // not before stuck_time of pushing
+  EXPECT_LE(t, 1.6);         // the goal reward's first steps ramp up; then 1 s
+  EXPECT_DOUBLE_EQ(c.v, -0.3);
+  EXPECT_EQ(c.omega, 0.0);
+  EXPECT_TRUE(c.drive());
+  EXPECT_FALSE(c.ok());
+  EXPECT_EQ(held.recoveries(), 1u);
+  const double started = t;
+  for (t += 0.1; t < started + 0.5 - 1e-9; t += 0.1)
+    EXPECT_EQ(held.command(t, {-0.1, 0, 0}, goal).status, NavStatus::kRecovering) << t;
+  c = held.command(t, {-0.15, 0, 0}, goal);
+  EXPECT_EQ(c.status, NavStatus::kOk) << t;  // recovery over: planning again
+
+  // A robot that follows its commands never recovers.
+  Navigator free(cfg, nullptr);
+  Eigen::Vector3d x(0, 0, 0);
+  for (t = 0; t < 5.0; t += 0.1) {
+    c = free.command(t, x, goal);
+    ASSERT_EQ(c.status, NavStatus::kOk) << t;
+    x += Eigen::Vector3d(c.v * 0.1 * std::cos(x(2)), c.v * 0.1 * std::sin(x(2)), c.omega * 0.1);
+  }
+  EXPECT_EQ(free.recoveries(), 0u);
+
+  // Off by default: the held robot keeps planning.
+  Navigator off(Config{}, nullptr);
+  for (t = 0; t < 5.0; t += 0.1) ASSERT_EQ(off.command(t, {0, 0, 0}, goal).status, NavStatus::kOk);
+  EXPECT_EQ(off.recoveries(), 0u);
 }
 
 TEST(Navigator, MissingStaleAndIncompleteHistoriesStop) {

@@ -145,7 +145,7 @@ struct CourseArgs {
 };
 
 void course_cmd(const CourseArgs& a) {
-  const Config config = load_config_or_default(a.common.config);
+  const Config config = load_config_or_default(a.common.config, experiment::simulator_defaults());
   const sim::World world = sim::World::load(a.common.world);
   experiment::CourseRequest req;
   req.method = *experiment::parse_course_method(a.method);  // CLI11 checked the name
@@ -171,7 +171,7 @@ struct ExperimentArgs {
 };
 
 void experiment_cmd(const ExperimentArgs& a) {
-  Config config = load_config_or_default(a.config);
+  Config config = load_config_or_default(a.config, experiment::simulator_defaults());
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
   experiment::ExperimentOptions options =
       a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
@@ -198,7 +198,7 @@ struct EvaluateArgs {
 };
 
 void evaluate_cmd(const EvaluateArgs& a) {
-  Config config = load_config_or_default(a.common.config);
+  Config config = load_config_or_default(a.common.config, experiment::simulator_defaults());
   if (a.quick) experiment::apply_quick_config(config);
   const sim::World world = sim::World::load(a.common.world);
   experiment::EvaluationRequest req;

@@ -93,7 +93,11 @@ struct PlannerOptions {
   int samples = 128;                     ///< N (the horizon H is label.horizon: one key)
   std::array<double, 2> noise_std{0.5, 0.5};  ///< std of (v, omega) noise; paper's covariance diag(0.25, 0.25)
   double smoothing = 0.5;                ///< PDDM beta
-  double gamma = 50.0;                   ///< reward weighting factor
+  double gamma = 50.0;                   ///< reward weighting factor at N = gamma_reference_samples
+  /// gamma follows N (docs/planner.md, "Temperature and N"): the weights use
+  /// gamma * N / gamma_reference_samples, which keeps the number of samples that shape the mean about
+  /// constant as N grows. 0 = the paper's fixed gamma whatever N. 128 = the paper's N: no change there.
+  int gamma_reference_samples = 128;
   int iterations = 1;
   std::uint64_t seed = 0;
   bool allow_reverse = false;            ///< v in [-v_max, v_max] instead of [0, v_max]
@@ -119,6 +123,13 @@ struct RewardOptions {
 struct NavigatorOptions {
   double max_image_age = 0.5;  ///< s, stop if the newest image is older than this
   double goal_radius = 0.5;    ///< m, goal reached inside this radius
+  /// Stuck recovery (issue 11 item 6; docs/planner.md, "Navigator"): when the planned speed stayed
+  /// >= a quarter of model.v_max for stuck_time seconds and the robot moved less than stuck_distance,
+  /// back up at recovery_speed for recovery_time seconds, then plan afresh. 0 = off (the paper).
+  double stuck_time = 0.0;       ///< s
+  double stuck_distance = 0.1;   ///< m
+  double recovery_time = 1.5;    ///< s
+  double recovery_speed = 0.3;   ///< m/s, the reverse speed while recovering
 };
 
 /// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself
@@ -252,13 +263,14 @@ void validate(const Config& c);
 /// just the sections it uses, e.g. throw_first_problem(check(config.model)).
 void throw_first_problem(const std::vector<ConfigProblem>& problems);
 
-/// Reads mepnav.yaml. Throws mepnav::Error naming file, line, column and key for YAML syntax errors,
-/// unknown sections or keys, wrong types and out-of-range values.
-Config load_config(const std::string& path);
+/// Reads mepnav.yaml over `base` (every key the file names replaces base's value; the others keep
+/// base's). Throws mepnav::Error naming file, line, column and key for YAML syntax errors, unknown
+/// sections or keys, wrong types and out-of-range values.
+Config load_config(const std::string& path, const Config& base = Config{});
 /// Same, from text; `name` is used in error messages.
-Config parse_config(const std::string& yaml_text, const std::string& name = "<config>");
-/// Loads path if non-empty, else returns the defaults.
-Config load_config_or_default(const std::string& path);
+Config parse_config(const std::string& yaml_text, const std::string& name = "<config>", const Config& base = Config{});
+/// Loads path over base if path is non-empty, else returns base.
+Config load_config_or_default(const std::string& path, const Config& base = Config{});
 
 /// The configuration as YAML text that parse_config reads back to the same values.
 std::string to_yaml(const Config& c);

@@ -211,7 +211,7 @@ class CourseDriver : public sim::Driver {
     }
     last_ = navigator_.command(obs.t, x, scorer_.current_waypoint());
     planned_ = last_.ok();
-    if (!last_.ok()) ++stops_;
+    if (!last_.drive()) ++stops_;
     return Eigen::Vector2d(last_.v, last_.omega);
   }
   void on_reset(const sim::Observation&) override { navigator_.reset(); }

@@ -25,6 +25,14 @@ namespace mepnav::experiment {
 namespace fs = std::filesystem;
 using sim::World;
 
+Config simulator_defaults() {
+  Config c;
+  c.label.horizon = 40;
+  c.sim.counterfactual_sequences = 8;
+  c.sim.counterfactual_every = 5;
+  return c;
+}
+
 ExperimentOptions full_schedule(const fs::path& worlds_dir) {
   ExperimentOptions o;
   o.pretrain_world = (worlds_dir / "trees.yaml").string();

@@ -20,6 +20,7 @@ std::string to_string(NavStatus s) {
     case NavStatus::kInvalidGoal: return "invalid_goal";
     case NavStatus::kPredictorFailed: return "predictor_failed";
     case NavStatus::kPlannerFailed: return "planner_failed";
+    case NavStatus::kRecovering: return "recovering";
   }
   return "unknown";
 }
@@ -85,6 +86,7 @@ bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
 NavCommand Navigator::stop(NavStatus status, std::string message) {
   // The robot executes the stop, so the next filter starts from (0, 0) (u_{i,-1}, docs/planner.md).
   planner_.set_previous_action(Eigen::Vector2f::Zero());
+  pushing_.clear();
   NavCommand c;
   c.status = status;
   c.message = std::move(message);
@@ -132,6 +134,29 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       planner_.reset();
       return stop(NavStatus::kGoalReached, "within " + short_number(config_.navigator.goal_radius) + " m of the goal");
     }
+    const NavigatorOptions& nav = config_.navigator;
+    if (t < recover_until_) {
+      NavCommand c;
+      c.v = -nav.recovery_speed;
+      c.status = NavStatus::kRecovering;
+      c.message = "backing up after no progress";
+      return c;
+    }
+    if (nav.stuck_time > 0 && !pushing_.empty() && t - pushing_.front().first >= nav.stuck_time &&
+        (state.head<2>() - pushing_.front().second).norm() < nav.stuck_distance) {
+      // Planned forward for stuck_time and did not move: something the predictor did not see holds
+      // the robot. Back up, then plan from standstill with a fresh mean sequence.
+      pushing_.clear();
+      planner_.reset();
+      planner_.set_previous_action({float(-nav.recovery_speed), 0.0f});
+      recover_until_ = t + nav.recovery_time;
+      ++recoveries_;
+      NavCommand c;
+      c.v = -nav.recovery_speed;
+      c.status = NavStatus::kRecovering;
+      c.message = "no progress for " + short_number(nav.stuck_time) + " s: backing up";
+      return c;
+    }
     if (predictor_) {
       std::string message;
       const NavStatus s = select_history(t, message);
@@ -157,6 +182,14 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
     NavCommand c;
     c.v = u.x();
     c.omega = u.y();
+    if (nav.stuck_time > 0) {
+      if (c.v >= 0.25 * config_.model.v_max) {
+        pushing_.emplace_back(t, state.head<2>());
+        while (pushing_.size() > 1 && t - pushing_[1].first >= nav.stuck_time) pushing_.pop_front();
+      } else {
+        pushing_.clear();
+      }
+    }
     return c;
   } catch (const std::exception& e) {
     return stop(NavStatus::kPlannerFailed, std::string("unexpected error: ") + e.what());
@@ -167,6 +200,8 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
 
 void Navigator::reset() {
   planner_.reset();
+  pushing_.clear();
+  recover_until_ = -1e300;
   images_.clear();
   history_.clear();
   history_times_.clear();

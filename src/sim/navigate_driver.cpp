@@ -55,7 +55,7 @@ Eigen::Vector2d NavigateDriver::command(const Observation& obs) {
     new_goal(obs);
   }
   const NavCommand c = navigator_->command(obs.t, x, goal_);
-  if (c.status == NavStatus::kOk) return Eigen::Vector2d(c.v, c.omega);
+  if (c.drive()) return Eigen::Vector2d(c.v, c.omega);
   ++stops_;
   return Eigen::Vector2d::Zero();
 }

@@ -48,6 +48,16 @@ struct ExperimentOptions {
   bool quick = false;                   ///< recorded in results.json
 };
 
+/// The configuration the simulator commands (mepnav-sim experiment, evaluate, course) start from;
+/// a --config file overrides the keys it names (configs/paper.yaml restores the paper's settings).
+/// It differs from the library's defaults (the paper's) in two keys, each measured with the
+/// evaluation protocol (docs/results.md, docs/planner.md "Horizon"):
+///   label.horizon = 40 (4 s at dt 0.1 s: at 2 s this robot cannot turn away from a shrub on its
+///     line in time, even with exact tau);
+///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 5 (simulator pretraining with
+///     counterfactual labels, issue 11 item 5; a real robot has none).
+Config simulator_defaults();
+
 /// The paper's schedule with the worlds under worlds_dir (trees.yaml, grassland.yaml).
 ExperimentOptions full_schedule(const std::filesystem::path& worlds_dir);
 /// The same steps, fewer minutes (docs/experiment.md lists the figures).

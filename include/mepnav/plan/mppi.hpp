@@ -40,6 +40,17 @@ struct ControlLimits {
   }
 };
 
+/// The temperature the weights use with N samples (docs/planner.md, "Temperature and N"): with a
+/// fixed gamma, the number of samples within 1/gamma of the best reward grows like N (for rewards
+/// with a density near their maximum, e.g. (R_max - R) ~ uniform: effective samples ~ 2 N / gamma),
+/// so at large N the mean averages many near-equal samples and drifts (issue 11: N = 1024 with the
+/// paper's gamma made even the oracle fail). Scaling gamma with N / N_ref keeps that count constant.
+/// gamma_reference_samples = 0 keeps the paper's fixed gamma.
+inline double effective_gamma(const PlannerOptions& o, int samples) {
+  if (o.gamma_reference_samples <= 0) return o.gamma;
+  return o.gamma * static_cast<double>(samples) / static_cast<double>(o.gamma_reference_samples);
+}
+
 /// Summary of the last plan() call.
 struct MppiStats {
   float best_reward = 0;        ///< max_i R_i over finite rewards (last iteration)
@@ -227,7 +238,7 @@ class MppiPlanner {
     }
     s.best_reward = best;
     s.mean_reward = float(sum / finite);
-    const float gamma = float(options_.gamma);
+    const float gamma = float(effective_gamma(options_, n_));
     // gamma (R_i - max R) <= 0. Below -80 exp() is < 2e-35: flush to 0 so that no weight is denormal
     // (denormals are slow and carry no information); NaN / inf rewards get weight 0 (counted above).
     for (int i = 0; i < n_; ++i) {

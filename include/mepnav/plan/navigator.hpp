@@ -31,6 +31,7 @@ enum class NavStatus {
   kInvalidGoal,        ///< NaN or infinite goal
   kPredictorFailed,    ///< the predictor threw (message says what)
   kPlannerFailed,      ///< no sample had a finite reward, or the reward threw, or a non-finite command
+  kRecovering,         ///< stuck (navigator.stuck_time): backing up; v < 0 is a command to execute
 };
 std::string to_string(NavStatus s);
 
@@ -40,6 +41,8 @@ struct NavCommand {
   NavStatus status = NavStatus::kOk;
   std::string message;  ///< empty when status is kOk
   bool ok() const { return status == NavStatus::kOk; }
+  /// A command to send to the motors: planned (ok) or a stuck recovery. Every other status is a stop.
+  bool drive() const { return status == NavStatus::kOk || status == NavStatus::kRecovering; }
 };
 
 class Navigator {
@@ -74,6 +77,8 @@ class Navigator {
 
   std::size_t buffered_images() const { return images_.size(); }
   std::size_t rejected_images() const { return rejected_images_; }
+  /// Stuck recoveries started since construction (navigator.stuck_time > 0).
+  std::size_t recoveries() const { return recoveries_; }
   /// Times of the frames the last successful predictor call used, current first.
   const std::vector<double>& history_times() const { return history_times_; }
   /// The history frames (same order) of the last successful predictor call.
@@ -90,6 +95,11 @@ class Navigator {
   std::vector<cv::Mat> history_;
   std::vector<double> history_times_;
   std::size_t rejected_images_ = 0;
+  // Stuck detection: (time, position) of the recent planned steps whose speed was >= v_max / 4; a
+  // step below that, a stop or a reset clears it.
+  std::deque<std::pair<double, Eigen::Vector2d>> pushing_;
+  double recover_until_ = -1e300;
+  std::size_t recoveries_ = 0;
 };
 
 }  // namespace mepnav
