@@ -3,7 +3,10 @@
 # Those commands otherwise start from experiment::simulator_defaults() (docs/planner.md, "Horizon"),
 # which differ from the paper in exactly these keys. The library's own defaults (Config{}) are the
 # paper's already; this file is only needed for the simulator commands.
+model:
+  dt: 0.1              # s (paper); the simulator default plans and labels at 0.2 s
 label:
-  horizon: 20          # H = 2 s at dt = 0.1 s (paper); the simulator default is 40 (4 s)
+  horizon: 20          # H = 2 s at dt = 0.1 s (paper); the simulator default is 20 steps of 0.2 s = 4 s
+  history_spacing: 10  # grid steps between the two frames: 1 s at dt = 0.1 s
 sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8

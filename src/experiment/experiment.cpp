@@ -27,9 +27,11 @@ using sim::World;
 
 Config simulator_defaults() {
   Config c;
-  c.label.horizon = 40;
+  c.model.dt = 0.2;               // 4 s = 20 steps of 0.2 s (docs/planner.md, "Horizon")
+  c.label.horizon = 20;
+  c.label.history_spacing = 5;    // still 1 s between the two frames (paper)
   c.sim.counterfactual_sequences = 8;
-  c.sim.counterfactual_every = 5;
+  c.sim.counterfactual_every = 3;  // 0.6 s
   return c;
 }
 

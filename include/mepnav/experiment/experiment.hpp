@@ -50,11 +50,12 @@ struct ExperimentOptions {
 
 /// The configuration the simulator commands (mepnav-sim experiment, evaluate, course) start from;
 /// a --config file overrides the keys it names (configs/paper.yaml restores the paper's settings).
-/// It differs from the library's defaults (the paper's) in two keys, each measured with the
+/// It differs from the library's defaults (the paper's) in these keys, each measured with the
 /// evaluation protocol (docs/results.md, docs/planner.md "Horizon"):
-///   label.horizon = 40 (4 s at dt 0.1 s: at 2 s this robot cannot turn away from a shrub on its
-///     line in time, even with exact tau);
-///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 5 (simulator pretraining with
+///   model.dt = 0.2, label.horizon = 20, label.history_spacing = 5: a 4 s plan (at 2 s this robot
+///     cannot turn away from a shrub on its line in time, even with exact tau), the frames still 1 s
+///     apart;
+///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 3 (simulator pretraining with
 ///     counterfactual labels, issue 11 item 5; a real robot has none).
 Config simulator_defaults();
 
