@@ -4,6 +4,7 @@
 
 #include <random>
 
+#include "mepnav/nn/adam.hpp"
 #include "mepnav/nn/layers.hpp"
 
 namespace mepnav::nn {
@@ -248,6 +249,65 @@ TEST(Lstm, FusedFloatStepMatchesGenericDouble) {
     EXPECT_EQ(hs2, hsf);
     EXPECT_EQ(cs2, csf);
     EXPECT_TRUE((untouched.array() == 7.0f).all());
+  }
+}
+
+
+// Adam against PyTorch's update in double (three steps on two tensors), and the trainer's split form:
+// update_range over any set of ranges, with the per-chunk gradients summed inside it, gives the same
+// bits as one step() on the summed gradient, whatever the arrays' alignment.
+TEST(Adam, MatchesPyTorchsUpdateAndSplitRangesAreBitIdentical) {
+  ParameterLayout layout;
+  layout.add("a.weight", {3, 1000});  // 3000: blocks of 1024 and a tail that is not a whole packet
+  layout.add("a.bias", {37});
+  const std::size_t P = layout.size();
+  std::mt19937_64 rng(5);
+  const Vec p0 = random_vector(rng, static_cast<Eigen::Index>(P));
+  std::vector<Vec> g1, g2;
+  for (int s = 0; s < 3; ++s) {
+    g1.push_back(random_vector(rng, static_cast<Eigen::Index>(P), 0.1));
+    g2.push_back(random_vector(rng, static_cast<Eigen::Index>(P), 0.1));
+  }
+  const AdamOptions o{1e-2, 0.9, 0.999, 1e-8};
+  // Reference in double (torch.optim.Adam, no weight decay).
+  Vec pr = p0, m = Vec::Zero(static_cast<Eigen::Index>(P)), v = m;
+  for (int s = 0; s < 3; ++s) {
+    const Vec g = (g1[s].cast<float>() + g2[s].cast<float>()).cast<double>();
+    m = o.beta1 * m + (1 - o.beta1) * g;
+    v = o.beta2 * v + (1 - o.beta2) * g.cwiseProduct(g);
+    const double c1 = 1 - std::pow(o.beta1, s + 1), c2 = 1 - std::pow(o.beta2, s + 1);
+    pr.array() -= o.lr / c1 * m.array() / (v.array().sqrt() / std::sqrt(c2) + o.eps);
+  }
+  // One step() on the summed gradient.
+  Adam whole(o);
+  std::vector<float> pw(P);
+  for (std::size_t i = 0; i < P; ++i) pw[i] = static_cast<float>(p0[static_cast<Eigen::Index>(i)]);
+  for (int s = 0; s < 3; ++s) {
+    const Eigen::VectorXf g = g1[s].cast<float>() + g2[s].cast<float>();
+    whole.step(layout, pw.data(), g.data());
+  }
+  for (std::size_t i = 0; i < P; ++i) EXPECT_NEAR(pw[i], pr[static_cast<Eigen::Index>(i)], 1e-5) << i;
+  // Split: two gradient arrays summed inside, odd ranges in reverse order, arrays offset by one float
+  // (not 64-byte aligned).
+  for (const std::size_t range : {std::size_t{1}, std::size_t{999}, std::size_t{1024}, P}) {
+    Adam split(o);
+    std::vector<float> storage(P + 1), ga(P + 1), gb(P + 1);
+    float* ps = storage.data() + 1;
+    for (std::size_t i = 0; i < P; ++i) ps[i] = static_cast<float>(p0[static_cast<Eigen::Index>(i)]);
+    for (int s = 0; s < 3; ++s) {
+      for (std::size_t i = 0; i < P; ++i) {
+        ga[i + 1] = static_cast<float>(g1[s][static_cast<Eigen::Index>(i)]);
+        gb[i + 1] = static_cast<float>(g2[s][static_cast<Eigen::Index>(i)]);
+      }
+      const float* grads[2] = {ga.data() + 1, gb.data() + 1};
+      split.begin_step(layout);
+      const std::size_t ranges = (P + range - 1) / range;
+      for (std::size_t r = ranges; r-- > 0;)
+        split.update_range(layout, ps, grads, 2, r * range, std::min(P, (r + 1) * range));
+    }
+    for (std::size_t i = 0; i < P; ++i) ASSERT_EQ(ps[i], pw[i]) << "range " << range << " element " << i;
+    EXPECT_EQ(split.state().at("a.weight").m, whole.state().at("a.weight").m);
+    EXPECT_EQ(split.state().at("a.bias").v, whole.state().at("a.bias").v);
   }
 }
 

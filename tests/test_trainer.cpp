@@ -11,6 +11,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/nn/loss.hpp"
 #include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/nn/safetensors.hpp"
 #include "mepnav/train/dataset.hpp"
 #include "mepnav/train/trainer.hpp"
 #include "synthetic_dataset.hpp"
@@ -101,6 +102,13 @@ TEST(Trainer, LearnsTheSyntheticDatasetBetterThanAThirdOfTheMeanPredictor) {
   const cv::Mat png = cv::imread((dir / "out" / "loss_curve.png").string());
   EXPECT_EQ(png.cols, 640);
   EXPECT_TRUE(std::filesystem::exists(Trainer::checkpoint_path(req.out)));
+  // The checkpoint is streamed from the trainer's arrays: the same bytes as the in-memory serialiser
+  // writes for the same tensors and metadata.
+  std::ifstream in(Trainer::checkpoint_path(req.out), std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const nn::SafetensorsFile f = nn::read_safetensors(Trainer::checkpoint_path(req.out));
+  EXPECT_GT(f.tensors.size(), 0u);
+  EXPECT_TRUE(bytes == nn::serialize_safetensors(f));
 }
 
 struct SmallRun {

@@ -9,10 +9,14 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
+#include <cstdint>
 #include <exception>
 #include <filesystem>
+#include <functional>
 #include <iomanip>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <ostream>
@@ -54,28 +58,98 @@ const std::vector<float>& targets(const Net& net, const Batch& batch) {
   return net.per_step() ? batch.deviations : batch.tau;
 }
 
-/// Runs fn(chunk, worker) for every chunk on up to workers.size() threads. Which thread runs which
-/// chunk does not matter: every chunk writes only its own outputs.
-template <class F>
-void parallel_chunks(int chunks, std::vector<Worker>& workers, F&& fn) {
-  const int threads = std::min<int>(static_cast<int>(workers.size()), chunks);
-  std::atomic<int> next{0};
-  std::exception_ptr error;
-  std::mutex mutex;
-  auto body = [&](int w) {
-    try {
-      for (int c; (c = next.fetch_add(1)) < chunks;) fn(c, workers[static_cast<std::size_t>(w)]);
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(mutex);
-      if (!error) error = std::current_exception();
-      next = chunks;
+/// Persistent worker threads for the whole training run (the calling thread is worker 0): run(tasks,
+/// fn) calls fn(task, worker) once for every task in [0, tasks) on up to `threads` threads and returns
+/// when all are done, rethrowing the first exception. Which worker runs which task does not matter to
+/// the results: every task writes only its own outputs. Threads are started once, not per batch (a
+/// batch runs two parallel phases: the chunks' forward/backward, then Adam over parameter ranges).
+class WorkerPool {
+ public:
+  explicit WorkerPool(int threads) {
+    for (int w = 1; w < threads; ++w) threads_.emplace_back([this, w] { loop(w); });
+  }
+  WorkerPool(const WorkerPool&) = delete;
+  WorkerPool& operator=(const WorkerPool&) = delete;
+  ~WorkerPool() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
     }
-  };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(body, w);
-  body(0);
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+    wake_.notify_all();
+    for (auto& t : threads_) t.join();
+  }
+  int size() const { return static_cast<int>(threads_.size()) + 1; }
+
+  template <class F>
+  void run(int tasks, F&& fn) {
+    if (tasks <= 0) return;
+    const std::function<void(int, int)> job = [&fn](int task, int worker) { fn(task, worker); };
+    if (threads_.empty() || tasks == 1) {  // nothing to hand out: no wake-up round trip
+      for (int c = 0; c < tasks; ++c) job(c, 0);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      job_ = &job;
+      tasks_ = tasks;
+      next_ = 0;
+      error_ = nullptr;
+      busy_ = static_cast<int>(threads_.size());
+      ++generation_;
+    }
+    wake_.notify_all();
+    work(0);
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [this] { return busy_ == 0; });
+    job_ = nullptr;
+    if (error_) std::rethrow_exception(error_);
+  }
+
+ private:
+  void work(int worker) {
+    for (int c; (c = next_.fetch_add(1)) < tasks_;) {
+      try {
+        (*job_)(c, worker);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        if (!error_) error_ = std::current_exception();
+        next_ = tasks_;
+      }
+    }
+  }
+  void loop(int worker) {
+    std::uint64_t seen = 0;
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        wake_.wait(lock, [&] { return stop_ || generation_ != seen; });
+        if (stop_) return;
+        seen = generation_;
+      }
+      work(worker);
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        --busy_;
+      }
+      done_.notify_one();
+    }
+  }
+
+  std::vector<std::thread> threads_;
+  std::mutex mutex_;
+  std::condition_variable wake_, done_;
+  const std::function<void(int, int)>* job_ = nullptr;
+  std::atomic<int> next_{0};
+  int tasks_ = 0, busy_ = 0;
+  std::uint64_t generation_ = 0;
+  bool stop_ = false;
+  std::exception_ptr error_;
+};
+
+/// Runs fn(chunk, worker) for every chunk on the pool, worker w using workers[w].
+template <class F>
+void parallel_chunks(WorkerPool& pool, int chunks, std::vector<Worker>& workers, F&& fn) {
+  pool.run(chunks, [&](int c, int w) { fn(c, workers[static_cast<std::size_t>(w)]); });
 }
 
 /// Fills w.batch with `count` samples, runs the forward pass into w.pred (tau~) and returns the chunk's
@@ -113,12 +187,12 @@ struct Evaluation {
   double loss = 0, mse = 0, tau_mse = 0;
 };
 Evaluation evaluate(const Net& net, const nn::ElementLoss& loss, const Dataset& data,
-                    const std::vector<std::size_t>& indices, std::vector<Worker>& workers) {
+                    const std::vector<std::size_t>& indices, std::vector<Worker>& workers, WorkerPool& pool) {
   if (indices.empty()) return {};
   const int n = static_cast<int>(indices.size());
   const int chunks = (n + Trainer::kChunk - 1) / Trainer::kChunk;
   std::vector<ChunkSums> sums(static_cast<std::size_t>(chunks));
-  parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+  parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
     const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
     sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, indices.data() + start, count, w, 0);
   });
@@ -210,24 +284,53 @@ nlohmann::json run_identity(const Config& c, const Dataset& data) {
   return id;
 }
 
+/// One tensor of a checkpoint: its shape and a pointer to its data in the trainer's own arrays.
+struct TensorView {
+  std::vector<std::int64_t> shape;
+  const float* data = nullptr;
+  std::size_t size = 0;
+};
+
+/// Writes a safetensors file (atomically) straight from the views: the same bytes as
+/// nn::write_safetensors of a SafetensorsFile holding copies (tensors in name order, header padded to
+/// 8 bytes), without first copying the 40 MB of weights, best weights and Adam moments into tensors
+/// and then into one string.
+void write_safetensors_streamed(const std::string& path, const std::map<std::string, std::string>& metadata,
+                                const std::map<std::string, TensorView>& tensors) {
+  nlohmann::json header = nlohmann::json::object();
+  std::uint64_t offset = 0;
+  for (const auto& [name, t] : tensors) {
+    const std::uint64_t bytes = 4 * static_cast<std::uint64_t>(t.size);
+    header[name] = {{"dtype", "F32"}, {"shape", t.shape}, {"data_offsets", {offset, offset + bytes}}};
+    offset += bytes;
+  }
+  header["__metadata__"] = metadata;
+  std::string h = header.dump();
+  while (h.size() % 8) h += ' ';
+  io::write_file_atomically(path, [&](std::ostream& o) {
+    char length[8];
+    const std::uint64_t n = h.size();
+    for (int i = 0; i < 8; ++i) length[i] = static_cast<char>((n >> (8 * i)) & 0xff);
+    o.write(length, 8);
+    o.write(h.data(), static_cast<std::streamsize>(h.size()));
+    for (const auto& [name, t] : tensors)
+      o.write(reinterpret_cast<const char*>(t.data), static_cast<std::streamsize>(4 * t.size));
+  }, true);
+}
+
 void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
                       const std::mt19937_64& rng, const RunState& st, const nlohmann::json& identity) {
-  nn::SafetensorsFile f;
-  f.has_metadata = true;
-  f.metadata = nn::weights_metadata(net.shape());
-  f.metadata["format"] = kCheckpointFormat;
-  nn::add_parameters(net, f, "weights.");
+  std::map<std::string, std::string> metadata = nn::weights_metadata(net.shape());
+  metadata["format"] = kCheckpointFormat;
+  std::map<std::string, TensorView> tensors;
   nlohmann::json steps = nlohmann::json::object();
   for (const auto& p : net.layout().entries()) {
-    nn::SafetensorsTensor b;
-    b.shape = p.shape;
-    b.data.assign(best.begin() + static_cast<std::ptrdiff_t>(p.offset),
-                  best.begin() + static_cast<std::ptrdiff_t>(p.offset + p.size));
-    f.tensors["best." + p.name] = std::move(b);
+    tensors["weights." + p.name] = {p.shape, net.parameters().data() + p.offset, p.size};
+    tensors["best." + p.name] = {p.shape, best.data() + p.offset, p.size};
     auto it = adam.state().find(p.name);
     if (it == adam.state().end()) continue;
-    f.tensors["adam.m." + p.name] = {p.shape, it->second.m};
-    f.tensors["adam.v." + p.name] = {p.shape, it->second.v};
+    tensors["adam.m." + p.name] = {p.shape, it->second.m.data(), it->second.m.size()};
+    tensors["adam.v." + p.name] = {p.shape, it->second.v.data(), it->second.v.size()};
     steps[p.name] = it->second.step;
   }
   std::ostringstream rng_text;
@@ -246,8 +349,8 @@ void write_checkpoint(const std::string& path, const Net& net, const std::vector
                        {"adam_steps", steps},
                        {"rng", rng_text.str()},
                        {"run", identity}};
-  f.metadata["trainer_state"] = state.dump();
-  nn::write_safetensors(path, f);
+  metadata["trainer_state"] = state.dump();
+  write_safetensors_streamed(path, metadata, tensors);
 }
 
 void read_checkpoint(const std::string& path, Net& net, std::vector<float>& best, nn::Adam& adam,
@@ -376,13 +479,20 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   result.threads = tr.threads > 0 ? tr.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
   std::vector<Worker> workers(static_cast<std::size_t>(result.threads));
+  WorkerPool pool(result.threads);
   const int batch = tr.batch;
   const int K = net.outputs_per_sample();  // loss elements per sample: 1 (tau) or H (e_1..e_H)
   const int max_chunks = (batch + kChunk - 1) / kChunk;
   const std::size_t P = net.layout().size();
   std::vector<Eigen::VectorXf> grads(static_cast<std::size_t>(max_chunks), Eigen::VectorXf::Zero(static_cast<Eigen::Index>(P)));
   std::vector<double> chunk_sse(static_cast<std::size_t>(max_chunks));
-  Eigen::VectorXf total(static_cast<Eigen::Index>(P));
+  std::vector<const float*> grad_ptrs(static_cast<std::size_t>(max_chunks));
+  for (int c = 0; c < max_chunks; ++c) grad_ptrs[static_cast<std::size_t>(c)] = grads[static_cast<std::size_t>(c)].data();
+  // Adam runs on the pool over FIXED ranges of the flat parameter array (element-wise, so whichever
+  // thread takes which range the bits are the same); 64 K floats per range keeps the per-task
+  // overhead negligible.
+  constexpr std::size_t kAdamRange = std::size_t{1} << 16;
+  const int adam_ranges = static_cast<int>((P + kAdamRange - 1) / kAdamRange);
   const std::filesystem::path out_dir = std::filesystem::absolute(request.out).parent_path();
   std::ostream* log = request.progress;
   if (log)
@@ -406,21 +516,24 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       const std::size_t* idx = order.data() + static_cast<std::size_t>(bi) * batch;
       const int B = static_cast<int>(std::min<std::size_t>(batch, n - static_cast<std::size_t>(bi) * batch));
       const int chunks = (B + kChunk - 1) / kChunk;
-      parallel_chunks(chunks, workers, [&](int c, Worker& w) {
+      parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
         const int start = c * kChunk, count = std::min(kChunk, B - start);
         chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K).loss;
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
       });
-      // Fixed-order reduction: the result does not depend on which thread computed which chunk.
-      total = grads[0];
+      // Fixed-order reduction (chunk 0 + chunk 1 + ..., element by element), fused into Adam's update
+      // and split over the threads by fixed parameter ranges: the result does not depend on which
+      // thread computed which chunk or which range.
       double sse = chunk_sse[0];
-      for (int c = 1; c < chunks; ++c) {
-        total += grads[static_cast<std::size_t>(c)];
-        sse += chunk_sse[static_cast<std::size_t>(c)];
-      }
-      adam.step(net.layout(), net.parameters().data(), total.data());
+      for (int c = 1; c < chunks; ++c) sse += chunk_sse[static_cast<std::size_t>(c)];
+      adam.begin_step(net.layout());
+      pool.run(adam_ranges, [&](int r, int) {
+        const std::size_t begin = static_cast<std::size_t>(r) * kAdamRange;
+        adam.update_range(net.layout(), net.parameters().data(), grad_ptrs.data(), chunks, begin,
+                          std::min(P, begin + kAdamRange));
+      });
       loss_sum += sse / (B * K);
       samples_seen += static_cast<std::size_t>(B);
       const auto now = Clock::now();
@@ -440,7 +553,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     rec.train_loss = loss_sum / batches;
     // Validation: the configured loss (best epoch and plateau rule), the per-element MSE and the MSE of
     // tau~ (= max_t e~_t for per_step) against tau, so that both output forms compare on tau.
-    const Evaluation val = evaluate(net, loss, data, split.validation.empty() ? split.train : split.validation, workers);
+    const Evaluation val = evaluate(net, loss, data, split.validation.empty() ? split.train : split.validation, workers, pool);
     rec.validation_loss = split.validation.empty() ? rec.train_loss : val.loss;
     rec.validation_mse = val.mse;
     rec.validation_tau_mse = val.tau_mse;
