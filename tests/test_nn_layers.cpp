@@ -135,21 +135,55 @@ void check_conv(int in_ch, int out_ch, int k, int s, int rows, int cols, std::ui
   EXPECT_LT(relative_error(grad, numeric_gradient(loss, p.data(), p.size())), kTolerance);
   EXPECT_LT(relative_error(dx, numeric_gradient(loss, x.data(), x.size())), kTolerance);
 
-  // Against the definition (PyTorch's cross-correlation), one output element.
+  // Against the definition (PyTorch's cross-correlation), every output element.
   Vec y(static_cast<Eigen::Index>(conv.output_size()));
   conv.forward(p.data(), x.data(), y.data(), cols_ws.data());
-  const int o = out_ch - 1, oy = conv.out_rows - 1, ox = conv.out_cols / 2;
-  double ref = p[static_cast<Eigen::Index>(conv.bias) + o];
-  for (int c = 0; c < in_ch; ++c)
-    for (int i = 0; i < k; ++i)
-      for (int j = 0; j < k; ++j)
-        ref += p[((o * in_ch + c) * k + i) * k + j] * x[(c * rows + oy * s + i) * cols + ox * s + j];
-  EXPECT_NEAR(y[(o * conv.out_rows + oy) * conv.out_cols + ox], ref, 1e-12);
+  for (int o = 0; o < out_ch; ++o)
+    for (int oy = 0; oy < conv.out_rows; ++oy)
+      for (int ox = 0; ox < conv.out_cols; ++ox) {
+        double ref = p[static_cast<Eigen::Index>(conv.bias) + o];
+        for (int c = 0; c < in_ch; ++c)
+          for (int i = 0; i < k; ++i)
+            for (int j = 0; j < k; ++j)
+              ref += p[((o * in_ch + c) * k + i) * k + j] * x[(c * rows + oy * s + i) * cols + ox * s + j];
+        ASSERT_NEAR(y[(o * conv.out_rows + oy) * conv.out_cols + ox], ref, 1e-12) << o << " " << oy << " " << ox;
+      }
 }
 
 TEST(Conv2d, GradientsStride2) { check_conv(2, 3, 3, 2, 7, 9, 4); }
 TEST(Conv2d, GradientsStride1Kernel5) { check_conv(3, 2, 5, 1, 8, 6, 5); }
 TEST(Conv2d, GradientsStride3UnevenFit) { check_conv(1, 4, 2, 3, 9, 10, 6); }
+// The float direct stride-2 forward (Conv2d::forward_direct: 8 output channels x 3 packets of
+// positions per tile) against the double im2col + GEMM path, for output widths below, at and above
+// whole packets, odd input widths, kernels 3 and 5 and channel counts of one to three tiles.
+TEST(Conv2d, DirectFloatForwardMatchesDouble) {
+  struct Case { int in_ch, out_ch, k, rows, cols; };
+  for (const Case& t : {Case{3, 16, 5, 21, 37}, Case{8, 8, 3, 13, 30}, Case{2, 24, 3, 9, 33}, Case{6, 32, 5, 96, 128},
+                        Case{1, 8, 3, 5, 3}, Case{4, 16, 4, 35, 70}}) {
+    ParameterLayout ld, lf;
+    Conv2d<double> cd(ld, "c", t.in_ch, t.out_ch, t.k, 2, t.rows, t.cols);
+    Conv2d<float> cf(lf, "c", t.in_ch, t.out_ch, t.k, 2, t.rows, t.cols);
+    ASSERT_TRUE(cf.direct());
+    ASSERT_FALSE(cd.direct());
+    std::mt19937_64 rng(static_cast<std::uint64_t>(t.cols));
+    const Vec p = random_vector(rng, static_cast<Eigen::Index>(ld.size()));
+    const Vec x = random_vector(rng, static_cast<Eigen::Index>(cd.input_size()));
+    const Eigen::VectorXf pf = p.cast<float>(), xf = x.cast<float>();
+    Vec y(static_cast<Eigen::Index>(cd.output_size())), ws(static_cast<Eigen::Index>(cd.workspace_size()));
+    cd.forward(p.data(), x.data(), y.data(), ws.data());
+    // Output and workspace filled with NaN first: every output element must be written, none beyond.
+    Eigen::VectorXf yf = Eigen::VectorXf::Constant(static_cast<Eigen::Index>(cf.output_size()) + 16, NAN);
+    Eigen::VectorXf wsf = Eigen::VectorXf::Constant(static_cast<Eigen::Index>(cf.workspace_size()), NAN);
+    cf.forward(pf.data(), xf.data(), yf.data(), wsf.data());
+    const double err = (yf.head(y.size()).cast<double>() - y).cwiseAbs().maxCoeff();
+    EXPECT_LT(err, 1e-5 * std::max(1.0, y.cwiseAbs().maxCoeff())) << t.cols;
+    EXPECT_TRUE(yf.tail(16).array().isNaN().all()) << t.cols;
+  }
+}
+
+// Stride 2 with kernel 5 (conv1's) and odd / even input widths that the kernel does not fit evenly.
+TEST(Conv2d, GradientsStride2Kernel5OddWidth) { check_conv(2, 3, 5, 2, 11, 13, 7); }
+TEST(Conv2d, GradientsStride2Kernel4EvenWidthUnevenFit) { check_conv(2, 2, 4, 2, 9, 12, 8); }
 
 TEST(Lstm, GradientsMatchCentralDifferences) {
   std::mt19937_64 rng(7);

@@ -131,7 +131,7 @@ template <class Scalar>
 void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace& ws) const {
   const Scalar* p = params_.data();
   std::size_t cols_size = 0;
-  for (const auto& c : convs_) cols_size = std::max(cols_size, c.columns_size());
+  for (const auto& c : convs_) cols_size = std::max(cols_size, c.workspace_size());
   ws.cols.resize(static_cast<Eigen::Index>(cols_size), 1);
   ws.conv_out.resize(convs_.size());
   for (std::size_t l = 0; l < convs_.size(); ++l)
@@ -286,7 +286,7 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   const std::size_t L = convs_.size();
   ws.d_conv.resize(L);
   std::size_t cols_size = 0;
-  for (const auto& c : convs_) cols_size = std::max(cols_size, c.columns_size());
+  for (const auto& c : convs_) cols_size = std::max(cols_size, c.workspace_size());
   ws.dcols.resize(static_cast<Eigen::Index>(cols_size), 1);
   for (std::size_t l = 0; l + 1 < L; ++l)
     ws.d_conv[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), B);

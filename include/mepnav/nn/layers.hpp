@@ -191,6 +191,13 @@ inline std::size_t flatten_size(int channels, int rows, int cols) {
 }
 
 // ---------------------------------------------------------------------------------------------------
+namespace detail {
+/// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
+using FloatPacket = Eigen::internal::packet_traits<float>::type;
+constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
+}  // namespace detail
+
+// ---------------------------------------------------------------------------------------------------
 /// 2-D convolution, "valid" padding (none), square kernel, equal stride in both directions, as
 /// PyTorch nn.Conv2d(in, out, k, stride). Parameters "<name>.weight" [out, in, k, k], "<name>.bias" [out].
 /// Computed as im2col + one GEMM per sample: the column matrix is (in*k*k) x (out_rows*out_cols),
@@ -221,6 +228,22 @@ struct Conv2d {
   /// Scalars of the im2col workspace.
   std::size_t columns_size() const { return static_cast<std::size_t>(patch()) * positions(); }
 
+  /// True when forward() convolves directly (forward_direct: float, stride 2, out_channels a
+  /// multiple of 8) instead of im2col + GEMM.
+  bool direct() const { return std::is_same<Scalar, float>::value && stride == 2 && out_channels % 8 == 0; }
+  /// forward_direct's row width of the de-interleaved input: the output row in whole packets plus the
+  /// kernel's reach, so that every packet load stays inside the (zero-padded) row.
+  int half_width() const {
+    constexpr int L = detail::kFloatLanes;
+    const int w = (out_cols + L - 1) / L * L + kernel / 2 + 1;
+    return (w + L - 1) / L * L;
+  }
+  std::size_t direct_scratch_size() const {
+    return static_cast<std::size_t>(in_channels) * in_rows * 2 * static_cast<std::size_t>(half_width());
+  }
+  /// Scalars of the workspace forward() and backward() take (im2col or forward_direct's scratch).
+  std::size_t workspace_size() const { return std::max(columns_size(), direct() ? direct_scratch_size() : 0); }
+
   /// x: one sample (in_channels, in_rows, in_cols) contiguous; cols: columns_size() scalars.
   void im2col(const Scalar* x, Scalar* cols) const {
     // Strides 1 and 2 get loops with a compile-time stride, which the compiler vectorises (the
@@ -239,6 +262,12 @@ struct Conv2d {
   /// x: one sample (in, in_rows, in_cols); y: (out, out_rows, out_cols), both contiguous channels-first.
   /// cols: workspace of columns_size().
   void forward(const Scalar* params, const Scalar* x, Scalar* y, Scalar* cols) const {
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (direct()) {
+        forward_direct(params, x, y, cols);
+        return;
+      }
+    }
     im2col(x, cols);
     ConstRowMap W(params + weight, out_channels, patch());
     ConstRowMap C(cols, patch(), positions());
@@ -247,6 +276,42 @@ struct Conv2d {
     const Scalar* b = params + bias;
     for (int o = 0; o < out_channels; ++o) Y.row(o).array() += b[o];
   }
+  /// The direct stride-2 forward (float; direct() must hold; scratch: direct_scratch_size() floats).
+  /// Every input row is split into its even and odd columns once (scratch), so that the input under
+  /// SIMD-width consecutive output positions of one kernel tap is one contiguous packet; a tile of 8
+  /// output channels x 3 such packets (of the output map in row-major order, possibly on two rows)
+  /// is accumulated in 24 registers over the (c, ki, kj) taps, starting from the bias, and stored
+  /// straight into the (out, out_rows, out_cols) output. No column matrix, no GEMM packing: the
+  /// im2col matrix of conv1 is 1.7 MB per sample, written and packed again on every forward.
+  void forward_direct(const float* params, const float* x, float* y, float* scratch) const {
+    using namespace Eigen::internal;
+    using Packet = detail::FloatPacket;
+    constexpr int L = detail::kFloatLanes;
+    const int hw = half_width(), ld = 2 * hw;  // scratch row r of channel c: even half, then odd half
+    for (int c = 0; c < in_channels; ++c)
+      for (int r = 0; r < in_rows; ++r) {
+        const float* src = x + (static_cast<std::size_t>(c) * in_rows + r) * in_cols;
+        float* e = scratch + (static_cast<std::size_t>(c) * in_rows + r) * ld;
+        float* o = e + hw;
+        const int n2 = in_cols / 2;
+        for (int i = 0; i < n2; ++i) {
+          e[i] = src[2 * i];
+          o[i] = src[2 * i + 1];
+        }
+        int ne = n2;
+        if (in_cols % 2) e[ne++] = src[in_cols - 1];
+        std::fill(e + ne, e + hw, 0.0f);
+        std::fill(o + n2, o + hw, 0.0f);
+      }
+    const int nv = (out_cols + L - 1) / L, vectors = out_rows * nv;
+    for (int o0 = 0; o0 < out_channels; o0 += 8) {
+      int v = 0;
+      for (; v + 3 <= vectors; v += 3) direct_tile<3>(params, scratch, y, o0, v, nv);
+      if (v + 2 <= vectors) direct_tile<2>(params, scratch, y, o0, v, nv), v += 2;
+      if (v < vectors) direct_tile<1>(params, scratch, y, o0, v, nv);
+    }
+  }
+
   /// One sample: adds dL/dW, dL/db into grad; if dx is not null, writes dL/dx (input_size()).
   /// x: the forward input; dy: dL/dy (out, out_rows, out_cols). cols, dcols: workspaces of columns_size()
   /// (dcols only used when dx is not null).
@@ -270,9 +335,101 @@ struct Conv2d {
   }
 
  private:
+  // forward_direct's tile: output channels o0..o0+7, NV packets of output positions starting at
+  // packet index v0 (packet v = output row v / nv, columns (v % nv) * L ...).
+  template <int NV>
+  void direct_tile(const float* params, const float* scratch, float* y, int o0, int v0, int nv) const {
+    using namespace Eigen::internal;
+    using Packet = detail::FloatPacket;
+    constexpr int L = detail::kFloatLanes;
+    const int hw = half_width(), ld = 2 * hw, K = patch(), P = positions();
+    int oy[3], ox[3];
+    std::ptrdiff_t off[3];
+    for (int i = 0; i < 3; ++i) {
+      const int v = v0 + std::min(i, NV - 1);
+      oy[i] = v / nv;
+      ox[i] = (v % nv) * L;
+      off[i] = static_cast<std::ptrdiff_t>(2 * oy[i]) * ld + ox[i];
+    }
+    const float* W = params + weight + static_cast<std::size_t>(o0) * K;
+    const float* b = params + bias + o0;
+#define MEPNAV_CONV_ACC(j) Packet a##j##0 = pset1<Packet>(b[j]), a##j##1 = a##j##0, a##j##2 = a##j##0;
+    MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
+    MEPNAV_CONV_ACC(4) MEPNAV_CONV_ACC(5) MEPNAV_CONV_ACC(6) MEPNAV_CONV_ACC(7)
+#undef MEPNAV_CONV_ACC
+#define MEPNAV_CONV_FMA(j)                                   \
+  {                                                          \
+    const Packet w = pset1<Packet>(Wk[j * K]);               \
+    a##j##0 = pmadd(w, x0, a##j##0);                         \
+    if constexpr (NV > 1) a##j##1 = pmadd(w, x1, a##j##1);   \
+    if constexpr (NV > 2) a##j##2 = pmadd(w, x2, a##j##2);   \
+  }
+    for (int c = 0; c < in_channels; ++c)
+      for (int ki = 0; ki < kernel; ++ki) {
+        const float* row = scratch + (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld;
+        for (int kj = 0; kj < kernel; ++kj) {
+          const float* in = row + (kj & 1) * hw + kj / 2;
+          const float* Wk = W + (c * kernel + ki) * kernel + kj;
+          const Packet x0 = ploadu<Packet>(in + off[0]);
+          const Packet x1 = NV > 1 ? ploadu<Packet>(in + off[1]) : x0;
+          const Packet x2 = NV > 2 ? ploadu<Packet>(in + off[2]) : x0;
+          MEPNAV_CONV_FMA(0) MEPNAV_CONV_FMA(1) MEPNAV_CONV_FMA(2) MEPNAV_CONV_FMA(3)
+          MEPNAV_CONV_FMA(4) MEPNAV_CONV_FMA(5) MEPNAV_CONV_FMA(6) MEPNAV_CONV_FMA(7)
+        }
+      }
+#undef MEPNAV_CONV_FMA
+    auto put = [&](int j, int i, const Packet& a) {
+      float* dst = y + static_cast<std::size_t>(o0 + j) * P + static_cast<std::size_t>(oy[i]) * out_cols + ox[i];
+      const int n = std::min(L, out_cols - ox[i]);
+      if (n == L) {
+        pstoreu(dst, a);
+      } else {
+        alignas(64) float t[L];
+        pstore(t, a);
+        std::copy(t, t + n, dst);
+      }
+    };
+#define MEPNAV_CONV_PUT(j)                 \
+  put(j, 0, a##j##0);                      \
+  if constexpr (NV > 1) put(j, 1, a##j##1); \
+  if constexpr (NV > 2) put(j, 2, a##j##2);
+    MEPNAV_CONV_PUT(0) MEPNAV_CONV_PUT(1) MEPNAV_CONV_PUT(2) MEPNAV_CONV_PUT(3)
+    MEPNAV_CONV_PUT(4) MEPNAV_CONV_PUT(5) MEPNAV_CONV_PUT(6) MEPNAV_CONV_PUT(7)
+#undef MEPNAV_CONV_PUT
+  }
+
   // S = compile-time stride, 0 = use the runtime stride.
   template <int S>
   void im2col_impl(const Scalar* x, Scalar* cols) const {
+    if constexpr (S == 2) {
+      // Stride 2: every input row is split once into its even and odd columns (on the stack), and
+      // each row of the column matrix is then a contiguous copy from one of the halves (the strided
+      // gather was 14 % of a training step in the profile). The same values in the same places.
+      constexpr int kMaxHalf = 512;
+      if ((in_cols + 1) / 2 <= kMaxHalf) {
+        alignas(64) Scalar half[2][kMaxHalf];
+        const int P = positions(), hw = (in_cols + 1) / 2;
+        for (int c = 0; c < in_channels; ++c) {
+          const Scalar* plane = x + static_cast<std::size_t>(c) * in_rows * in_cols;
+          for (int ki = 0; ki < kernel; ++ki)
+            for (int oy = 0; oy < out_rows; ++oy) {
+              const Scalar* src = plane + static_cast<std::size_t>(oy * 2 + ki) * in_cols;
+              for (int i = 0; i < in_cols / 2; ++i) {
+                half[0][i] = src[2 * i];
+                half[1][i] = src[2 * i + 1];
+              }
+              if (in_cols % 2) half[0][hw - 1] = src[in_cols - 1];
+              for (int kj = 0; kj < kernel; ++kj) {
+                const Scalar* from = half[kj & 1] + kj / 2;
+                Scalar* dst = cols + static_cast<std::size_t>((c * kernel + ki) * kernel + kj) * P +
+                              static_cast<std::size_t>(oy) * out_cols;
+                for (int ox = 0; ox < out_cols; ++ox) dst[ox] = from[ox];
+              }
+            }
+        }
+        return;
+      }
+    }
     const int s = S ? S : stride;
     const int P = positions();
     for (int c = 0; c < in_channels; ++c)
@@ -307,10 +464,6 @@ struct Conv2d {
 
 // ---------------------------------------------------------------------------------------------------
 namespace detail {
-
-/// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
-using FloatPacket = Eigen::internal::packet_traits<float>::type;
-constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
 
 /// One fused LSTM step for NB sequences and one block of kFloatLanes hidden units j0..j0+P-1 (P =
 /// kFloatLanes): the four gate pre-activations of those units for the NB sequences are accumulated in
