@@ -156,7 +156,7 @@ TEST(Conv2d, GradientsStride3UnevenFit) { check_conv(1, 4, 2, 3, 9, 10, 6); }
 // The float direct stride-2 forward (Conv2d::forward_direct: 8 output channels x 3 packets of
 // positions per tile) against the double im2col + GEMM path, for output widths below, at and above
 // whole packets, odd input widths, kernels 3 and 5 and channel counts of one to three tiles.
-TEST(Conv2d, DirectFloatForwardMatchesDouble) {
+TEST(Conv2d, DirectFloatForwardAndWeightGradientMatchDouble) {
   struct Case { int in_ch, out_ch, k, rows, cols; };
   for (const Case& t : {Case{3, 16, 5, 21, 37}, Case{8, 8, 3, 13, 30}, Case{2, 24, 3, 9, 33}, Case{6, 32, 5, 96, 128},
                         Case{1, 8, 3, 5, 3}, Case{4, 16, 4, 35, 70}}) {
@@ -178,6 +178,17 @@ TEST(Conv2d, DirectFloatForwardMatchesDouble) {
     const double err = (yf.head(y.size()).cast<double>() - y).cwiseAbs().maxCoeff();
     EXPECT_LT(err, 1e-5 * std::max(1.0, y.cwiseAbs().maxCoeff())) << t.cols;
     EXPECT_TRUE(yf.tail(16).array().isNaN().all()) << t.cols;
+    // Backward: the direct weight gradient (added to what grad holds) and dx against double.
+    const Vec dy = random_vector(rng, y.size());
+    const Eigen::VectorXf dyf = dy.cast<float>();
+    Vec g = Vec::Constant(p.size(), 0.5), dx(x.size()), dcols(static_cast<Eigen::Index>(cd.columns_size()));
+    cd.backward(p.data(), x.data(), dy.data(), g.data(), dx.data(), ws.data(), dcols.data());
+    Eigen::VectorXf gf = Eigen::VectorXf::Constant(pf.size(), 0.5f), dxf(xf.size());
+    Eigen::VectorXf dcolsf(static_cast<Eigen::Index>(cf.columns_size()));
+    wsf.setConstant(NAN);
+    cf.backward(pf.data(), xf.data(), dyf.data(), gf.data(), dxf.data(), wsf.data(), dcolsf.data());
+    EXPECT_LT((gf.cast<double>() - g).cwiseAbs().maxCoeff(), 1e-5 * std::max(1.0, g.cwiseAbs().maxCoeff())) << t.cols;
+    EXPECT_LT((dxf.cast<double>() - dx).cwiseAbs().maxCoeff(), 1e-5 * std::max(1.0, dx.cwiseAbs().maxCoeff())) << t.cols;
   }
 }
 

@@ -69,47 +69,68 @@ class Adam {
 
   /// Updates the elements [begin, end) of the flat parameter array from the element-wise sum of
   /// `count` gradient arrays (layout order), summed in index order: g = ((grads[0] + grads[1]) + ...),
-  /// the fixed-order reduction of the trainer's per-chunk gradients fused into the update (one pass
-  /// over memory instead of a summed copy and a second pass). Vectorised with Eigen arrays on aligned
-  /// blocks copied into L1 and padded to whole packets: under EIGEN_FAST_MATH Eigen's packet sqrt (a
-  /// Newton-refined reciprocal square root) differs from std::sqrt in the last bit, and on unaligned
-  /// memory Eigen would send a run-time (address-dependent) head and tail through the scalar path, so
-  /// the same inputs could give other bits in another allocation. On the padded blocks every element
-  /// takes the packet path: the result depends only on the values.
+  /// the fixed-order reduction of the trainer's per-chunk gradients fused into the update: one
+  /// streaming pass that reads the gradients, m, v and the weights and writes m, v and the weights
+  /// (no summed copy, no second pass). Every element goes through the same SIMD packet arithmetic,
+  /// with unaligned packet loads and stores, and a tensor's last partial packet through a padded
+  /// local packet: under EIGEN_FAST_MATH Eigen's packet sqrt (a Newton-refined reciprocal square
+  /// root) differs from std::sqrt in the last bit, so a scalar head or tail whose length depended on
+  /// the address (as Eigen's own alignment handling on unaligned arrays does) would give other bits
+  /// in another allocation. Here the result depends only on the values.
   void update_range(const ParameterLayout& layout, float* params, const float* const* grads, int count,
                     std::size_t begin, std::size_t end) {
     (void)layout;
-    constexpr std::size_t kBlock = 1024;  // 4 KB per array: the four blocks stay in L1
-    constexpr Eigen::Index kPad = 16;     // a multiple of every float packet size (SSE 4 ... AVX-512 16)
-    alignas(64) float gb[kBlock], mb[kBlock], vb[kBlock], wb[kBlock];
-    using Block = Eigen::Map<Eigen::ArrayXf, Eigen::Aligned64>;
-    const float b1 = static_cast<float>(options_.beta1), b2 = static_cast<float>(options_.beta2);
-    const float eps = static_cast<float>(options_.eps);
+    using namespace Eigen::internal;
+    using Packet = packet_traits<float>::type;
+    constexpr std::size_t L = static_cast<std::size_t>(packet_traits<float>::size);
+    const Packet b1 = pset1<Packet>(static_cast<float>(options_.beta1));
+    const Packet b2 = pset1<Packet>(static_cast<float>(options_.beta2));
+    const Packet c1 = pset1<Packet>(1.0f - static_cast<float>(options_.beta1));
+    const Packet c2 = pset1<Packet>(1.0f - static_cast<float>(options_.beta2));
+    const Packet eps = pset1<Packet>(static_cast<float>(options_.eps));
     for (const Prepared& t : prepared_) {
       const std::size_t lo = std::max(begin, t.offset), hi = std::min(end, t.offset + t.size);
-      for (std::size_t i = lo; i < hi; i += kBlock) {
-        const std::size_t n = std::min(kBlock, hi - i);
-        const auto np = static_cast<Eigen::Index>((n + kPad - 1) / kPad * kPad);
-        float* m = t.state->m.data() + (i - t.offset);
-        float* v = t.state->v.data() + (i - t.offset);
-        float* w = params + i;
-        std::copy(grads[0] + i, grads[0] + i + n, gb);
-        for (int c = 1; c < count; ++c)
-          for (std::size_t j = 0; j < n; ++j) gb[j] += grads[c][i + j];
-        std::copy(m, m + n, mb);
-        std::copy(v, v + n, vb);
-        std::copy(w, w + n, wb);
-        std::fill(gb + n, gb + np, 0.0f);
-        std::fill(mb + n, mb + np, 0.0f);
-        std::fill(vb + n, vb + np, 0.0f);
-        std::fill(wb + n, wb + np, 0.0f);
-        Block G(gb, np), M(mb, np), V(vb, np), W(wb, np);
-        M = b1 * M + (1.0f - b1) * G;
-        V = b2 * V + (1.0f - b2) * G * G;
-        W -= t.step_size * M / (V.sqrt() * t.inv_sqrt_c2 + eps);
-        std::copy(mb, mb + n, m);
-        std::copy(vb, vb + n, v);
-        std::copy(wb, wb + n, w);
+      if (lo >= hi) continue;
+      const Packet step = pset1<Packet>(t.step_size), inv = pset1<Packet>(t.inv_sqrt_c2);
+      float* m = t.state->m.data() - t.offset;  // indexed by the flat position i
+      float* v = t.state->v.data() - t.offset;
+      auto update = [&](Packet g, Packet& M, Packet& V, Packet& W) {
+        // Explicit FMAs, so that the compiler's contraction cannot treat the two copies of this
+        // code (whole packets, the padded tail) differently.
+        M = pmadd(c1, g, pmul(b1, M));
+        V = pmadd(c2, pmul(g, g), pmul(b2, V));
+        W = psub(W, pdiv(pmul(step, M), pmadd(psqrt(V), inv, eps)));
+      };
+      std::size_t i = lo;
+      for (; i + L <= hi; i += L) {
+        Packet g = ploadu<Packet>(grads[0] + i);
+        for (int c = 1; c < count; ++c) g = padd(g, ploadu<Packet>(grads[c] + i));
+        Packet M = ploadu<Packet>(m + i), V = ploadu<Packet>(v + i), W = ploadu<Packet>(params + i);
+        update(g, M, V, W);
+        pstoreu(m + i, M);
+        pstoreu(v + i, V);
+        pstoreu(params + i, W);
+      }
+      if (i < hi) {  // the last partial packet of this range, through padded local packets
+        const std::size_t n = hi - i;
+        alignas(64) float gb[L] = {}, mb[L] = {}, vb[L] = {}, wb[L] = {};
+        for (std::size_t j = 0; j < n; ++j) {
+          gb[j] = grads[0][i + j];
+          for (int c = 1; c < count; ++c) gb[j] += grads[c][i + j];
+          mb[j] = m[i + j];
+          vb[j] = v[i + j];
+          wb[j] = params[i + j];
+        }
+        Packet M = pload<Packet>(mb), V = pload<Packet>(vb), W = pload<Packet>(wb);
+        update(pload<Packet>(gb), M, V, W);
+        pstore(mb, M);
+        pstore(vb, V);
+        pstore(wb, W);
+        for (std::size_t j = 0; j < n; ++j) {
+          m[i + j] = mb[j];
+          v[i + j] = vb[j];
+          params[i + j] = wb[j];
+        }
       }
     }
   }

@@ -238,8 +238,15 @@ struct Conv2d {
     const int w = (out_cols + L - 1) / L * L + kernel / 2 + 1;
     return (w + L - 1) / L * L;
   }
-  std::size_t direct_scratch_size() const {
+  /// Packets of output positions per output row (forward_direct, backward_direct).
+  int row_packets() const { return (out_cols + detail::kFloatLanes - 1) / detail::kFloatLanes; }
+  /// Scalars of the de-interleaved input (forward_direct and backward_direct).
+  std::size_t split_input_size() const {
     return static_cast<std::size_t>(in_channels) * in_rows * 2 * static_cast<std::size_t>(half_width());
+  }
+  /// forward_direct's scratch, plus for backward_direct dL/dy with rows zero-padded to whole packets.
+  std::size_t direct_scratch_size() const {
+    return split_input_size() + static_cast<std::size_t>(out_channels) * out_rows * row_packets() * detail::kFloatLanes;
   }
   /// Scalars of the workspace forward() and backward() take (im2col or forward_direct's scratch).
   std::size_t workspace_size() const { return std::max(columns_size(), direct() ? direct_scratch_size() : 0); }
@@ -284,10 +291,20 @@ struct Conv2d {
   /// straight into the (out, out_rows, out_cols) output. No column matrix, no GEMM packing: the
   /// im2col matrix of conv1 is 1.7 MB per sample, written and packed again on every forward.
   void forward_direct(const float* params, const float* x, float* y, float* scratch) const {
-    using namespace Eigen::internal;
-    using Packet = detail::FloatPacket;
-    constexpr int L = detail::kFloatLanes;
-    const int hw = half_width(), ld = 2 * hw;  // scratch row r of channel c: even half, then odd half
+    split_input(x, scratch);
+    const int nv = row_packets(), vectors = out_rows * nv;
+    for (int o0 = 0; o0 < out_channels; o0 += 8) {
+      int v = 0;
+      for (; v + 3 <= vectors; v += 3) direct_tile<3>(params, scratch, y, o0, v, nv);
+      if (v + 2 <= vectors) direct_tile<2>(params, scratch, y, o0, v, nv), v += 2;
+      if (v < vectors) direct_tile<1>(params, scratch, y, o0, v, nv);
+    }
+  }
+
+  /// The de-interleaved input of forward_direct / backward_direct: row r of channel c at scratch +
+  /// (c * in_rows + r) * 2 * half_width(), its even columns, zero-padded to half_width(), then its odd.
+  void split_input(const float* x, float* scratch) const {
+    const int hw = half_width(), ld = 2 * hw;
     for (int c = 0; c < in_channels; ++c)
       for (int r = 0; r < in_rows; ++r) {
         const float* src = x + (static_cast<std::size_t>(c) * in_rows + r) * in_cols;
@@ -303,25 +320,55 @@ struct Conv2d {
         std::fill(e + ne, e + hw, 0.0f);
         std::fill(o + n2, o + hw, 0.0f);
       }
-    const int nv = (out_cols + L - 1) / L, vectors = out_rows * nv;
+  }
+
+  /// The weight gradient of the direct path (float; direct()): gW[o, (c, ki, kj)] += sum over output
+  /// positions of dy[o, pos] * x[c, 2 oy + ki, 2 ox + kj], from the same de-interleaved input as
+  /// forward_direct and dy copied with rows zero-padded to whole packets (scratch:
+  /// direct_scratch_size()). A tile of 8 output channels x 3 taps is accumulated in 24 registers
+  /// over all position packets and reduced once (fixed order: the same bits in any buffer). Replaces
+  /// im2col + packing + GEMM of the (patch x positions) column matrix in backward.
+  void weight_gradient_direct(const float* x, const float* dy, float* grad, float* scratch) const {
+    constexpr int L = detail::kFloatLanes;
+    split_input(x, scratch);
+    const int nv = row_packets(), rowp = nv * L, P = positions();
+    float* dyp = scratch + split_input_size();
+    for (int o = 0; o < out_channels; ++o)
+      for (int oy = 0; oy < out_rows; ++oy) {
+        const float* src = dy + static_cast<std::size_t>(o) * P + static_cast<std::size_t>(oy) * out_cols;
+        float* dst = dyp + (static_cast<std::size_t>(o) * out_rows + oy) * rowp;
+        std::copy(src, src + out_cols, dst);
+        std::fill(dst + out_cols, dst + rowp, 0.0f);
+      }
+    const int K = patch();
     for (int o0 = 0; o0 < out_channels; o0 += 8) {
-      int v = 0;
-      for (; v + 3 <= vectors; v += 3) direct_tile<3>(params, scratch, y, o0, v, nv);
-      if (v + 2 <= vectors) direct_tile<2>(params, scratch, y, o0, v, nv), v += 2;
-      if (v < vectors) direct_tile<1>(params, scratch, y, o0, v, nv);
+      int k = 0;
+      for (; k + 3 <= K; k += 3) gradient_tile<3>(dyp, scratch, grad, o0, k);
+      if (k + 2 <= K) gradient_tile<2>(dyp, scratch, grad, o0, k), k += 2;
+      if (k < K) gradient_tile<1>(dyp, scratch, grad, o0, k);
     }
   }
 
   /// One sample: adds dL/dW, dL/db into grad; if dx is not null, writes dL/dx (input_size()).
-  /// x: the forward input; dy: dL/dy (out, out_rows, out_cols). cols, dcols: workspaces of columns_size()
+  /// x: the forward input; dy: dL/dy (out, out_rows, out_cols). cols: workspace of workspace_size(),
+  /// dcols: of columns_size()
   /// (dcols only used when dx is not null).
   void backward(const Scalar* params, const Scalar* x, const Scalar* dy, Scalar* grad, Scalar* dx, Scalar* cols,
                 Scalar* dcols) const {
-    im2col(x, cols);  // recomputed: cheaper than keeping (in*k*k) x positions per sample
-    ConstRowMap C(cols, patch(), positions());
     ConstRowMap dY(dy, out_channels, positions());
-    RowMap gW(grad + weight, out_channels, patch());
-    gW.noalias() += dY * C.transpose();
+    bool done = false;
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (direct()) {
+        weight_gradient_direct(x, dy, grad, cols);
+        done = true;
+      }
+    }
+    if (!done) {
+      im2col(x, cols);  // recomputed: cheaper than keeping (in*k*k) x positions per sample
+      ConstRowMap C(cols, patch(), positions());
+      RowMap gW(grad + weight, out_channels, patch());
+      gW.noalias() += dY * C.transpose();
+    }
     Scalar* gb = grad + bias;
     const int P = positions();
     for (int o = 0; o < out_channels; ++o) gb[o] += fixed_order_sum(dy + static_cast<std::size_t>(o) * P, P);
@@ -393,6 +440,54 @@ struct Conv2d {
   put(j, 0, a##j##0);                      \
   if constexpr (NV > 1) put(j, 1, a##j##1); \
   if constexpr (NV > 2) put(j, 2, a##j##2);
+    MEPNAV_CONV_PUT(0) MEPNAV_CONV_PUT(1) MEPNAV_CONV_PUT(2) MEPNAV_CONV_PUT(3)
+    MEPNAV_CONV_PUT(4) MEPNAV_CONV_PUT(5) MEPNAV_CONV_PUT(6) MEPNAV_CONV_PUT(7)
+#undef MEPNAV_CONV_PUT
+  }
+
+  // weight_gradient_direct's tile: output channels o0..o0+7 x taps k0..k0+NK-1.
+  template <int NK>
+  void gradient_tile(const float* dyp, const float* scratch, float* grad, int o0, int k0) const {
+    using namespace Eigen::internal;
+    using Packet = detail::FloatPacket;
+    constexpr int L = detail::kFloatLanes;
+    const int hw = half_width(), ld = 2 * hw, nv = row_packets(), rowp = nv * L;
+    const float* tap[3];
+    for (int t = 0; t < 3; ++t) {
+      const int k = k0 + std::min(t, NK - 1), c = k / (kernel * kernel), ki = (k / kernel) % kernel, kj = k % kernel;
+      tap[t] = scratch + (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld + (kj & 1) * hw + kj / 2;
+    }
+    const std::ptrdiff_t ldo = static_cast<std::ptrdiff_t>(out_rows) * rowp;  // one channel of dyp
+    const float* d = dyp + static_cast<std::ptrdiff_t>(o0) * ldo;
+    const Packet zero = pset1<Packet>(0.0f);
+#define MEPNAV_CONV_ACC(j) Packet a##j##0 = zero, a##j##1 = zero, a##j##2 = zero;
+    MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
+    MEPNAV_CONV_ACC(4) MEPNAV_CONV_ACC(5) MEPNAV_CONV_ACC(6) MEPNAV_CONV_ACC(7)
+#undef MEPNAV_CONV_ACC
+#define MEPNAV_CONV_FMA(j)                                   \
+  {                                                          \
+    const Packet g = ploadu<Packet>(dj + j * ldo);           \
+    a##j##0 = pmadd(g, x0, a##j##0);                         \
+    if constexpr (NK > 1) a##j##1 = pmadd(g, x1, a##j##1);   \
+    if constexpr (NK > 2) a##j##2 = pmadd(g, x2, a##j##2);   \
+  }
+    for (int oy = 0; oy < out_rows; ++oy)
+      for (int v = 0; v < nv; ++v) {
+        const std::ptrdiff_t in = static_cast<std::ptrdiff_t>(2 * oy) * ld + v * L;
+        const float* dj = d + static_cast<std::ptrdiff_t>(oy) * rowp + v * L;
+        const Packet x0 = ploadu<Packet>(tap[0] + in);
+        const Packet x1 = NK > 1 ? ploadu<Packet>(tap[1] + in) : x0;
+        const Packet x2 = NK > 2 ? ploadu<Packet>(tap[2] + in) : x0;
+        MEPNAV_CONV_FMA(0) MEPNAV_CONV_FMA(1) MEPNAV_CONV_FMA(2) MEPNAV_CONV_FMA(3)
+        MEPNAV_CONV_FMA(4) MEPNAV_CONV_FMA(5) MEPNAV_CONV_FMA(6) MEPNAV_CONV_FMA(7)
+      }
+#undef MEPNAV_CONV_FMA
+    const int K = patch();
+    float* gW = grad + weight + static_cast<std::size_t>(o0) * K + k0;
+#define MEPNAV_CONV_PUT(j)                                      \
+  gW[j * K] += predux(a##j##0);                                 \
+  if constexpr (NK > 1) gW[j * K + 1] += predux(a##j##1);       \
+  if constexpr (NK > 2) gW[j * K + 2] += predux(a##j##2);
     MEPNAV_CONV_PUT(0) MEPNAV_CONV_PUT(1) MEPNAV_CONV_PUT(2) MEPNAV_CONV_PUT(3)
     MEPNAV_CONV_PUT(4) MEPNAV_CONV_PUT(5) MEPNAV_CONV_PUT(6) MEPNAV_CONV_PUT(7)
 #undef MEPNAV_CONV_PUT
