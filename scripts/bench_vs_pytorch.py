@@ -5,7 +5,8 @@ Times, in PyTorch (Debian's python3-torch, CPU) and in mepnav's Google Benchmark
 
   * the planning evaluation of the default network: the image branch once on one history
     (1 x 6 x 96 x 128) plus N = 128 action sequences sharing its (h0, c0), at H = 20 and H = 40
-    (mepnav: bench_network's BM_PlanningEvaluation/128/H);
+    (mepnav: bench_network's BM_PlanningEvaluationByOutput/128/H/0, the paper head; the per_step head,
+    .../H/1, is measured in the same alternation and printed as its ratio to the paper head);
   * training at batch 32: samples per second of forward + MSE + backward + Adam (PyTorch: one
     optimiser step on a batch already in memory; mepnav: bench_training's BM_TrainingEpoch/T, a whole
     Trainer run of 3 epochs over 640 samples, which ALSO includes batch assembly, the per-epoch
@@ -178,13 +179,14 @@ def main():
     rows = []  # (label, torch key, mepnav key, kind)
     for h in HORIZONS:
         rows.append((f"planning evaluation N={N_SEQUENCES} H={h}, 1 thread", ("plan%d" % h, 1, args.cpu),
-                     (network, f"BM_PlanningEvaluation/{N_SEQUENCES}/{h}$", args.cpu, 0.5), "ms"))
+                     (network, f"BM_PlanningEvaluationByOutput/{N_SEQUENCES}/{h}/0$", args.cpu, 0.5), "ms"))
     if not args.skip_training:
         rows.append(("training batch 32, 1 thread", ("train", 1, args.cpu),
                      (training, "BM_TrainingEpoch/1/", args.cpu, 0), "samples/s"))
         rows.append(("training batch 32, 2 threads", ("train", 2, args.cpus2),
                      (training, "BM_TrainingEpoch/2/", args.cpus2, 0), "samples/s"))
-    results = {label: {"torch": [], "mepnav": [], "baseline": []} for label, *_ in rows}
+    results = {label: {"torch": [], "mepnav": [], "baseline": [], "per_step": [], "baseline_per_step": []}
+               for label, *_ in rows}
     baseline = pathlib.Path(args.baseline).resolve() / "tests" / "benchmarks" if args.baseline else None
     context = None
     load_before = os.getloadavg()
@@ -197,6 +199,12 @@ def main():
             results[label]["mepnav"].append(value(m))
             if baseline:
                 results[label]["baseline"].append(value(mepnav_measure(baseline / binary.name, mcpus, name, min_time)[0]))
+            if kind == "ms":  # the per_step head (network.output per_step) on the same evaluation
+                ps = name.replace("/0$", "/1$")
+                results[label]["per_step"].append(value(mepnav_measure(binary, mcpus, ps, min_time)[0]))
+                if baseline:
+                    results[label]["baseline_per_step"].append(
+                        value(mepnav_measure(baseline / binary.name, mcpus, ps, min_time)[0]))
             torch_version = t["torch"]
         print(f"repetition {rep + 1}/{args.reps} done (load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
     load_after = os.getloadavg()
@@ -223,6 +231,17 @@ def main():
             bl = statistics.median(results[label]["baseline"])
             print(f"{'':45s} baseline {bl:8.3f}: baseline / PyTorch = {bl / t:.3f}x, this build / baseline = {m / bl:.3f}x")
             summary[label]["baseline"] = bl
+        if results[label]["per_step"]:
+            ratios = [a / b for a, b in zip(results[label]["per_step"], results[label]["mepnav"])]
+            line = (f"{'':45s} per_step head {statistics.median(results[label]['per_step']):8.3f} ms: "
+                    f"per_step / paper (median of per-repetition ratios) = {statistics.median(ratios):.3f}x")
+            summary[label]["per_step"] = statistics.median(results[label]["per_step"])
+            summary[label]["per_step_over_paper"] = statistics.median(ratios)
+            if results[label]["baseline_per_step"]:
+                bratios = [a / b for a, b in zip(results[label]["baseline_per_step"], results[label]["baseline"])]
+                line += f", baseline {statistics.median(bratios):.3f}x"
+                summary[label]["baseline_per_step_over_paper"] = statistics.median(bratios)
+            print(line)
     one, two = "training batch 32, 1 thread", "training batch 32, 2 threads"
     if one in summary and two in summary:
         print(f"{'training, 2 threads / 1 thread':45s} PyTorch {summary[two]['torch'] / summary[one]['torch']:.2f}x"
