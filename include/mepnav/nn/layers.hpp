@@ -244,9 +244,11 @@ struct Conv2d {
   std::size_t split_input_size() const {
     return static_cast<std::size_t>(in_channels) * in_rows * 2 * static_cast<std::size_t>(half_width());
   }
-  /// forward_direct's scratch, plus for backward_direct dL/dy with rows zero-padded to whole packets.
+  /// The de-interleaved input, then forward_direct's weights packed per 8 output channels, or for
+  /// weight_gradient_direct dL/dy with rows zero-padded to whole packets.
   std::size_t direct_scratch_size() const {
-    return split_input_size() + static_cast<std::size_t>(out_channels) * out_rows * row_packets() * detail::kFloatLanes;
+    const std::size_t dy = static_cast<std::size_t>(out_channels) * out_rows * row_packets() * detail::kFloatLanes;
+    return split_input_size() + std::max(dy, static_cast<std::size_t>(out_channels) * patch());
   }
   /// Scalars of the workspace forward() and backward() take (im2col or forward_direct's scratch).
   std::size_t workspace_size() const { return std::max(columns_size(), direct() ? direct_scratch_size() : 0); }
@@ -292,13 +294,18 @@ struct Conv2d {
   /// im2col matrix of conv1 is 1.7 MB per sample, written and packed again on every forward.
   void forward_direct(const float* params, const float* x, float* y, float* scratch) const {
     split_input(x, scratch);
-    const int nv = row_packets(), vectors = out_rows * nv;
-    for (int o0 = 0; o0 < out_channels; o0 += 8) {
-      int v = 0;
-      for (; v + 3 <= vectors; v += 3) direct_tile<3>(params, scratch, y, o0, v, nv);
-      if (v + 2 <= vectors) direct_tile<2>(params, scratch, y, o0, v, nv), v += 2;
-      if (v < vectors) direct_tile<1>(params, scratch, y, o0, v, nv);
-    }
+    // Weights per block of 8 output channels, tap-major: packed[(o0 / 8 * K + k) * 8 + j] = W[o0 + j, k],
+    // so a tap's 8 broadcasts come from one pointer at constant offsets.
+    const int K = patch();
+    float* packed = scratch + split_input_size();
+    const float* W = params + weight;
+    for (int o0 = 0; o0 < out_channels; o0 += 8)
+      for (int k = 0; k < K; ++k)
+        for (int j = 0; j < 8; ++j)
+          packed[(static_cast<std::size_t>(o0 / 8) * K + k) * 8 + j] = W[static_cast<std::size_t>(o0 + j) * K + k];
+    if (kernel == 5) forward_tiles<5>(params, scratch, y);
+    else if (kernel == 3) forward_tiles<3>(params, scratch, y);
+    else forward_tiles<0>(params, scratch, y);
   }
 
   /// The de-interleaved input of forward_direct / backward_direct: row r of channel c at scratch +
@@ -341,12 +348,17 @@ struct Conv2d {
         std::fill(dst + out_cols, dst + rowp, 0.0f);
       }
     const int K = patch();
-    for (int o0 = 0; o0 < out_channels; o0 += 8) {
-      int k = 0;
-      for (; k + 3 <= K; k += 3) gradient_tile<3>(dyp, scratch, grad, o0, k);
-      if (k + 2 <= K) gradient_tile<2>(dyp, scratch, grad, o0, k), k += 2;
-      if (k < K) gradient_tile<1>(dyp, scratch, grad, o0, k);
-    }
+    // Output rows in blocks whose dy of 8 channels stays in L1 (32 KB) while all taps sweep over it;
+    // each block's sums are added to gW in block order (fixed: the same bits in any buffer).
+    const int rows_per_block = std::max(1, 1024 / rowp);
+    for (int o0 = 0; o0 < out_channels; o0 += 8)
+      for (int y0 = 0; y0 < out_rows; y0 += rows_per_block) {
+        const int y1 = std::min(out_rows, y0 + rows_per_block);
+        int k = 0;
+        for (; k + 3 <= K; k += 3) gradient_tile<3>(dyp, scratch, grad, o0, k, y0, y1);
+        if (k + 2 <= K) gradient_tile<2>(dyp, scratch, grad, o0, k, y0, y1), k += 2;
+        if (k < K) gradient_tile<1>(dyp, scratch, grad, o0, k, y0, y1);
+      }
   }
 
   /// One sample: adds dL/dW, dL/db into grad; if dx is not null, writes dL/dx (input_size()).
@@ -382,9 +394,21 @@ struct Conv2d {
   }
 
  private:
+  template <int KS>
+  void forward_tiles(const float* params, const float* scratch, float* y) const {
+    const int nv = row_packets(), vectors = out_rows * nv;
+    for (int o0 = 0; o0 < out_channels; o0 += 8) {
+      int v = 0;
+      for (; v + 3 <= vectors; v += 3) direct_tile<3, KS>(params, scratch, y, o0, v, nv);
+      if (v + 2 <= vectors) direct_tile<2, KS>(params, scratch, y, o0, v, nv), v += 2;
+      if (v < vectors) direct_tile<1, KS>(params, scratch, y, o0, v, nv);
+    }
+  }
+
   // forward_direct's tile: output channels o0..o0+7, NV packets of output positions starting at
-  // packet index v0 (packet v = output row v / nv, columns (v % nv) * L ...).
-  template <int NV>
+  // packet index v0 (packet v = output row v / nv, columns (v % nv) * L ...). KS: the kernel size
+  // at compile time (the tap loop unrolls), 0 = at run time.
+  template <int NV, int KS>
   void direct_tile(const float* params, const float* scratch, float* y, int o0, int v0, int nv) const {
     using namespace Eigen::internal;
     using Packet = detail::FloatPacket;
@@ -398,7 +422,7 @@ struct Conv2d {
       ox[i] = (v % nv) * L;
       off[i] = static_cast<std::ptrdiff_t>(2 * oy[i]) * ld + ox[i];
     }
-    const float* W = params + weight + static_cast<std::size_t>(o0) * K;
+    const float* wp = scratch + split_input_size() + static_cast<std::size_t>(o0 / 8) * K * 8;
     const float* b = params + bias + o0;
 #define MEPNAV_CONV_ACC(j) Packet a##j##0 = pset1<Packet>(b[j]), a##j##1 = a##j##0, a##j##2 = a##j##0;
     MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
@@ -406,20 +430,24 @@ struct Conv2d {
 #undef MEPNAV_CONV_ACC
 #define MEPNAV_CONV_FMA(j)                                   \
   {                                                          \
-    const Packet w = pset1<Packet>(Wk[j * K]);               \
+    const Packet w = pset1<Packet>(wp[j]);                   \
     a##j##0 = pmadd(w, x0, a##j##0);                         \
     if constexpr (NV > 1) a##j##1 = pmadd(w, x1, a##j##1);   \
     if constexpr (NV > 2) a##j##2 = pmadd(w, x2, a##j##2);   \
   }
+    const int ks = KS ? KS : kernel;
+    const float* p0 = scratch + off[0];
+    const float* p1 = scratch + off[1];
+    const float* p2 = scratch + off[2];
     for (int c = 0; c < in_channels; ++c)
-      for (int ki = 0; ki < kernel; ++ki) {
-        const float* row = scratch + (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld;
-        for (int kj = 0; kj < kernel; ++kj) {
-          const float* in = row + (kj & 1) * hw + kj / 2;
-          const float* Wk = W + (c * kernel + ki) * kernel + kj;
-          const Packet x0 = ploadu<Packet>(in + off[0]);
-          const Packet x1 = NV > 1 ? ploadu<Packet>(in + off[1]) : x0;
-          const Packet x2 = NV > 2 ? ploadu<Packet>(in + off[2]) : x0;
+      for (int ki = 0; ki < ks; ++ki) {
+        const std::ptrdiff_t re = (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld, ro = re + hw;
+#pragma GCC unroll 8
+        for (int kj = 0; kj < ks; ++kj, wp += 8) {
+          const std::ptrdiff_t in = ((kj & 1) ? ro : re) + kj / 2;
+          const Packet x0 = ploadu<Packet>(p0 + in);
+          const Packet x1 = NV > 1 ? ploadu<Packet>(p1 + in) : x0;
+          const Packet x2 = NV > 2 ? ploadu<Packet>(p2 + in) : x0;
           MEPNAV_CONV_FMA(0) MEPNAV_CONV_FMA(1) MEPNAV_CONV_FMA(2) MEPNAV_CONV_FMA(3)
           MEPNAV_CONV_FMA(4) MEPNAV_CONV_FMA(5) MEPNAV_CONV_FMA(6) MEPNAV_CONV_FMA(7)
         }
@@ -445,9 +473,9 @@ struct Conv2d {
 #undef MEPNAV_CONV_PUT
   }
 
-  // weight_gradient_direct's tile: output channels o0..o0+7 x taps k0..k0+NK-1.
+  // weight_gradient_direct's tile: output channels o0..o0+7 x taps k0..k0+NK-1, output rows y0..y1-1.
   template <int NK>
-  void gradient_tile(const float* dyp, const float* scratch, float* grad, int o0, int k0) const {
+  void gradient_tile(const float* dyp, const float* scratch, float* grad, int o0, int k0, int y0, int y1) const {
     using namespace Eigen::internal;
     using Packet = detail::FloatPacket;
     constexpr int L = detail::kFloatLanes;
@@ -471,7 +499,7 @@ struct Conv2d {
     if constexpr (NK > 1) a##j##1 = pmadd(g, x1, a##j##1);   \
     if constexpr (NK > 2) a##j##2 = pmadd(g, x2, a##j##2);   \
   }
-    for (int oy = 0; oy < out_rows; ++oy)
+    for (int oy = y0; oy < y1; ++oy)
       for (int v = 0; v < nv; ++v) {
         const std::ptrdiff_t in = static_cast<std::ptrdiff_t>(2 * oy) * ld + v * L;
         const float* dj = d + static_cast<std::ptrdiff_t>(oy) * rowp + v * L;
