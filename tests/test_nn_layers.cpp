@@ -4,6 +4,7 @@
 
 #include <random>
 
+#include "mepnav/nn/adam.hpp"
 #include "mepnav/nn/layers.hpp"
 
 namespace mepnav::nn {
@@ -134,21 +135,66 @@ void check_conv(int in_ch, int out_ch, int k, int s, int rows, int cols, std::ui
   EXPECT_LT(relative_error(grad, numeric_gradient(loss, p.data(), p.size())), kTolerance);
   EXPECT_LT(relative_error(dx, numeric_gradient(loss, x.data(), x.size())), kTolerance);
 
-  // Against the definition (PyTorch's cross-correlation), one output element.
+  // Against the definition (PyTorch's cross-correlation), every output element.
   Vec y(static_cast<Eigen::Index>(conv.output_size()));
   conv.forward(p.data(), x.data(), y.data(), cols_ws.data());
-  const int o = out_ch - 1, oy = conv.out_rows - 1, ox = conv.out_cols / 2;
-  double ref = p[static_cast<Eigen::Index>(conv.bias) + o];
-  for (int c = 0; c < in_ch; ++c)
-    for (int i = 0; i < k; ++i)
-      for (int j = 0; j < k; ++j)
-        ref += p[((o * in_ch + c) * k + i) * k + j] * x[(c * rows + oy * s + i) * cols + ox * s + j];
-  EXPECT_NEAR(y[(o * conv.out_rows + oy) * conv.out_cols + ox], ref, 1e-12);
+  for (int o = 0; o < out_ch; ++o)
+    for (int oy = 0; oy < conv.out_rows; ++oy)
+      for (int ox = 0; ox < conv.out_cols; ++ox) {
+        double ref = p[static_cast<Eigen::Index>(conv.bias) + o];
+        for (int c = 0; c < in_ch; ++c)
+          for (int i = 0; i < k; ++i)
+            for (int j = 0; j < k; ++j)
+              ref += p[((o * in_ch + c) * k + i) * k + j] * x[(c * rows + oy * s + i) * cols + ox * s + j];
+        ASSERT_NEAR(y[(o * conv.out_rows + oy) * conv.out_cols + ox], ref, 1e-12) << o << " " << oy << " " << ox;
+      }
 }
 
 TEST(Conv2d, GradientsStride2) { check_conv(2, 3, 3, 2, 7, 9, 4); }
 TEST(Conv2d, GradientsStride1Kernel5) { check_conv(3, 2, 5, 1, 8, 6, 5); }
 TEST(Conv2d, GradientsStride3UnevenFit) { check_conv(1, 4, 2, 3, 9, 10, 6); }
+// The float direct stride-2 forward (Conv2d::forward_direct: 8 output channels x 3 packets of
+// positions per tile) against the double im2col + GEMM path, for output widths below, at and above
+// whole packets, odd input widths, kernels 3 and 5 and channel counts of one to three tiles.
+TEST(Conv2d, DirectFloatForwardAndWeightGradientMatchDouble) {
+  struct Case { int in_ch, out_ch, k, rows, cols; };
+  for (const Case& t : {Case{3, 16, 5, 21, 37}, Case{8, 8, 3, 13, 30}, Case{2, 24, 3, 9, 33}, Case{6, 32, 5, 96, 128},
+                        Case{1, 8, 3, 5, 3}, Case{4, 16, 4, 35, 70}}) {
+    ParameterLayout ld, lf;
+    Conv2d<double> cd(ld, "c", t.in_ch, t.out_ch, t.k, 2, t.rows, t.cols);
+    Conv2d<float> cf(lf, "c", t.in_ch, t.out_ch, t.k, 2, t.rows, t.cols);
+    ASSERT_TRUE(cf.direct());
+    ASSERT_FALSE(cd.direct());
+    std::mt19937_64 rng(static_cast<std::uint64_t>(t.cols));
+    const Vec p = random_vector(rng, static_cast<Eigen::Index>(ld.size()));
+    const Vec x = random_vector(rng, static_cast<Eigen::Index>(cd.input_size()));
+    const Eigen::VectorXf pf = p.cast<float>(), xf = x.cast<float>();
+    Vec y(static_cast<Eigen::Index>(cd.output_size())), ws(static_cast<Eigen::Index>(cd.workspace_size()));
+    cd.forward(p.data(), x.data(), y.data(), ws.data());
+    // Output and workspace filled with NaN first: every output element must be written, none beyond.
+    Eigen::VectorXf yf = Eigen::VectorXf::Constant(static_cast<Eigen::Index>(cf.output_size()) + 16, NAN);
+    Eigen::VectorXf wsf = Eigen::VectorXf::Constant(static_cast<Eigen::Index>(cf.workspace_size()), NAN);
+    cf.forward(pf.data(), xf.data(), yf.data(), wsf.data());
+    const double err = (yf.head(y.size()).cast<double>() - y).cwiseAbs().maxCoeff();
+    EXPECT_LT(err, 1e-5 * std::max(1.0, y.cwiseAbs().maxCoeff())) << t.cols;
+    EXPECT_TRUE(yf.tail(16).array().isNaN().all()) << t.cols;
+    // Backward: the direct weight gradient (added to what grad holds) and dx against double.
+    const Vec dy = random_vector(rng, y.size());
+    const Eigen::VectorXf dyf = dy.cast<float>();
+    Vec g = Vec::Constant(p.size(), 0.5), dx(x.size()), dcols(static_cast<Eigen::Index>(cd.columns_size()));
+    cd.backward(p.data(), x.data(), dy.data(), g.data(), dx.data(), ws.data(), dcols.data());
+    Eigen::VectorXf gf = Eigen::VectorXf::Constant(pf.size(), 0.5f), dxf(xf.size());
+    Eigen::VectorXf dcolsf(static_cast<Eigen::Index>(cf.columns_size()));
+    wsf.setConstant(NAN);
+    cf.backward(pf.data(), xf.data(), dyf.data(), gf.data(), dxf.data(), wsf.data(), dcolsf.data());
+    EXPECT_LT((gf.cast<double>() - g).cwiseAbs().maxCoeff(), 1e-5 * std::max(1.0, g.cwiseAbs().maxCoeff())) << t.cols;
+    EXPECT_LT((dxf.cast<double>() - dx).cwiseAbs().maxCoeff(), 1e-5 * std::max(1.0, dx.cwiseAbs().maxCoeff())) << t.cols;
+  }
+}
+
+// Stride 2 with kernel 5 (conv1's) and odd / even input widths that the kernel does not fit evenly.
+TEST(Conv2d, GradientsStride2Kernel5OddWidth) { check_conv(2, 3, 5, 2, 11, 13, 7); }
+TEST(Conv2d, GradientsStride2Kernel4EvenWidthUnevenFit) { check_conv(2, 2, 4, 2, 9, 12, 8); }
 
 TEST(Lstm, GradientsMatchCentralDifferences) {
   std::mt19937_64 rng(7);
@@ -248,6 +294,65 @@ TEST(Lstm, FusedFloatStepMatchesGenericDouble) {
     EXPECT_EQ(hs2, hsf);
     EXPECT_EQ(cs2, csf);
     EXPECT_TRUE((untouched.array() == 7.0f).all());
+  }
+}
+
+
+// Adam against PyTorch's update in double (three steps on two tensors), and the trainer's split form:
+// update_range over any set of ranges, with the per-chunk gradients summed inside it, gives the same
+// bits as one step() on the summed gradient, whatever the arrays' alignment.
+TEST(Adam, MatchesPyTorchsUpdateAndSplitRangesAreBitIdentical) {
+  ParameterLayout layout;
+  layout.add("a.weight", {3, 1000});  // 3000: blocks of 1024 and a tail that is not a whole packet
+  layout.add("a.bias", {37});
+  const std::size_t P = layout.size();
+  std::mt19937_64 rng(5);
+  const Vec p0 = random_vector(rng, static_cast<Eigen::Index>(P));
+  std::vector<Vec> g1, g2;
+  for (int s = 0; s < 3; ++s) {
+    g1.push_back(random_vector(rng, static_cast<Eigen::Index>(P), 0.1));
+    g2.push_back(random_vector(rng, static_cast<Eigen::Index>(P), 0.1));
+  }
+  const AdamOptions o{1e-2, 0.9, 0.999, 1e-8};
+  // Reference in double (torch.optim.Adam, no weight decay).
+  Vec pr = p0, m = Vec::Zero(static_cast<Eigen::Index>(P)), v = m;
+  for (int s = 0; s < 3; ++s) {
+    const Vec g = (g1[s].cast<float>() + g2[s].cast<float>()).cast<double>();
+    m = o.beta1 * m + (1 - o.beta1) * g;
+    v = o.beta2 * v + (1 - o.beta2) * g.cwiseProduct(g);
+    const double c1 = 1 - std::pow(o.beta1, s + 1), c2 = 1 - std::pow(o.beta2, s + 1);
+    pr.array() -= o.lr / c1 * m.array() / (v.array().sqrt() / std::sqrt(c2) + o.eps);
+  }
+  // One step() on the summed gradient.
+  Adam whole(o);
+  std::vector<float> pw(P);
+  for (std::size_t i = 0; i < P; ++i) pw[i] = static_cast<float>(p0[static_cast<Eigen::Index>(i)]);
+  for (int s = 0; s < 3; ++s) {
+    const Eigen::VectorXf g = g1[s].cast<float>() + g2[s].cast<float>();
+    whole.step(layout, pw.data(), g.data());
+  }
+  for (std::size_t i = 0; i < P; ++i) EXPECT_NEAR(pw[i], pr[static_cast<Eigen::Index>(i)], 1e-5) << i;
+  // Split: two gradient arrays summed inside, odd ranges in reverse order, arrays offset by one float
+  // (not 64-byte aligned).
+  for (const std::size_t range : {std::size_t{1}, std::size_t{999}, std::size_t{1024}, P}) {
+    Adam split(o);
+    std::vector<float> storage(P + 1), ga(P + 1), gb(P + 1);
+    float* ps = storage.data() + 1;
+    for (std::size_t i = 0; i < P; ++i) ps[i] = static_cast<float>(p0[static_cast<Eigen::Index>(i)]);
+    for (int s = 0; s < 3; ++s) {
+      for (std::size_t i = 0; i < P; ++i) {
+        ga[i + 1] = static_cast<float>(g1[s][static_cast<Eigen::Index>(i)]);
+        gb[i + 1] = static_cast<float>(g2[s][static_cast<Eigen::Index>(i)]);
+      }
+      const float* grads[2] = {ga.data() + 1, gb.data() + 1};
+      split.begin_step(layout);
+      const std::size_t ranges = (P + range - 1) / range;
+      for (std::size_t r = ranges; r-- > 0;)
+        split.update_range(layout, ps, grads, 2, r * range, std::min(P, (r + 1) * range));
+    }
+    for (std::size_t i = 0; i < P; ++i) ASSERT_EQ(ps[i], pw[i]) << "range " << range << " element " << i;
+    EXPECT_EQ(split.state().at("a.weight").m, whole.state().at("a.weight").m);
+    EXPECT_EQ(split.state().at("a.bias").v, whole.state().at("a.bias").v);
   }
 }
 

@@ -191,6 +191,13 @@ inline std::size_t flatten_size(int channels, int rows, int cols) {
 }
 
 // ---------------------------------------------------------------------------------------------------
+namespace detail {
+/// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
+using FloatPacket = Eigen::internal::packet_traits<float>::type;
+constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
+}  // namespace detail
+
+// ---------------------------------------------------------------------------------------------------
 /// 2-D convolution, "valid" padding (none), square kernel, equal stride in both directions, as
 /// PyTorch nn.Conv2d(in, out, k, stride). Parameters "<name>.weight" [out, in, k, k], "<name>.bias" [out].
 /// Computed as im2col + one GEMM per sample: the column matrix is (in*k*k) x (out_rows*out_cols),
@@ -221,6 +228,31 @@ struct Conv2d {
   /// Scalars of the im2col workspace.
   std::size_t columns_size() const { return static_cast<std::size_t>(patch()) * positions(); }
 
+  /// True when forward() convolves directly (forward_direct: float, stride 2, out_channels a
+  /// multiple of 8) instead of im2col + GEMM.
+  bool direct() const { return std::is_same<Scalar, float>::value && stride == 2 && out_channels % 8 == 0; }
+  /// forward_direct's row width of the de-interleaved input: the output row in whole packets plus the
+  /// kernel's reach, so that every packet load stays inside the (zero-padded) row.
+  int half_width() const {
+    constexpr int L = detail::kFloatLanes;
+    const int w = (out_cols + L - 1) / L * L + kernel / 2 + 1;
+    return (w + L - 1) / L * L;
+  }
+  /// Packets of output positions per output row (forward_direct, backward_direct).
+  int row_packets() const { return (out_cols + detail::kFloatLanes - 1) / detail::kFloatLanes; }
+  /// Scalars of the de-interleaved input (forward_direct and backward_direct).
+  std::size_t split_input_size() const {
+    return static_cast<std::size_t>(in_channels) * in_rows * 2 * static_cast<std::size_t>(half_width());
+  }
+  /// The de-interleaved input, then forward_direct's weights packed per 8 output channels, or for
+  /// weight_gradient_direct dL/dy with rows zero-padded to whole packets.
+  std::size_t direct_scratch_size() const {
+    const std::size_t dy = static_cast<std::size_t>(out_channels) * out_rows * row_packets() * detail::kFloatLanes;
+    return split_input_size() + std::max(dy, static_cast<std::size_t>(out_channels) * patch());
+  }
+  /// Scalars of the workspace forward() and backward() take (im2col or forward_direct's scratch).
+  std::size_t workspace_size() const { return std::max(columns_size(), direct() ? direct_scratch_size() : 0); }
+
   /// x: one sample (in_channels, in_rows, in_cols) contiguous; cols: columns_size() scalars.
   void im2col(const Scalar* x, Scalar* cols) const {
     // Strides 1 and 2 get loops with a compile-time stride, which the compiler vectorises (the
@@ -239,6 +271,12 @@ struct Conv2d {
   /// x: one sample (in, in_rows, in_cols); y: (out, out_rows, out_cols), both contiguous channels-first.
   /// cols: workspace of columns_size().
   void forward(const Scalar* params, const Scalar* x, Scalar* y, Scalar* cols) const {
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (direct()) {
+        forward_direct(params, x, y, cols);
+        return;
+      }
+    }
     im2col(x, cols);
     ConstRowMap W(params + weight, out_channels, patch());
     ConstRowMap C(cols, patch(), positions());
@@ -247,16 +285,102 @@ struct Conv2d {
     const Scalar* b = params + bias;
     for (int o = 0; o < out_channels; ++o) Y.row(o).array() += b[o];
   }
+  /// The direct stride-2 forward (float; direct() must hold; scratch: direct_scratch_size() floats).
+  /// Every input row is split into its even and odd columns once (scratch), so that the input under
+  /// SIMD-width consecutive output positions of one kernel tap is one contiguous packet; a tile of 8
+  /// output channels x 3 such packets (of the output map in row-major order, possibly on two rows)
+  /// is accumulated in 24 registers over the (c, ki, kj) taps, starting from the bias, and stored
+  /// straight into the (out, out_rows, out_cols) output. No column matrix, no GEMM packing: the
+  /// im2col matrix of conv1 is 1.7 MB per sample, written and packed again on every forward.
+  void forward_direct(const float* params, const float* x, float* y, float* scratch) const {
+    split_input(x, scratch);
+    // Weights per block of 8 output channels, tap-major: packed[(o0 / 8 * K + k) * 8 + j] = W[o0 + j, k],
+    // so a tap's 8 broadcasts come from one pointer at constant offsets.
+    const int K = patch();
+    float* packed = scratch + split_input_size();
+    const float* W = params + weight;
+    for (int o0 = 0; o0 < out_channels; o0 += 8)
+      for (int k = 0; k < K; ++k)
+        for (int j = 0; j < 8; ++j)
+          packed[(static_cast<std::size_t>(o0 / 8) * K + k) * 8 + j] = W[static_cast<std::size_t>(o0 + j) * K + k];
+    if (kernel == 5) forward_tiles<5>(params, scratch, y);
+    else if (kernel == 3) forward_tiles<3>(params, scratch, y);
+    else forward_tiles<0>(params, scratch, y);
+  }
+
+  /// The de-interleaved input of forward_direct / backward_direct: row r of channel c at scratch +
+  /// (c * in_rows + r) * 2 * half_width(), its even columns, zero-padded to half_width(), then its odd.
+  void split_input(const float* x, float* scratch) const {
+    const int hw = half_width(), ld = 2 * hw;
+    for (int c = 0; c < in_channels; ++c)
+      for (int r = 0; r < in_rows; ++r) {
+        const float* src = x + (static_cast<std::size_t>(c) * in_rows + r) * in_cols;
+        float* e = scratch + (static_cast<std::size_t>(c) * in_rows + r) * ld;
+        float* o = e + hw;
+        const int n2 = in_cols / 2;
+        for (int i = 0; i < n2; ++i) {
+          e[i] = src[2 * i];
+          o[i] = src[2 * i + 1];
+        }
+        int ne = n2;
+        if (in_cols % 2) e[ne++] = src[in_cols - 1];
+        std::fill(e + ne, e + hw, 0.0f);
+        std::fill(o + n2, o + hw, 0.0f);
+      }
+  }
+
+  /// The weight gradient of the direct path (float; direct()): gW[o, (c, ki, kj)] += sum over output
+  /// positions of dy[o, pos] * x[c, 2 oy + ki, 2 ox + kj], from the same de-interleaved input as
+  /// forward_direct and dy copied with rows zero-padded to whole packets (scratch:
+  /// direct_scratch_size()). A tile of 8 output channels x 3 taps is accumulated in 24 registers
+  /// over all position packets and reduced once (fixed order: the same bits in any buffer). Replaces
+  /// im2col + packing + GEMM of the (patch x positions) column matrix in backward.
+  void weight_gradient_direct(const float* x, const float* dy, float* grad, float* scratch) const {
+    constexpr int L = detail::kFloatLanes;
+    split_input(x, scratch);
+    const int nv = row_packets(), rowp = nv * L, P = positions();
+    float* dyp = scratch + split_input_size();
+    for (int o = 0; o < out_channels; ++o)
+      for (int oy = 0; oy < out_rows; ++oy) {
+        const float* src = dy + static_cast<std::size_t>(o) * P + static_cast<std::size_t>(oy) * out_cols;
+        float* dst = dyp + (static_cast<std::size_t>(o) * out_rows + oy) * rowp;
+        std::copy(src, src + out_cols, dst);
+        std::fill(dst + out_cols, dst + rowp, 0.0f);
+      }
+    const int K = patch();
+    // Output rows in blocks whose dy of 8 channels stays in L1 (32 KB) while all taps sweep over it;
+    // each block's sums are added to gW in block order (fixed: the same bits in any buffer).
+    const int rows_per_block = std::max(1, 1024 / rowp);
+    for (int o0 = 0; o0 < out_channels; o0 += 8)
+      for (int y0 = 0; y0 < out_rows; y0 += rows_per_block) {
+        const int y1 = std::min(out_rows, y0 + rows_per_block);
+        int k = 0;
+        for (; k + 3 <= K; k += 3) gradient_tile<3>(dyp, scratch, grad, o0, k, y0, y1);
+        if (k + 2 <= K) gradient_tile<2>(dyp, scratch, grad, o0, k, y0, y1), k += 2;
+        if (k < K) gradient_tile<1>(dyp, scratch, grad, o0, k, y0, y1);
+      }
+  }
+
   /// One sample: adds dL/dW, dL/db into grad; if dx is not null, writes dL/dx (input_size()).
-  /// x: the forward input; dy: dL/dy (out, out_rows, out_cols). cols, dcols: workspaces of columns_size()
+  /// x: the forward input; dy: dL/dy (out, out_rows, out_cols). cols: workspace of workspace_size(),
+  /// dcols: of columns_size()
   /// (dcols only used when dx is not null).
   void backward(const Scalar* params, const Scalar* x, const Scalar* dy, Scalar* grad, Scalar* dx, Scalar* cols,
                 Scalar* dcols) const {
-    im2col(x, cols);  // recomputed: cheaper than keeping (in*k*k) x positions per sample
-    ConstRowMap C(cols, patch(), positions());
     ConstRowMap dY(dy, out_channels, positions());
-    RowMap gW(grad + weight, out_channels, patch());
-    gW.noalias() += dY * C.transpose();
+    bool done = false;
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (direct()) {
+        weight_gradient_direct(x, dy, grad, cols);
+        done = true;
+      }
+    }
+    if (!done) {
+      im2col(x, cols);  // recomputed: cheaper than keeping (in*k*k) x positions per sample
+      ConstRowMap C(cols, patch(), positions());
+      RowMap gW(grad + weight, out_channels, patch());
+      gW.noalias() += dY * C.transpose();
+    }
     Scalar* gb = grad + bias;
     const int P = positions();
     for (int o = 0; o < out_channels; ++o) gb[o] += fixed_order_sum(dy + static_cast<std::size_t>(o) * P, P);
@@ -270,9 +394,165 @@ struct Conv2d {
   }
 
  private:
+  template <int KS>
+  void forward_tiles(const float* params, const float* scratch, float* y) const {
+    const int nv = row_packets(), vectors = out_rows * nv;
+    for (int o0 = 0; o0 < out_channels; o0 += 8) {
+      int v = 0;
+      for (; v + 3 <= vectors; v += 3) direct_tile<3, KS>(params, scratch, y, o0, v, nv);
+      if (v + 2 <= vectors) direct_tile<2, KS>(params, scratch, y, o0, v, nv), v += 2;
+      if (v < vectors) direct_tile<1, KS>(params, scratch, y, o0, v, nv);
+    }
+  }
+
+  // forward_direct's tile: output channels o0..o0+7, NV packets of output positions starting at
+  // packet index v0 (packet v = output row v / nv, columns (v % nv) * L ...). KS: the kernel size
+  // at compile time (the tap loop unrolls), 0 = at run time.
+  template <int NV, int KS>
+  void direct_tile(const float* params, const float* scratch, float* y, int o0, int v0, int nv) const {
+    using namespace Eigen::internal;
+    using Packet = detail::FloatPacket;
+    constexpr int L = detail::kFloatLanes;
+    const int hw = half_width(), ld = 2 * hw, K = patch(), P = positions();
+    int oy[3], ox[3];
+    std::ptrdiff_t off[3];
+    for (int i = 0; i < 3; ++i) {
+      const int v = v0 + std::min(i, NV - 1);
+      oy[i] = v / nv;
+      ox[i] = (v % nv) * L;
+      off[i] = static_cast<std::ptrdiff_t>(2 * oy[i]) * ld + ox[i];
+    }
+    const float* wp = scratch + split_input_size() + static_cast<std::size_t>(o0 / 8) * K * 8;
+    const float* b = params + bias + o0;
+#define MEPNAV_CONV_ACC(j) Packet a##j##0 = pset1<Packet>(b[j]), a##j##1 = a##j##0, a##j##2 = a##j##0;
+    MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
+    MEPNAV_CONV_ACC(4) MEPNAV_CONV_ACC(5) MEPNAV_CONV_ACC(6) MEPNAV_CONV_ACC(7)
+#undef MEPNAV_CONV_ACC
+#define MEPNAV_CONV_FMA(j)                                   \
+  {                                                          \
+    const Packet w = pset1<Packet>(wp[j]);                   \
+    a##j##0 = pmadd(w, x0, a##j##0);                         \
+    if constexpr (NV > 1) a##j##1 = pmadd(w, x1, a##j##1);   \
+    if constexpr (NV > 2) a##j##2 = pmadd(w, x2, a##j##2);   \
+  }
+    const int ks = KS ? KS : kernel;
+    const float* p0 = scratch + off[0];
+    const float* p1 = scratch + off[1];
+    const float* p2 = scratch + off[2];
+    for (int c = 0; c < in_channels; ++c)
+      for (int ki = 0; ki < ks; ++ki) {
+        const std::ptrdiff_t re = (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld, ro = re + hw;
+#pragma GCC unroll 8
+        for (int kj = 0; kj < ks; ++kj, wp += 8) {
+          const std::ptrdiff_t in = ((kj & 1) ? ro : re) + kj / 2;
+          const Packet x0 = ploadu<Packet>(p0 + in);
+          const Packet x1 = NV > 1 ? ploadu<Packet>(p1 + in) : x0;
+          const Packet x2 = NV > 2 ? ploadu<Packet>(p2 + in) : x0;
+          MEPNAV_CONV_FMA(0) MEPNAV_CONV_FMA(1) MEPNAV_CONV_FMA(2) MEPNAV_CONV_FMA(3)
+          MEPNAV_CONV_FMA(4) MEPNAV_CONV_FMA(5) MEPNAV_CONV_FMA(6) MEPNAV_CONV_FMA(7)
+        }
+      }
+#undef MEPNAV_CONV_FMA
+    auto put = [&](int j, int i, const Packet& a) {
+      float* dst = y + static_cast<std::size_t>(o0 + j) * P + static_cast<std::size_t>(oy[i]) * out_cols + ox[i];
+      const int n = std::min(L, out_cols - ox[i]);
+      if (n == L) {
+        pstoreu(dst, a);
+      } else {
+        alignas(64) float t[L];
+        pstore(t, a);
+        std::copy(t, t + n, dst);
+      }
+    };
+#define MEPNAV_CONV_PUT(j)                 \
+  put(j, 0, a##j##0);                      \
+  if constexpr (NV > 1) put(j, 1, a##j##1); \
+  if constexpr (NV > 2) put(j, 2, a##j##2);
+    MEPNAV_CONV_PUT(0) MEPNAV_CONV_PUT(1) MEPNAV_CONV_PUT(2) MEPNAV_CONV_PUT(3)
+    MEPNAV_CONV_PUT(4) MEPNAV_CONV_PUT(5) MEPNAV_CONV_PUT(6) MEPNAV_CONV_PUT(7)
+#undef MEPNAV_CONV_PUT
+  }
+
+  // weight_gradient_direct's tile: output channels o0..o0+7 x taps k0..k0+NK-1, output rows y0..y1-1.
+  template <int NK>
+  void gradient_tile(const float* dyp, const float* scratch, float* grad, int o0, int k0, int y0, int y1) const {
+    using namespace Eigen::internal;
+    using Packet = detail::FloatPacket;
+    constexpr int L = detail::kFloatLanes;
+    const int hw = half_width(), ld = 2 * hw, nv = row_packets(), rowp = nv * L;
+    const float* tap[3];
+    for (int t = 0; t < 3; ++t) {
+      const int k = k0 + std::min(t, NK - 1), c = k / (kernel * kernel), ki = (k / kernel) % kernel, kj = k % kernel;
+      tap[t] = scratch + (static_cast<std::ptrdiff_t>(c) * in_rows + ki) * ld + (kj & 1) * hw + kj / 2;
+    }
+    const std::ptrdiff_t ldo = static_cast<std::ptrdiff_t>(out_rows) * rowp;  // one channel of dyp
+    const float* d = dyp + static_cast<std::ptrdiff_t>(o0) * ldo;
+    const Packet zero = pset1<Packet>(0.0f);
+#define MEPNAV_CONV_ACC(j) Packet a##j##0 = zero, a##j##1 = zero, a##j##2 = zero;
+    MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
+    MEPNAV_CONV_ACC(4) MEPNAV_CONV_ACC(5) MEPNAV_CONV_ACC(6) MEPNAV_CONV_ACC(7)
+#undef MEPNAV_CONV_ACC
+#define MEPNAV_CONV_FMA(j)                                   \
+  {                                                          \
+    const Packet g = ploadu<Packet>(dj + j * ldo);           \
+    a##j##0 = pmadd(g, x0, a##j##0);                         \
+    if constexpr (NK > 1) a##j##1 = pmadd(g, x1, a##j##1);   \
+    if constexpr (NK > 2) a##j##2 = pmadd(g, x2, a##j##2);   \
+  }
+    for (int oy = y0; oy < y1; ++oy)
+      for (int v = 0; v < nv; ++v) {
+        const std::ptrdiff_t in = static_cast<std::ptrdiff_t>(2 * oy) * ld + v * L;
+        const float* dj = d + static_cast<std::ptrdiff_t>(oy) * rowp + v * L;
+        const Packet x0 = ploadu<Packet>(tap[0] + in);
+        const Packet x1 = NK > 1 ? ploadu<Packet>(tap[1] + in) : x0;
+        const Packet x2 = NK > 2 ? ploadu<Packet>(tap[2] + in) : x0;
+        MEPNAV_CONV_FMA(0) MEPNAV_CONV_FMA(1) MEPNAV_CONV_FMA(2) MEPNAV_CONV_FMA(3)
+        MEPNAV_CONV_FMA(4) MEPNAV_CONV_FMA(5) MEPNAV_CONV_FMA(6) MEPNAV_CONV_FMA(7)
+      }
+#undef MEPNAV_CONV_FMA
+    const int K = patch();
+    float* gW = grad + weight + static_cast<std::size_t>(o0) * K + k0;
+#define MEPNAV_CONV_PUT(j)                                      \
+  gW[j * K] += predux(a##j##0);                                 \
+  if constexpr (NK > 1) gW[j * K + 1] += predux(a##j##1);       \
+  if constexpr (NK > 2) gW[j * K + 2] += predux(a##j##2);
+    MEPNAV_CONV_PUT(0) MEPNAV_CONV_PUT(1) MEPNAV_CONV_PUT(2) MEPNAV_CONV_PUT(3)
+    MEPNAV_CONV_PUT(4) MEPNAV_CONV_PUT(5) MEPNAV_CONV_PUT(6) MEPNAV_CONV_PUT(7)
+#undef MEPNAV_CONV_PUT
+  }
+
   // S = compile-time stride, 0 = use the runtime stride.
   template <int S>
   void im2col_impl(const Scalar* x, Scalar* cols) const {
+    if constexpr (S == 2) {
+      // Stride 2: every input row is split once into its even and odd columns (on the stack), and
+      // each row of the column matrix is then a contiguous copy from one of the halves (the strided
+      // gather was 14 % of a training step in the profile). The same values in the same places.
+      constexpr int kMaxHalf = 512;
+      if ((in_cols + 1) / 2 <= kMaxHalf) {
+        alignas(64) Scalar half[2][kMaxHalf];
+        const int P = positions(), hw = (in_cols + 1) / 2;
+        for (int c = 0; c < in_channels; ++c) {
+          const Scalar* plane = x + static_cast<std::size_t>(c) * in_rows * in_cols;
+          for (int ki = 0; ki < kernel; ++ki)
+            for (int oy = 0; oy < out_rows; ++oy) {
+              const Scalar* src = plane + static_cast<std::size_t>(oy * 2 + ki) * in_cols;
+              for (int i = 0; i < in_cols / 2; ++i) {
+                half[0][i] = src[2 * i];
+                half[1][i] = src[2 * i + 1];
+              }
+              if (in_cols % 2) half[0][hw - 1] = src[in_cols - 1];
+              for (int kj = 0; kj < kernel; ++kj) {
+                const Scalar* from = half[kj & 1] + kj / 2;
+                Scalar* dst = cols + static_cast<std::size_t>((c * kernel + ki) * kernel + kj) * P +
+                              static_cast<std::size_t>(oy) * out_cols;
+                for (int ox = 0; ox < out_cols; ++ox) dst[ox] = from[ox];
+              }
+            }
+        }
+        return;
+      }
+    }
     const int s = S ? S : stride;
     const int P = positions();
     for (int c = 0; c < in_channels; ++c)
@@ -307,10 +587,6 @@ struct Conv2d {
 
 // ---------------------------------------------------------------------------------------------------
 namespace detail {
-
-/// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
-using FloatPacket = Eigen::internal::packet_traits<float>::type;
-constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
 
 /// One fused LSTM step for NB sequences and one block of kFloatLanes hidden units j0..j0+P-1 (P =
 /// kFloatLanes): the four gate pre-activations of those units for the NB sequences are accumulated in
