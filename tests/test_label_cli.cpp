@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <sstream>
 #include <opencv2/core.hpp>
 
 #include "mepnav/io/atomic_file.hpp"
@@ -54,6 +55,29 @@ TEST(LabelCli, LabelsARunAndPrintsTheSummaryLine) {
   const std::string image = labels.text(0, labels.column("image_0"));
   EXPECT_EQ(image, "../run/images/10.png");
   EXPECT_TRUE(fs::exists(temp / "ds" / image));
+}
+
+// The README's main job writes --trajectories into the --out directory itself: that must work when the
+// directory does not exist yet and when it is re-run over an existing dataset (it failed with
+// "cannot rename the new directory into place: Directory not empty" before the file went into the
+// new directory).
+TEST(LabelCli, TrajectoriesInsideTheOutputDirectory) {
+  test::TempDir temp;
+  write_small_run(temp / "run");
+  for (int pass = 0; pass < 2; ++pass) {
+    std::string output;
+    const int status = test::run_command(
+        label_command("--log " + (temp / "run").string() + " --out " + (temp / "ds").string() + " --trajectories " +
+                      (temp / "ds/trajectories.csv").string() + " 2>&1"),
+        &output);
+    ASSERT_EQ(status, 0) << "pass " << pass << ": " << output;
+    EXPECT_TRUE(fs::exists(temp / "ds/labels.csv"));
+    ASSERT_TRUE(fs::exists(temp / "ds/trajectories.csv")) << pass;
+    std::ifstream in(temp / "ds/summary.json");
+    std::stringstream text;
+    text << in.rdbuf();
+    EXPECT_NE(text.str().find("\"trajectories\": \"trajectories.csv\""), std::string::npos) << text.str();
+  }
 }
 
 TEST(LabelCli, SeveralRunsAndAConfig) {

@@ -58,8 +58,17 @@ int main(int argc, char** argv) {
     }
     // labels.csv and summary.json are replaced together: written into a hidden sibling directory,
     // fsync'ed and swapped in (issue 14, defect 10: a kill mixed a new labels.csv with an old summary).
-    mepnav::io::replace_directory_atomically(
-        out_dir, [&](const std::filesystem::path& temp) { mepnav::write_dataset(temp, runs, config, trajectories); });
+    // A --trajectories file inside the output directory is written into the new directory too (written
+    // to the old one, it made the swap fail: "Directory not empty" when the directory did not exist).
+    namespace fs = std::filesystem;
+    const fs::path out_abs = fs::absolute(out_dir).lexically_normal();
+    const fs::path traj_abs = trajectories.empty() ? fs::path() : fs::absolute(trajectories).lexically_normal();
+    const bool trajectories_inside =
+        !trajectories.empty() && traj_abs.parent_path() == (out_abs.has_filename() ? out_abs : out_abs.parent_path());
+    mepnav::io::replace_directory_atomically(out_dir, [&](const fs::path& temp) {
+      mepnav::write_dataset(temp, runs, config,
+                            trajectories_inside ? (temp / traj_abs.filename()).string() : trajectories);
+    });
 
     std::size_t samples = 0, grid = 0;
     mepnav::DropCounts dropped;

@@ -565,8 +565,11 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
   summary["history_spacing"] = config.label.history_spacing;
   summary["dt"] = config.model.dt;
   summary["runs"] = run_list;
+  // A trajectories file inside the dataset directory is named relative to it (like labels.csv).
+  const bool trajectories_inside = !trajectories_file.empty() && trajectories_file.parent_path() == out_dir;
   summary["files"] = {{"labels", "labels.csv"},
                       {"trajectories", trajectories_file.empty() ? nlohmann::json(nullptr)
+                                       : trajectories_inside     ? nlohmann::json(trajectories_file.filename().string())
                                                                  : nlohmann::json(trajectories_file.string())}};
   summary["config"] = to_yaml(config);
   io::write_file_atomically(out_dir / "summary.json", summary.dump(2) + "\n");
