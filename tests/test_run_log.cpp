@@ -73,7 +73,19 @@ TEST(RunLog, WriteReadRoundTripIsExact) {
   io::write_image_atomically(temp / "run/images/x.png", cv::Mat(2, 2, CV_8UC1, cv::Scalar(7)));
   write_run_log(log, temp / "run");
   const RunLog back = read_run_log(temp / "run");
-  EXPECT_EQ(back.odometry.t, log.odometry.t);
+  // Epoch seconds come back as seconds since the whole-second offset (docs/data-format.md,
+  // "Timestamps"): the offset added back gives the written times.
+  ASSERT_EQ(back.time.offset_s, 1648045178);
+  ASSERT_EQ(back.odometry.size(), log.odometry.size());
+  for (std::size_t i = 0; i < back.odometry.size(); ++i)
+    EXPECT_EQ(back.odometry.t[i] + 1648045178.0, log.odometry.t[i]) << i;
+  // A log read with an offset writes back the same text times and reads back bit for bit.
+  write_run_log(back, temp / "run2");
+  const RunLog again = read_run_log(temp / "run2", {DuplicateTimestamps::kReject, ImageCheck::kNone});
+  EXPECT_EQ(again.time.offset_s, back.time.offset_s);
+  EXPECT_EQ(again.odometry.t, back.odometry.t);
+  EXPECT_EQ(again.commands.t, back.commands.t);
+  EXPECT_EQ(again.images.t, back.images.t);
   EXPECT_EQ(back.odometry.x, log.odometry.x);
   EXPECT_EQ(back.odometry.y, log.odometry.y);
   EXPECT_EQ(back.odometry.yaw, log.odometry.yaw);

@@ -52,6 +52,11 @@ int main(int argc, char** argv) {
       if (!seen.insert(dir).second) throw mepnav::Error({dir}, "run given twice");
       if (!quiet) std::cerr << "mepnav-calibrate: reading " << dir << "\n";
       runs.push_back(mepnav::read_run_log(dir, read_options));
+      const mepnav::RunLogTime& time = runs.back().time;
+      if (!quiet && (time.unit != mepnav::TimeUnit::kSeconds || time.offset_s != 0)) {
+        std::cerr << "mepnav-calibrate: " << dir << ": t in " << mepnav::to_string(time.unit) << " ("
+                  << (time.unit_declared ? "run.yaml" : "detected") << "), " << time.offset_s << " s subtracted\n";
+      }
       if (runs.back().drops.total() > 0) {
         std::cerr << "mepnav-calibrate: " << dir << ": dropped " << runs.back().drops.total()
                   << " rows with duplicate timestamps\n";

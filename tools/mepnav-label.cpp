@@ -45,6 +45,11 @@ int main(int argc, char** argv) {
       if (!seen.insert(dir).second) throw mepnav::Error({dir}, "run given twice with --log");
       std::cerr << "mepnav-label: reading " << dir << "\n";
       const mepnav::RunLog log = mepnav::read_run_log(dir, read_options);
+      if (log.time.unit != mepnav::TimeUnit::kSeconds || log.time.offset_s != 0) {
+        std::cerr << "mepnav-label: " << dir << ": t in " << mepnav::to_string(log.time.unit) << " ("
+                  << (log.time.unit_declared ? "run.yaml" : "detected") << "), " << log.time.offset_s
+                  << " s subtracted (summary.json: time_offset_s)\n";
+      }
       runs.push_back(labeler.label(log, dir));
       const auto& run = runs.back();
       std::cerr << "mepnav-label: " << dir << ": " << run.grid.size() << " grid times, " << run.grid.segments

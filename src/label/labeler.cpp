@@ -128,7 +128,14 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
                                         ", commands (+ delay " + io::format_double(d) + " s) " + range_text(cmd.t, d) +
                                         ", images " + range_text(img.t));
   }
-  const auto n = static_cast<Eigen::Index>(std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack)) + 1;
+  const double steps = std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack) + 1;
+  if (!(steps <= kMaxGridTimes)) {  // read_run_log limits the span; logs built in memory may not
+    throw Error({log.dir.string(), 0, 0, "model.dt"},
+                "the streams overlap for " + io::format_double(g.t_end - g.t_start) + " s, a grid of " +
+                    io::format_double(steps) + " times at dt " + io::format_double(g.dt) + " s; the limit is " +
+                    io::format_double(kMaxGridTimes) + " (are the timestamps in seconds?)");
+  }
+  const auto n = static_cast<Eigen::Index>(steps);
   g.t.resize(n);
   g.x.resize(n);
   g.y.resize(n);
@@ -193,6 +200,7 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   run.dir = log.dir;
   run.image_files = log.images.file;
   run.log_drops = log.drops;
+  run.time = log.time;
   run.grid = resample_run(log, model_options_, label_);
   const ResampledRun& g = run.grid;
 
@@ -549,6 +557,10 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
                         {"counterfactual_samples", counterfactual_tau.size()},
                         {"dropped", to_json(run.dropped)},
                         {"dropped_rows", to_json(run.log_drops)},
+                        // t of labels.csv + time_offset_s = the run log's t in seconds (its epoch).
+                        {"time_unit", to_string(run.time.unit)},
+                        {"time_unit_from", run.time.unit_declared ? "run.yaml" : "detected"},
+                        {"time_offset_s", run.time.offset_s},
                         {"tau", to_json(tau_stats(tau))},
                         {"counterfactual_tau", to_json(tau_stats(counterfactual_tau))}});
   }

@@ -3,6 +3,9 @@
 #include "mepnav/io/yaml.hpp"
 
 #include <charconv>
+#include <cstdint>
+#include <cstdlib>
+#include <string_view>
 #include <cmath>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
@@ -30,29 +33,107 @@ std::string file_in(const fs::path& dir, const char* name) {
   return dir.empty() ? std::string(name) : (dir / name).string();
 }
 
+/// The files' t converted to seconds since the log's offset (RunLogTime). Plain seconds without an
+/// offset are the CSV number unchanged, so such logs read exactly as they always did.
+class TimeConverter {
+ public:
+  TimeConverter(TimeUnit unit, std::int64_t offset_s) : per_second_(ticks_per_second(unit)), offset_s_(offset_s) {}
+
+  static std::int64_t ticks_per_second(TimeUnit unit) {
+    switch (unit) {
+      case TimeUnit::kMilliseconds: return 1000;
+      case TimeUnit::kMicroseconds: return 1000000;
+      case TimeUnit::kNanoseconds: return 1000000000;
+      case TimeUnit::kSeconds: break;
+    }
+    return 1;
+  }
+
+  /// The whole seconds (floor) of a stamp, for the offset.
+  std::int64_t whole_seconds(const std::string& text, double value) const {
+    std::int64_t ticks = 0;
+    double fraction = 0.0;
+    if (split(text, ticks, fraction)) return floor_div(ticks, per_second_) - (fraction < 0 && ticks % per_second_ == 0 ? 1 : 0);
+    return static_cast<std::int64_t>(std::floor(value / static_cast<double>(per_second_)));
+  }
+
+  double seconds(const std::string& text, double value) const {
+    if (per_second_ == 1 && offset_s_ == 0) return value;
+    std::int64_t ticks = 0;
+    double fraction = 0.0;
+    if (split(text, ticks, fraction)) {
+      // Exact integer arithmetic down to the tick, so 1.7e18 ns keeps its last nanosecond.
+      const std::int64_t whole = floor_div(ticks, per_second_);
+      const std::int64_t rest = ticks - whole * per_second_;
+      return static_cast<double>(whole - offset_s_) + (static_cast<double>(rest) + fraction) / static_cast<double>(per_second_);
+    }
+    return value / static_cast<double>(per_second_) - static_cast<double>(offset_s_);
+  }
+
+ private:
+  static std::int64_t floor_div(std::int64_t a, std::int64_t b) {
+    const std::int64_t q = a / b;
+    return (a % b != 0 && a < 0) ? q - 1 : q;
+  }
+  /// "[+-]digits[.digits]" whose integer part fits int64 (epoch ns have 19 digits) -> integer ticks
+  /// and the fraction of a tick (same sign); false for anything else (exponents, 20+ digits), which
+  /// goes through the double.
+  static bool split(const std::string& raw, std::int64_t& ticks, double& fraction) {
+    std::string_view text(raw);
+    while (!text.empty() && (text.front() == ' ' || text.front() == '\t')) text.remove_prefix(1);
+    while (!text.empty() && (text.back() == ' ' || text.back() == '\t')) text.remove_suffix(1);
+    bool negative = false;
+    if (!text.empty() && (text.front() == '+' || text.front() == '-')) {
+      negative = text.front() == '-';
+      text.remove_prefix(1);
+    }
+    const auto dot = text.find('.');
+    const std::string_view integer = text.substr(0, dot);
+    const std::string_view decimals = dot == std::string_view::npos ? std::string_view() : text.substr(dot + 1);
+    if (integer.empty() || integer.size() > 19) return false;
+    for (char c : integer) if (c < '0' || c > '9') return false;
+    for (char c : decimals) if (c < '0' || c > '9') return false;
+    std::uint64_t magnitude = 0;  // 19 digits fit in uint64 without overflow
+    for (char c : integer) magnitude = magnitude * 10 + static_cast<std::uint64_t>(c - '0');
+    if (magnitude > static_cast<std::uint64_t>(INT64_MAX)) return false;
+    ticks = static_cast<std::int64_t>(magnitude);
+    fraction = 0.0;
+    if (!decimals.empty()) fraction = std::strtod(("0." + std::string(decimals.substr(0, 40))).c_str(), nullptr);
+    if (negative) {
+      ticks = -ticks;
+      fraction = -fraction;
+    }
+    return true;
+  }
+
+  std::int64_t per_second_;
+  std::int64_t offset_s_;
+};
+
 /// Reads the timestamps of a table and decides which rows to keep: every timestamp must be finite
 /// and strictly larger than the previous kept one; an equal one is a duplicate (rejected, or
-/// dropped and counted). Returns the kept row indices.
+/// dropped and counted). Returns the kept row indices. Times are compared after conversion to
+/// seconds (two ns stamps 100 ns apart stay apart: the conversion is exact).
 std::vector<std::size_t> check_times(const io::CsvTable& table, std::size_t t_col, DuplicateTimestamps policy,
-                                     std::size_t& duplicates, std::vector<double>& times) {
+                                     const TimeConverter& convert, std::size_t& duplicates, std::vector<double>& times) {
   std::vector<std::size_t> keep;
   keep.reserve(table.rows());
   times.clear();
   times.reserve(table.rows());
   double previous = 0.0;
   int previous_line = 0;
+  std::string previous_text;
   for (std::size_t r = 0; r < table.rows(); ++r) {
-    const double t = table.number(r, t_col);
+    const double t = convert.seconds(table.text(r, t_col), table.number(r, t_col));
     if (!times.empty()) {
       const SourceLocation where{table.path(), table.line(r), static_cast<int>(t_col + 1), table.header()[t_col]};
       if (t < previous) {
-        throw Error(where, "timestamp " + io::format_double(t) + " is before the previous row's " +
-                               io::format_double(previous) + " (line " + std::to_string(previous_line) +
-                               "); timestamps must increase");
+        throw Error(where, "timestamp " + table.text(r, t_col) + " is before the previous row's " + previous_text +
+                               " (line " + std::to_string(previous_line) + "); timestamps must increase");
       }
       if (t == previous) {
         if (policy == DuplicateTimestamps::kReject) {
-          throw Error(where, "duplicate timestamp " + io::format_double(t) + " (same as line " +
+          throw Error(where, "duplicate timestamp " + table.text(r, t_col) + " (same as line " +
                                  std::to_string(previous_line) +
                                  "); timestamps must be strictly increasing (duplicates are rejected"
                                  " unless dropping is requested)");
@@ -65,6 +146,7 @@ std::vector<std::size_t> check_times(const io::CsvTable& table, std::size_t t_co
     times.push_back(t);
     previous = t;
     previous_line = table.line(r);
+    previous_text = table.text(r, t_col);
   }
   return keep;
 }
@@ -155,42 +237,76 @@ void check_finite(const std::string& file, const char* field, int column, const 
 
 }  // namespace
 
+namespace {
+
+struct UnitWord {
+  const char* word;
+  TimeUnit unit;
+};
+constexpr UnitWord kUnitWords[] = {{"s", TimeUnit::kSeconds},
+                                   {"ms", TimeUnit::kMilliseconds},
+                                   {"us", TimeUnit::kMicroseconds},
+                                   {"ns", TimeUnit::kNanoseconds}};
+
+const char* unit_name(TimeUnit unit) {
+  switch (unit) {
+    case TimeUnit::kMilliseconds: return "milliseconds";
+    case TimeUnit::kMicroseconds: return "microseconds";
+    case TimeUnit::kNanoseconds: return "nanoseconds";
+    case TimeUnit::kSeconds: break;
+  }
+  return "seconds";
+}
+
+/// run.yaml's time_unit, when the file is a mapping that has one. Throws naming its line for any
+/// other value than s, ms, us, ns.
+bool declared_time_unit(const YAML::Node& root, const std::string& file, TimeUnit& unit) {
+  if (!root.IsMap()) return false;
+  const YAML::Node node = root["time_unit"];
+  if (!node) return false;
+  if (node.IsScalar()) {
+    for (const UnitWord& w : kUnitWords) {
+      if (node.Scalar() == w.word) {
+        unit = w.unit;
+        return true;
+      }
+    }
+  }
+  throw Error(io::yaml_location(file, node, "time_unit"),
+              "expected s, ms, us or ns, got '" + (node.IsScalar() ? node.Scalar() : std::string("a non-scalar")) + "'");
+}
+
+/// The unit a first timestamp's magnitude implies (read_run_log's header has the thresholds: each
+/// unit covers epoch times from 1973 on, seconds every relative time).
+bool detect_unit(double t, TimeUnit& unit) {
+  const double m = std::abs(t);
+  if (m < 1e11) unit = TimeUnit::kSeconds;
+  else if (m < 1e14) unit = TimeUnit::kMilliseconds;
+  else if (m < 1e17) unit = TimeUnit::kMicroseconds;
+  else if (m < 1e20) unit = TimeUnit::kNanoseconds;
+  else return false;
+  return true;
+}
+
+SourceLocation t_location(const io::CsvTable& table, std::size_t r, std::size_t c) {
+  return {table.path(), table.line(r), static_cast<int>(c + 1), table.header()[c]};
+}
+
+}  // namespace
+
+const char* to_string(TimeUnit unit) {
+  for (const UnitWord& w : kUnitWords)
+    if (w.unit == unit) return w.word;
+  return "s";
+}
+
 RunLog read_run_log(const fs::path& dir, const RunLogReadOptions& options) {
   RunLog log;
   log.dir = dir;
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw Error({dir.string()}, "run directory not found (or not a directory)");
 
-  {
-    const io::CsvTable table = read_table(dir, kOdometryFile);
-    const std::size_t ct = table.column("t"), cx = table.column("x"), cy = table.column("y"),
-                      cyaw = table.column("yaw");
-    require_rows(table);
-    const auto rows = check_times(table, ct, options.duplicates, log.drops.odometry_duplicates, log.odometry.t);
-    log.odometry.x = column_at(table, cx, rows);
-    log.odometry.y = column_at(table, cy, rows);
-    log.odometry.yaw = column_at(table, cyaw, rows);
-  }
-  {
-    const io::CsvTable table = read_table(dir, kCommandsFile);
-    const std::size_t ct = table.column("t"), cv_ = table.column("v"), cw = table.column("omega");
-    require_rows(table);
-    const auto rows = check_times(table, ct, options.duplicates, log.drops.command_duplicates, log.commands.t);
-    log.commands.v = column_at(table, cv_, rows);
-    log.commands.omega = column_at(table, cw, rows);
-  }
-  {
-    const io::CsvTable table = read_table(dir, kImagesFile);
-    const std::size_t ct = table.column("t"), cf = table.column("file");
-    require_rows(table);
-    const auto rows = check_times(table, ct, options.duplicates, log.drops.image_duplicates, log.images.t);
-    log.images.file.reserve(rows.size());
-    for (std::size_t r : rows) {
-      check_image(dir, table, r, cf, options.image_check);
-      log.images.file.push_back(table.text(r, cf));
-    }
-  }
-
+  // run.yaml first: its time_unit decides how every t column is read.
   const fs::path yaml_path = dir / kRunYamlFile;
   if (fs::exists(yaml_path, ec)) {
     std::ifstream in(yaml_path, std::ios::binary);
@@ -198,7 +314,111 @@ RunLog read_run_log(const fs::path& dir, const RunLogReadOptions& options) {
     std::ostringstream text;
     text << in.rdbuf();
     log.run_yaml = text.str();
-    (void)io::load_yaml(log.run_yaml, yaml_path.string());  // syntax check only
+    const YAML::Node root = io::load_yaml(log.run_yaml, yaml_path.string());
+    log.time.unit_declared = declared_time_unit(root, yaml_path.string(), log.time.unit);
+  }
+
+  const io::CsvTable odometry = read_table(dir, kOdometryFile);
+  const std::size_t ot = odometry.column("t"), ox = odometry.column("x"), oy = odometry.column("y"),
+                    oyaw = odometry.column("yaw");
+  require_rows(odometry);
+  const io::CsvTable commands = read_table(dir, kCommandsFile);
+  const std::size_t ct = commands.column("t"), cv_ = commands.column("v"), cw = commands.column("omega");
+  require_rows(commands);
+  const io::CsvTable images = read_table(dir, kImagesFile);
+  const std::size_t it = images.column("t"), cf = images.column("file");
+  require_rows(images);
+
+  struct Stream {
+    const io::CsvTable* table;
+    std::size_t t_col;
+  };
+  const Stream streams[] = {{&odometry, ot}, {&commands, ct}, {&images, it}};
+
+  // The unit: declared, or detected on each stream's first row; the streams must agree, since a
+  // mix (odometry in ns, commands in s) can only be an export mistake.
+  if (!log.time.unit_declared) {
+    for (std::size_t s = 0; s < 3; ++s) {
+      const Stream& st = streams[s];
+      TimeUnit unit = TimeUnit::kSeconds;
+      const std::string& text = st.table->text(0, st.t_col);
+      if (!detect_unit(st.table->number(0, st.t_col), unit)) {
+        throw Error(t_location(*st.table, 0, st.t_col),
+                    "timestamp " + text + " is too large for seconds, ms, us or ns since 1970 (limit 1e20)");
+      }
+      if (s == 0) {
+        log.time.unit = unit;
+      } else if (unit != log.time.unit) {
+        const Stream& first = streams[0];
+        throw Error(t_location(*st.table, 0, st.t_col),
+                    "timestamp " + text + " reads as " + unit_name(unit) + " but " + first.table->path() + " line " +
+                        std::to_string(first.table->line(0)) + " has " + first.table->text(0, first.t_col) + ", " +
+                        unit_name(log.time.unit) + "; all streams need one unit (or set time_unit in run.yaml)");
+      }
+    }
+  }
+
+  // The offset: whole seconds of the earliest first stamp, when that is an absolute time.
+  {
+    const TimeConverter unshifted(log.time.unit, 0);
+    double earliest = 0.0;
+    std::int64_t earliest_whole = 0;
+    for (std::size_t s = 0; s < 3; ++s) {
+      const Stream& st = streams[s];
+      const double t = unshifted.seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
+      if (s == 0 || t < earliest) {
+        earliest = t;
+        earliest_whole = unshifted.whole_seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
+      }
+    }
+    if (std::abs(earliest) >= kTimeOffsetThresholdSeconds) log.time.offset_s = earliest_whole;
+  }
+  const TimeConverter convert(log.time.unit, log.time.offset_s);
+
+  // The span, before anything is resampled: a log in ns read as seconds would otherwise ask the
+  // labeler for a grid of billions of steps.
+  {
+    double lo = 0.0, hi = 0.0;
+    std::size_t lo_s = 0, hi_s = 0;
+    for (std::size_t s = 0; s < 3; ++s) {
+      const Stream& st = streams[s];
+      const std::size_t last = st.table->rows() - 1;
+      const double first_t = convert.seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
+      const double last_t = convert.seconds(st.table->text(last, st.t_col), st.table->number(last, st.t_col));
+      if (s == 0 || first_t < lo) { lo = first_t; lo_s = s; }
+      if (s == 0 || last_t > hi) { hi = last_t; hi_s = s; }
+    }
+    if (hi - lo > kMaxRunSpanSeconds) {
+      const Stream& a = streams[lo_s];
+      const Stream& b = streams[hi_s];
+      const std::size_t last = b.table->rows() - 1;
+      throw Error(t_location(*b.table, last, b.t_col),
+                  "timestamp " + b.table->text(last, b.t_col) + " is " + io::format_double(hi - lo) + " s after " +
+                      a.table->path() + " line " + std::to_string(a.table->line(0)) + " (" + a.table->text(0, a.t_col) +
+                      ") with t read as " + unit_name(log.time.unit) +
+                      (log.time.unit_declared ? " (run.yaml time_unit)" : " (detected)") + "; a run may span at most " +
+                      std::to_string(static_cast<long long>(kMaxRunSpanSeconds)) + " s (set time_unit: s|ms|us|ns in run.yaml if the unit is wrong)");
+    }
+  }
+
+  {
+    const auto rows = check_times(odometry, ot, options.duplicates, convert, log.drops.odometry_duplicates, log.odometry.t);
+    log.odometry.x = column_at(odometry, ox, rows);
+    log.odometry.y = column_at(odometry, oy, rows);
+    log.odometry.yaw = column_at(odometry, oyaw, rows);
+  }
+  {
+    const auto rows = check_times(commands, ct, options.duplicates, convert, log.drops.command_duplicates, log.commands.t);
+    log.commands.v = column_at(commands, cv_, rows);
+    log.commands.omega = column_at(commands, cw, rows);
+  }
+  {
+    const auto rows = check_times(images, it, options.duplicates, convert, log.drops.image_duplicates, log.images.t);
+    log.images.file.reserve(rows.size());
+    for (std::size_t r : rows) {
+      check_image(dir, images, r, cf, options.image_check);
+      log.images.file.push_back(images.text(r, cf));
+    }
   }
   return log;
 }
@@ -239,12 +459,45 @@ void validate_run_log(const RunLog& log) { validate_streams(log, log.dir); }
 
 void write_run_log(const RunLog& log, const fs::path& dir) {
   validate_streams(log, dir);  // errors name the files about to be written
+  if (!log.run_yaml.empty()) {
+    // The streams are written in seconds; a run.yaml saying otherwise would make the written log
+    // read back 1000x (or 1e9x) off. run_yaml is otherwise written verbatim (its syntax is the
+    // reader's to check, as before), so text that does not parse is not an error here.
+    const std::string yaml_file = file_in(dir, kRunYamlFile);
+    TimeUnit unit = TimeUnit::kSeconds;
+    bool declared = false;
+    try {
+      declared = declared_time_unit(io::load_yaml(log.run_yaml, yaml_file), yaml_file, unit);
+    } catch (const Error&) {
+      declared = false;
+    }
+    if (declared && unit != TimeUnit::kSeconds) {
+      throw Error({yaml_file, 0, 0, "time_unit"}, std::string("the streams are written in seconds but run_yaml declares time_unit: ") +
+                                                      to_string(unit));
+    }
+  }
+  // With an offset, t is written as the whole seconds offset + floor(t) and the fraction t - floor(t)
+  // (exact in a double) in its shortest fixed form: read_run_log splits such text exactly, so the
+  // written log reads back to the same offset and bit-identical t.
+  const std::int64_t offset = log.time.offset_s;
+  auto time_text = [offset](double t) {
+    if (offset == 0) return io::format_double(t);
+    const double whole = std::floor(t);
+    const double fraction = t - whole;
+    std::string text = std::to_string(offset + static_cast<std::int64_t>(whole));
+    if (fraction != 0.0) {
+      char buffer[64];
+      const auto result = std::to_chars(buffer, buffer + sizeof buffer, fraction, std::chars_format::fixed);
+      text.append(buffer + 1, result.ptr);  // "0.0012345" -> ".0012345"
+    }
+    return text;
+  };
 
   io::write_file_atomically(dir / kOdometryFile, [&](std::ostream& out) {
     out << "t,x,y,yaw\n";
     const auto& s = log.odometry;
     for (std::size_t i = 0; i < s.size(); ++i) {
-      out << io::format_double(s.t[i]) << ',' << io::format_double(s.x[i]) << ',' << io::format_double(s.y[i]) << ','
+      out << time_text(s.t[i]) << ',' << io::format_double(s.x[i]) << ',' << io::format_double(s.y[i]) << ','
           << io::format_double(s.yaw[i]) << '\n';
     }
   });
@@ -252,13 +505,13 @@ void write_run_log(const RunLog& log, const fs::path& dir) {
     out << "t,v,omega\n";
     const auto& s = log.commands;
     for (std::size_t i = 0; i < s.size(); ++i) {
-      out << io::format_double(s.t[i]) << ',' << io::format_double(s.v[i]) << ',' << io::format_double(s.omega[i]) << '\n';
+      out << time_text(s.t[i]) << ',' << io::format_double(s.v[i]) << ',' << io::format_double(s.omega[i]) << '\n';
     }
   });
   io::write_file_atomically(dir / kImagesFile, [&](std::ostream& out) {
     out << "t,file\n";
     const auto& s = log.images;
-    for (std::size_t i = 0; i < s.size(); ++i) out << io::format_double(s.t[i]) << ',' << s.file[i] << '\n';
+    for (std::size_t i = 0; i < s.size(); ++i) out << time_text(s.t[i]) << ',' << s.file[i] << '\n';
   });
   if (!log.run_yaml.empty()) io::write_file_atomically(dir / kRunYamlFile, log.run_yaml);
 }

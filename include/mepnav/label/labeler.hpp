@@ -94,10 +94,15 @@ struct LabeledRun {
   LabeledSamples samples;
   DropCounts dropped;      ///< grid times without a sample, by reason
   RunLogDrops log_drops;   ///< rows the run-log reader dropped (duplicates), copied from RunLog
+  RunLogTime time;         ///< the files' time unit and the offset subtracted, copied from RunLog
 };
 
+/// At most this many grid times per run (checked before allocating; 1e5 s at dt = 0.01 s).
+inline constexpr double kMaxGridTimes = 1e7;
+
 /// Resamples log onto the dt grid (docs/labeling.md, "Resampling"). Throws mepnav::Error when the
-/// log is invalid (validate_run_log) or when the three streams do not overlap in time.
+/// log is invalid (validate_run_log), when the three streams do not overlap in time, or when the
+/// grid would have more than kMaxGridTimes times.
 ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const LabelOptions& label);
 
 /// Turns run logs into samples. Holds the options and the canonical model; label() is const and
