@@ -74,9 +74,12 @@ struct StepCommands {
   std::uint64_t seed_;
 };
 
-/// A run driven with smooth commands (sent at 50 Hz) through the true model (Eq. 7 with gains, the
-/// delay applied to the continuous command, lags carried across the whole run) at dt = 0.1 s, with
-/// Gaussian odometry noise on every 10 Hz odometry sample.
+/// A run driven with smooth commands (sent at 50 Hz, held in between) through the true model (Eq. 7
+/// with gains, lags carried across the whole run) at dt = 0.1 s, each step driven by the held command
+/// signal averaged over the step's delayed interval [t - d, t - d + dt) (computed here independently
+/// of average_held_command), with Gaussian odometry noise on every 10 Hz odometry sample. This is the
+/// canonical model's own discretisation; tests/test_calibrate_delay.cpp checks the delay against a
+/// continuous-time robot instead.
 RunLog simulate(std::uint64_t seed, const Truth& truth, const SimOptions& sim) {
   const SmoothCommands c(seed);
   const StepCommands steps(seed);
@@ -97,14 +100,26 @@ RunLog simulate(std::uint64_t seed, const Truth& truth, const SimOptions& sim) {
   const double dt = 0.1;
   const double av = truth.lag_v > 0 ? 1.0 - std::exp(-dt / truth.lag_v) : 1.0;
   const double aw = truth.lag_omega > 0 ? 1.0 - std::exp(-dt / truth.lag_omega) : 1.0;
+  // The command sent at i * 0.02 s holds until the next; before the first, the first holds.
+  auto held_average = [](const auto& f, double from, double width) {
+    double sum = 0.0, x = from;
+    const double to = from + width;
+    while (x < to - 1e-12) {
+      const long i = static_cast<long>(std::floor(x / 0.02 + 1e-9));
+      const double piece_end = std::min((i + 1) * 0.02, to);
+      sum += f(std::max(0L, i) * 0.02) * (piece_end - x);
+      x = piece_end;
+    }
+    return sum / width;
+  };
   double x = 0, y = 0, yaw = 0;
-  double rv = truth.speed_gain * v_of(-truth.delay), rw = truth.yaw_rate_gain * w_of(-truth.delay);
+  double rv = truth.speed_gain * v_of(0.0), rw = truth.yaw_rate_gain * w_of(0.0);
   const int n = static_cast<int>(std::lround(sim.duration / dt));
   for (int k = 0; k <= n; ++k) {
     const double t = k * dt;
     log.odometry.push_back(t, x + pos_noise(rng), y + pos_noise(rng), wrap_angle(yaw + yaw_noise(rng)));
-    rv += av * (truth.speed_gain * v_of(t - truth.delay) - rv);
-    rw += aw * (truth.yaw_rate_gain * w_of(t - truth.delay) - rw);
+    rv += av * (truth.speed_gain * held_average(v_of, t - truth.delay, dt) - rv);
+    rw += aw * (truth.yaw_rate_gain * held_average(w_of, t - truth.delay, dt) - rw);
     bool stuck = false;
     for (const auto& [a, b] : sim.stuck) stuck = stuck || (t >= a && t < b);
     if (stuck) continue;  // collided: commanded, but going nowhere
@@ -230,8 +245,8 @@ TEST(Calibrate, WindowTauIsZeroForTheTrueModelWithoutNoise) {
     worst_true = std::max(worst_true, calib::window_tau(m, config.label, run.commands, w));
     worst_default = std::max(worst_default, calib::window_tau(config.model, config.label, run.commands, w));
   }
-  // Only the linear interpolation of the 50 Hz command samples differs from the simulation.
-  EXPECT_LT(worst_true, 1e-3);
+  // The simulation is the canonical model with the windows' command average: only rounding differs.
+  EXPECT_LT(worst_true, 1e-9);
   EXPECT_GT(worst_default, 0.05);
 }
 
@@ -252,6 +267,8 @@ TEST(Calibrate, WindowTauIsTheLabelersTau) {
   config.model.speed_gain = 0.95;
   config.model.yaw_rate_gain = 1.1;
   config.model.delay = 0.13;
+  // hold: the labeler's held-command average, the calibration's command model (linear would differ).
+  config.label.command_interpolation = CommandInterpolation::kHold;
   const ModelErrorLabeler labeler(config.model, config.label);
   const LabeledRun labeled = labeler.label(shifted, "sim");
   ASSERT_GT(labeled.samples.size(), 100u);
@@ -464,7 +481,7 @@ TEST(Calibrate, YamlIsAModelSectionTheConfigAccepts) {
   EXPECT_THROW(parse_config(text + "fitt: {}\n", "model.yaml"), Error);
 }
 
-TEST(Calibrate, RealAnymalTwistLowersTauAndFindsAPositiveDelay) {
+TEST(Calibrate, RealAnymalTwistLowersTauAndFindsAShortDelay) {
   const auto dir = test::shared_data_dir() / "anymal-twist";
   if (!std::filesystem::exists(dir / "desired_robot_twist_short.csv")) GTEST_SKIP() << "no " << dir;
   TwistImportOptions import;
@@ -477,8 +494,13 @@ TEST(Calibrate, RealAnymalTwistLowersTauAndFindsAPositiveDelay) {
   const CalibrationResult r = calibrate({log}, config);
   std::cout << calib::format_report(r);
   EXPECT_LT(r.tau_after.p50, r.tau_before.p50);
-  EXPECT_GT(r.delay.value, 0.0);
-  EXPECT_FALSE(r.delay.at_bound);
+  // The raw streams show the response starting 0.02-0.07 s after a command step, then a slow rise
+  // (docs/calibration.md). With the held-command average the cost is nearly flat in the delay on
+  // this recording and lowest at 0 (tau p50 0.238 m at 0, 0.240 m at 0.12 s); the fitted delay
+  // must at least not exceed the visible response time. (It was 0.122 s, the middle of a flat
+  // staircase, while the command was sampled at each grid time.)
+  EXPECT_GE(r.delay.value, 0.0);
+  EXPECT_LE(r.delay.value, 0.1);
   EXPECT_GT(r.windows, 300u);
 }
 

@@ -88,9 +88,11 @@ TEST(Resample, LinearVersusHoldCommands) {
   EXPECT_NEAR(linear.v(3), 1.0, 1e-12);
   label.command_interpolation = CommandInterpolation::kHold;
   const ResampledRun hold = resample_run(log, ModelOptions{}, label);
+  // Hold: the held signal averaged over each step [t_k, t_k + 0.1): the command sent at 0.25 acts
+  // on the second half of [0.2, 0.3); steps without a new command get the held sample exactly.
   EXPECT_EQ(hold.v(1), 0.0);
-  EXPECT_EQ(hold.v(2), 0.0);
-  EXPECT_EQ(hold.omega(2), 0.0);
+  EXPECT_NEAR(hold.v(2), 0.5, 1e-12);
+  EXPECT_NEAR(hold.omega(2), -0.25, 1e-12);
   EXPECT_EQ(hold.v(3), 1.0);
   EXPECT_EQ(hold.omega(3), -0.5);
 }

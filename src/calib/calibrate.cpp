@@ -206,7 +206,7 @@ std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& 
       const double t0 = g0 + static_cast<double>(k) * dt;
       if (t0 > g_end + eps) break;
       const double t_end = t0 + h * dt;                      // last realized state
-      const double c_lo = t0 - d_hi - lag_history_steps(config) * dt, c_hi = t0 + (h - 1) * dt - d_lo;  // delayed command span
+      const double c_lo = t0 - d_hi - lag_history_steps(config) * dt, c_hi = t0 + h * dt - d_lo;  // delayed command span (to the end of the last step's average)
       if (t_end > o.t.back() + eps || c_hi > c.t.back() + eps) {
         ++drops.past_end;
       } else if (c_lo < c.t.front() - eps) {

@@ -12,6 +12,7 @@
 #include "mepnav/io/csv.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/model/angles.hpp"
+#include "mepnav/model/held_command.hpp"
 
 namespace mepnav {
 
@@ -77,11 +78,6 @@ class StreamCursor {
     if (q >= t1) return values[i_ + 1];
     const double a = (q - t0) / (t1 - t0);
     return values[i_] + a * (values[i_ + 1] - values[i_]);
-  }
-  /// The value of the last sample at or before q (the first sample when q is before it).
-  double hold(const std::vector<double>& values, double q) const {
-    if (i_ + 1 < t_.size() && t_[i_ + 1] <= q) return values[i_ + 1];
-    return values[i_];
   }
   /// Index of the sample nearest to q, or -1 when it is further than tolerance.
   int nearest(double q, double tolerance) const {
@@ -164,8 +160,15 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
     g.x(k) = pose(0);
     g.y(k) = pose(1);
     g.yaw(k) = pose(2);
-    g.v(k) = hold ? cc.hold(cmd.v, tc + kTimeSlack) : cc.linear(cmd.v, tc);
-    g.omega(k) = hold ? cc.hold(cmd.omega, tc + kTimeSlack) : cc.linear(cmd.omega, tc);
+    if (hold) {
+      // The held signal averaged over the step the command acts on (model/held_command.hpp): what
+      // a robot applying it continuously sees. Commands on the grid (simulated runs) give exactly
+      // the sample at tc, as before.
+      average_held_command(cmd.t, cmd.v, cmd.omega, tc, g.dt, kTimeSlack, g.v(k), g.omega(k));
+    } else {
+      g.v(k) = cc.linear(cmd.v, tc);
+      g.omega(k) = cc.linear(cmd.omega, tc);
+    }
     g.image[static_cast<std::size_t>(k)] = ci.nearest(t, label.image_tolerance);
 
     const bool crossed = co.take_crossed_gap() | cc.take_crossed_gap() | ci.take_crossed_gap();

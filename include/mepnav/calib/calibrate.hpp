@@ -23,6 +23,7 @@
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/model/angles.hpp"
 #include "mepnav/model/dubins.hpp"
+#include "mepnav/model/held_command.hpp"
 
 namespace mepnav::calib {
 
@@ -34,8 +35,8 @@ double scalar_value(const ceres::Jet<T, N>& j) {
   return scalar_value(j.a);
 }
 
-/// The command stream sampled at a continuous time s (for the delay: s = t - d), by linear
-/// interpolation between the stream's samples. With a Jet time the derivative is the segment's
+/// The command stream sampled at a continuous time s, by linear interpolation between the stream's
+/// samples (no longer what the windows use: see window_commands). With a Jet time the derivative is the segment's
 /// slope, so the delay is differentiable everywhere except at the samples themselves (where either
 /// one-sided slope is a valid subgradient). Outside the stream the end value is held (derivative 0);
 /// calibration windows are chosen so that this never happens inside the delay bounds.
@@ -87,15 +88,23 @@ struct WindowDrops {
 /// Throws mepnav::Error for a run whose streams are empty or not strictly increasing in time.
 std::vector<Window> make_windows(const std::vector<RunLog>& runs, const Config& config, WindowDrops* drops = nullptr);
 
-/// The commands acting at steps 0..H-1 of a window for a delay d: row j = the command stream at
-/// t0 + j dt - d (linear interpolation). Column-major (H, 2): column 0 = v, column 1 = omega.
+/// Boundaries of a step's command window closer than this to a send time snap to it (rounding of
+/// t0 + j dt - d), as in the labeler (average_held_command).
+inline constexpr double kCommandTimeSlack = 1e-9;
+
+/// The commands acting at steps 0..H-1 of a window for a delay d: row j = the time average of the
+/// held command signal over [t0 + j dt - d, t0 + (j + 1) dt - d) (average_held_command,
+/// model/held_command.hpp). The robot applies the held signal continuously, d late; the model takes
+/// one command per step, so the average over the step is what matches the robot and the fitted d is
+/// the physical delay (sampling the command at t0 + j dt - d would bias d by about half a step).
+/// Column-major (H, 2): column 0 = v, column 1 = omega.
 template <class T>
 Eigen::Matrix<T, Eigen::Dynamic, 2> window_commands(const CommandStream& commands, double t0, int horizon,
                                                     double dt, const T& delay) {
   Eigen::Matrix<T, Eigen::Dynamic, 2> u(horizon, 2);
   for (int j = 0; j < horizon; ++j) {
     T v, w;
-    interpolate_command(commands, T(t0 + j * dt) - delay, v, w);
+    average_held_command(commands.t, commands.v, commands.omega, T(t0 + j * dt) - delay, dt, kCommandTimeSlack, v, w);
     u(j, 0) = v;
     u(j, 1) = w;
   }

@@ -32,7 +32,11 @@ struct ResampledRun {
   Eigen::ArrayXd t;       ///< s, t_start + k dt
   Eigen::ArrayXd x, y;    ///< m, odometry interpolated linearly
   Eigen::ArrayXd yaw;     ///< rad, odometry yaw unwrapped, interpolated, wrapped to (-pi, pi]
-  Eigen::ArrayXd v;       ///< m/s, the command acting at t_k: commands sampled at t_k - model.delay
+  /// m/s, the command acting over [t_k, t_k + dt): label.command_interpolation linear samples the
+  /// commands at t_k - model.delay (linear interpolation); hold averages the held command signal
+  /// over [t_k - delay, t_k - delay + dt) (average_held_command), which is the held sample itself
+  /// when no command is sent inside that interval.
+  Eigen::ArrayXd v;
   Eigen::ArrayXd omega;   ///< rad/s, likewise
   std::vector<int> image;    ///< index into RunLog::images of the nearest image within
                              ///< label.image_tolerance, or -1
