@@ -202,10 +202,17 @@ TEST(TimeUnits, BadTimeUnitMixedUnitsAndHugeStampsAreNamed) {
   e = error_of([&] { read_run_log(dir); });
   EXPECT_CONTAINS(e, "odometry.csv:2:1: field 't': timestamp 1e21 is too large for seconds, ms, us or ns");
 
-  // A declared unit that is wrong is caught by the span: ms declared for nanosecond stamps.
+  // Declared seconds for nanosecond stamps: 1.7e18 s is past any date; rejected before the whole
+  // seconds are cast to the offset's int64 (a cast overflow, undefined, from 9.2e18 on).
+  write_epoch_copy(tmp / "run3", 1000000000, "time_unit: s\n");
+  write_text(tmp / "run3" / "odometry.csv", "t,x,y,yaw\n1e19,0,0,0\n");
+  e = error_of([&] { read_run_log(tmp / "run3"); });
+  EXPECT_CONTAINS(e, "odometry.csv:2:1: field 't': timestamp 1e19 read as seconds (run.yaml time_unit) is more than 1e11 s");
+
+  // Any wrongly declared unit of epoch stamps lands past that date too: ms declared for ns stamps.
   write_epoch_copy(tmp / "run2", 1000000000, "time_unit: ms\n");
   e = error_of([&] { read_run_log(tmp / "run2"); });
-  EXPECT_CONTAINS(e, "with t read as milliseconds (run.yaml time_unit)");
+  EXPECT_CONTAINS(e, "timestamp 1700000000005000000 read as milliseconds (run.yaml time_unit) is more than 1e11 s");
 }
 
 TEST(TimeUnits, CalibrationWindowsOfTheNanosecondLogAreTheOriginals) {

@@ -288,6 +288,9 @@ bool detect_unit(double t, TimeUnit& unit) {
   return true;
 }
 
+/// |t| in seconds (after the unit) beyond which a timestamp is rejected: 1e11 s is the year 5138.
+constexpr double kMaxAbsoluteSeconds = 1e11;
+
 SourceLocation t_location(const io::CsvTable& table, std::size_t r, std::size_t c) {
   return {table.path(), table.line(r), static_cast<int>(c + 1), table.header()[c]};
 }
@@ -366,6 +369,14 @@ RunLog read_run_log(const fs::path& dir, const RunLogReadOptions& options) {
     for (std::size_t s = 0; s < 3; ++s) {
       const Stream& st = streams[s];
       const double t = unshifted.seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
+      // Beyond this no unit is plausible (and the whole seconds would not fit the offset's int64),
+      // e.g. time_unit: s declared for nanosecond stamps.
+      if (!(std::abs(t) < kMaxAbsoluteSeconds)) {
+        throw Error(t_location(*st.table, 0, st.t_col),
+                    "timestamp " + st.table->text(0, st.t_col) + " read as " + unit_name(log.time.unit) +
+                        (log.time.unit_declared ? " (run.yaml time_unit)" : " (detected)") +
+                        " is more than 1e11 s from 1970 (the year 5138)");
+      }
       if (s == 0 || t < earliest) {
         earliest = t;
         earliest_whole = unshifted.whole_seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
