@@ -12,6 +12,7 @@
 #include "mepnav/io/csv.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/model/angles.hpp"
+#include "mepnav/model/held_command.hpp"
 
 namespace mepnav {
 
@@ -78,11 +79,6 @@ class StreamCursor {
     const double a = (q - t0) / (t1 - t0);
     return values[i_] + a * (values[i_ + 1] - values[i_]);
   }
-  /// The value of the last sample at or before q (the first sample when q is before it).
-  double hold(const std::vector<double>& values, double q) const {
-    if (i_ + 1 < t_.size() && t_[i_ + 1] <= q) return values[i_ + 1];
-    return values[i_];
-  }
   /// Index of the sample nearest to q, or -1 when it is further than tolerance.
   int nearest(double q, double tolerance) const {
     std::size_t best = i_;
@@ -128,7 +124,14 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
                                         ", commands (+ delay " + io::format_double(d) + " s) " + range_text(cmd.t, d) +
                                         ", images " + range_text(img.t));
   }
-  const auto n = static_cast<Eigen::Index>(std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack)) + 1;
+  const double steps = std::floor((g.t_end - g.t_start) / g.dt + kTimeSlack) + 1;
+  if (!(steps <= kMaxGridTimes)) {  // read_run_log limits the span; logs built in memory may not
+    throw Error({log.dir.string(), 0, 0, "model.dt"},
+                "the streams overlap for " + io::format_double(g.t_end - g.t_start) + " s, a grid of " +
+                    io::format_double(steps) + " times at dt " + io::format_double(g.dt) + " s; the limit is " +
+                    io::format_double(kMaxGridTimes) + " (are the timestamps in seconds?)");
+  }
+  const auto n = static_cast<Eigen::Index>(steps);
   g.t.resize(n);
   g.x.resize(n);
   g.y.resize(n);
@@ -157,8 +160,15 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
     g.x(k) = pose(0);
     g.y(k) = pose(1);
     g.yaw(k) = pose(2);
-    g.v(k) = hold ? cc.hold(cmd.v, tc + kTimeSlack) : cc.linear(cmd.v, tc);
-    g.omega(k) = hold ? cc.hold(cmd.omega, tc + kTimeSlack) : cc.linear(cmd.omega, tc);
+    if (hold) {
+      // The held signal averaged over the step the command acts on (model/held_command.hpp): what
+      // a robot applying it continuously sees. Commands on the grid (simulated runs) give exactly
+      // the sample at tc, as before.
+      average_held_command(cmd.t, cmd.v, cmd.omega, tc, g.dt, kTimeSlack, g.v(k), g.omega(k));
+    } else {
+      g.v(k) = cc.linear(cmd.v, tc);
+      g.omega(k) = cc.linear(cmd.omega, tc);
+    }
     g.image[static_cast<std::size_t>(k)] = ci.nearest(t, label.image_tolerance);
 
     const bool crossed = co.take_crossed_gap() | cc.take_crossed_gap() | ci.take_crossed_gap();
@@ -193,6 +203,7 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   run.dir = log.dir;
   run.image_files = log.images.file;
   run.log_drops = log.drops;
+  run.time = log.time;
   run.grid = resample_run(log, model_options_, label_);
   const ResampledRun& g = run.grid;
 
@@ -549,6 +560,10 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
                         {"counterfactual_samples", counterfactual_tau.size()},
                         {"dropped", to_json(run.dropped)},
                         {"dropped_rows", to_json(run.log_drops)},
+                        // t of labels.csv + time_offset_s = the run log's t in seconds (its epoch).
+                        {"time_unit", to_string(run.time.unit)},
+                        {"time_unit_from", run.time.unit_declared ? "run.yaml" : "detected"},
+                        {"time_offset_s", run.time.offset_s},
                         {"tau", to_json(tau_stats(tau))},
                         {"counterfactual_tau", to_json(tau_stats(counterfactual_tau))}});
   }

@@ -32,7 +32,11 @@ struct ResampledRun {
   Eigen::ArrayXd t;       ///< s, t_start + k dt
   Eigen::ArrayXd x, y;    ///< m, odometry interpolated linearly
   Eigen::ArrayXd yaw;     ///< rad, odometry yaw unwrapped, interpolated, wrapped to (-pi, pi]
-  Eigen::ArrayXd v;       ///< m/s, the command acting at t_k: commands sampled at t_k - model.delay
+  /// m/s, the command acting over [t_k, t_k + dt): label.command_interpolation linear samples the
+  /// commands at t_k - model.delay (linear interpolation); hold averages the held command signal
+  /// over [t_k - delay, t_k - delay + dt) (average_held_command), which is the held sample itself
+  /// when no command is sent inside that interval.
+  Eigen::ArrayXd v;
   Eigen::ArrayXd omega;   ///< rad/s, likewise
   std::vector<int> image;    ///< index into RunLog::images of the nearest image within
                              ///< label.image_tolerance, or -1
@@ -94,10 +98,15 @@ struct LabeledRun {
   LabeledSamples samples;
   DropCounts dropped;      ///< grid times without a sample, by reason
   RunLogDrops log_drops;   ///< rows the run-log reader dropped (duplicates), copied from RunLog
+  RunLogTime time;         ///< the files' time unit and the offset subtracted, copied from RunLog
 };
 
+/// At most this many grid times per run (checked before allocating; 1e5 s at dt = 0.01 s).
+inline constexpr double kMaxGridTimes = 1e7;
+
 /// Resamples log onto the dt grid (docs/labeling.md, "Resampling"). Throws mepnav::Error when the
-/// log is invalid (validate_run_log) or when the three streams do not overlap in time.
+/// log is invalid (validate_run_log), when the three streams do not overlap in time, or when the
+/// grid would have more than kMaxGridTimes times.
 ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const LabelOptions& label);
 
 /// Turns run logs into samples. Holds the options and the canonical model; label() is const and
