@@ -328,8 +328,6 @@ TEST(Mppi, GoalOnlyPlannerWithThePaperClipReachesGoalsButSlowlyBehind) {
   for (int k : {0, 1, 2, 6, 7}) EXPECT_LT(steps[k], 100) << k * 45 << " deg";  // goal ahead or beside
 }
 
-}  // namespace
-}  // namespace mepnav
 
 // The temperature follows N (docs/planner.md, "Temperature and N"): rewards whose gap to the best is
 // uniform on [0, 1] give about 2 N / gamma effective samples with a fixed gamma; with gamma scaled by
@@ -362,3 +360,6 @@ TEST(Mppi, GammaFollowsN) {
   EXPECT_NEAR(at_1024 / at_128, 1.0, 0.25);           // the rule keeps the count
   EXPECT_NEAR(fixed_1024 / at_128, 8.0, 2.0);         // without it the count grows like N
 }
+
+}  // namespace
+}  // namespace mepnav
