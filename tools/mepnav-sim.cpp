@@ -188,6 +188,7 @@ struct EvaluateArgs {
   std::string weights;
   std::string train_seeds;
   bool quick = false;
+  bool small_network = false;
   std::string arms = "learned,goal-only,geometric,oracle";
   std::vector<std::string> named_arms;
   std::string seeds = "0-19";
@@ -199,7 +200,8 @@ struct EvaluateArgs {
 
 void evaluate_cmd(const EvaluateArgs& a) {
   Config config = load_config_or_default(a.common.config, experiment::simulator_defaults());
-  if (a.quick) experiment::apply_quick_config(config);
+  if (a.quick && a.small_network) throw Error({"", 0, 0, "--small-network"}, "give --quick or --small-network, not both");
+  if (a.quick || a.small_network) experiment::apply_quick_config(config);
   const sim::World world = sim::World::load(a.common.world);
   experiment::EvaluationRequest req;
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
@@ -292,6 +294,8 @@ int main(int argc, char** argv) {
                            "train the learned arms' weights with the experiment schedule once per seed, e.g. 0,1,2 "
                            "(default when an arm needs weights and --weights is not given)");
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
+  evaluate_sub->add_flag("--small-network", evaluate.small_network,
+                         "train with the full schedule's minutes and the quick network (like experiment --small-network)");
   evaluate_sub->add_option("--arms", evaluate.arms, "comma-separated methods: learned, goal-only, geometric, oracle")
       ->default_val("learned,goal-only,geometric,oracle");
   evaluate_sub->add_option("--arm", evaluate.named_arms,
