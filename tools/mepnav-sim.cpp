@@ -82,9 +82,9 @@ void run_cmd(const RunArgs& a) {
   }
   sim::Simulation simulation(world, config, a.common.seed);
   std::unique_ptr<sim::CounterfactualRecorder> counterfactuals;
-  sim::CounterfactualRecorder::Options co = a.counterfactual;
-  if (co.sequences < 0) co.sequences = config.sim.counterfactual_sequences;
-  if (co.every < 0) co.every = config.sim.counterfactual_every;
+  sim::CounterfactualRecorder::Options co = sim::CounterfactualRecorder::Options::from(config.sim);
+  if (a.counterfactual.sequences >= 0) co.sequences = a.counterfactual.sequences;
+  if (a.counterfactual.every >= 0) co.every = a.counterfactual.every;
   if (co.sequences > 0) {
     counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, co, a.common.seed);
     simulation.set_counterfactual_recorder(counterfactuals.get());

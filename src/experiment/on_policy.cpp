@@ -73,10 +73,8 @@ sim::RunSummary collect(const sim::World& world, const Config& config, sim::Driv
   // Counterfactual labels (issue 11 item 5): only the simulator can give them; off by default.
   std::unique_ptr<sim::CounterfactualRecorder> counterfactuals;
   if (config.sim.counterfactual_sequences > 0) {
-    sim::CounterfactualRecorder::Options co;
-    co.sequences = config.sim.counterfactual_sequences;
-    co.every = config.sim.counterfactual_every;
-    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(config, co, seed);
+    counterfactuals = std::make_unique<sim::CounterfactualRecorder>(
+        config, sim::CounterfactualRecorder::Options::from(config.sim), seed);
     sim.set_counterfactual_recorder(counterfactuals.get());
   }
   sim.start_log(run_dir, notes);

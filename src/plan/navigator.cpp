@@ -27,6 +27,15 @@ std::string to_string(NavStatus s) {
 
 namespace {
 
+/// The stuck recovery's command (navigator.recovery_speed straight back), status recovering.
+NavCommand backing_up(const NavigatorOptions& nav, std::string message) {
+  NavCommand c;
+  c.v = -nav.recovery_speed;
+  c.status = NavStatus::kRecovering;
+  c.message = std::move(message);
+  return c;
+}
+
 // The sections the Navigator uses (the planner, its reward and the network's history), checked once
 // here; the others are not its business.
 const Config& validated(const Config& c) {
@@ -135,13 +144,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       return stop(NavStatus::kGoalReached, "within " + short_number(config_.navigator.goal_radius) + " m of the goal");
     }
     const NavigatorOptions& nav = config_.navigator;
-    if (t < recover_until_) {
-      NavCommand c;
-      c.v = -nav.recovery_speed;
-      c.status = NavStatus::kRecovering;
-      c.message = "backing up after no progress";
-      return c;
-    }
+    if (t < recover_until_) return backing_up(nav, "backing up after no progress");
     if (nav.stuck_time > 0 && !pushing_.empty() && t - pushing_.front().first >= nav.stuck_time &&
         (state.head<2>() - pushing_.front().second).norm() < nav.stuck_distance) {
       // Planned forward for stuck_time and did not move: something the predictor did not see holds
@@ -151,11 +154,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       planner_.set_previous_action({float(-nav.recovery_speed), 0.0f});
       recover_until_ = t + nav.recovery_time;
       ++recoveries_;
-      NavCommand c;
-      c.v = -nav.recovery_speed;
-      c.status = NavStatus::kRecovering;
-      c.message = "no progress for " + short_number(nav.stuck_time) + " s: backing up";
-      return c;
+      return backing_up(nav, "no progress for " + short_number(nav.stuck_time) + " s: backing up");
     }
     if (predictor_) {
       std::string message;

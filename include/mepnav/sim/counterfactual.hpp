@@ -39,6 +39,8 @@ class CounterfactualRecorder {
   struct Options {
     int sequences = 0;  ///< K candidate sequences per recorded step; 0 = recording off
     int every = 10;     ///< record every this many control steps (10 = once a second at dt 0.1 s)
+    /// The config's `sim.counterfactual_sequences` / `counterfactual_every`.
+    static Options from(const SimOptions& sim) { return {sim.counterfactual_sequences, sim.counterfactual_every}; }
     /// (field, message) for every out-of-range option; empty when valid.
     std::vector<std::pair<std::string, std::string>> problems() const;
   };
