@@ -42,7 +42,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
   v("min_delta", o.min_delta); v("val_fraction", o.val_fraction);
   v("val_block", o.val_block); v("image_cache", o.image_cache); v("seed", o.seed); v("threads", o.threads);
-  v("loss", o.loss); v("loss_scale", o.loss_scale); v("quantile", o.quantile);
+  v("loss", o.loss); v("loss_scale", o.loss_scale); v("quantile", o.quantile); v("mirror", o.mirror);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
@@ -51,7 +51,8 @@ template <class V> void visit(PlannerOptions& o, V& v) {
 template <class V> void visit(RewardOptions& o, V& v) {
   v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
   v("max_exponent", o.max_exponent); v("goal_lower_clip", o.goal_lower_clip);
-  v("ensemble_kappa", o.ensemble_kappa);
+  v("ensemble_kappa", o.ensemble_kappa); v("unseen_weight", o.unseen_weight);
+  v("unseen_self_radius", o.unseen_self_radius);
 }
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius); v("stuck_time", o.stuck_time);
@@ -256,6 +257,8 @@ std::vector<ConfigProblem> check(const RewardOptions& o) {
   c.finite("sigma", o.sigma);
   c.in_range("max_exponent", o.max_exponent, 0.0, 80.0);
   c.in_range("ensemble_kappa", o.ensemble_kappa, 0.0, 1e6);
+  c.in_range("unseen_weight", o.unseen_weight, 0.0, 1e6);
+  c.in_range("unseen_self_radius", o.unseen_self_radius, 0.0, 1e3);
   return c.take();
 }
 std::vector<ConfigProblem> check(const NavigatorOptions& o) {

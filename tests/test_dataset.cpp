@@ -672,6 +672,39 @@ TEST(DatasetBatch, LayoutAgainstHandMadeValues) {
   EXPECT_THROW(d.fill_batch(std::vector<std::size_t>{3}.data(), 1, batch), std::out_of_range);
 }
 
+TEST(DatasetBatch, MirrorFlipsColumnsAndNegatesOmegaOnly) {
+  // train.mirror: a mirrored sample is the plain one with every frame's columns reversed and every
+  // omega_t negated; v_t, tau and the deviations stay; an unflagged sample in the same batch is untouched.
+  mepnav::test::TempDir dir;
+  cv::imwrite((dir / "a.png").string(), tiny_image(10));
+  cv::imwrite((dir / "b.png").string(), tiny_image(50));
+  write_text(dir / "labels.csv", header(2, 2) +
+                                     "r,0,0.0,0.25,0,0,0,0.1,-0.2,0.3,-0.4,a.png,b.png\n"
+                                     "r,0,0.1,0.50,0,0,0,0.5,0.6,0.7,0.8,b.png,a.png\n");
+  const Dataset d = Dataset::load({dir.path().string()}, small_options(2, 2, 4, 6));
+  const std::size_t indices[] = {0, 1};
+  const std::uint8_t flags[] = {1, 0};
+  Batch plain, mirrored;
+  d.fill_batch(indices, 2, plain);
+  d.fill_batch(indices, 2, mirrored, flags);
+  const int C = 6, R = 4, W = 6, H = 2;
+  for (int c = 0; c < C; ++c)
+    for (int y = 0; y < R; ++y)
+      for (int x = 0; x < W; ++x) {
+        ASSERT_EQ(mirrored.images[(c * R + y) * W + x], plain.images[(c * R + y) * W + (W - 1 - x)]) << c << " " << y << " " << x;
+        ASSERT_EQ(mirrored.images[((C + c) * R + y) * W + x], plain.images[((C + c) * R + y) * W + x]);
+      }
+  for (int t = 0; t < H; ++t) {
+    EXPECT_EQ(mirrored.actions[2 * t], plain.actions[2 * t]);
+    EXPECT_EQ(mirrored.actions[2 * t + 1], -plain.actions[2 * t + 1]);
+    EXPECT_EQ(mirrored.actions[2 * H + 2 * t + 1], plain.actions[2 * H + 2 * t + 1]);
+  }
+  EXPECT_FLOAT_EQ(mirrored.actions[1], 0.2f);
+  EXPECT_EQ(mirrored.tau, plain.tau);
+  // The test images are not left-right symmetric, so the flip is visible.
+  EXPECT_NE(mirrored.images, plain.images);
+}
+
 TEST(DatasetBatch, ConcurrentFillsAgree) {
   mepnav::test::TempDir dir;
   mepnav::test::SyntheticDatasetOptions so;

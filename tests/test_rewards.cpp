@@ -209,6 +209,41 @@ TEST(ObstaclePenaltyReward, PenalisesRolloutsEnteringAnInflatedCircle) {
   EXPECT_TRUE((r == 0.0f).all());
 }
 
+TEST(UnseenGroundReward, ChargesTheShareOfTheRolloutOutsideTheFieldOfView) {
+  // Start yaw 0 for every sample (the camera looks along +x), straight lines at 0, 30, 60, 90 and
+  // 180 degrees; 69 degree field of view (half 34.5): 0 and 30 stay in view. The others leave the
+  // 0.5 m self radius at t = 7 (0.08 m per step), so 14 of their 20 positions are unseen.
+  Lines l({0.8f, 0.8f, 0.8f, 0.8f, 0.8f}, {0.0f, kPiF / 6, kPiF / 3, kPiF / 2, kPiF}, 20, 0.1f, {5.0f, 0.0f});
+  l.yaw.col(0).setZero();
+  UnseenGroundReward term(69.0 * 3.14159265358979 / 180.0, 2.0f, 0.5f);
+  Eigen::ArrayXf r = Eigen::ArrayXf::Constant(5, 1.0f);
+  term.accumulate(l.view, r);
+  EXPECT_FLOAT_EQ(r[0], 1.0f);
+  EXPECT_FLOAT_EQ(r[1], 1.0f);
+  for (int i = 2; i < 5; ++i) EXPECT_NEAR(r[i], 1.0f - 2.0f * 14.0f / 20.0f, 1e-6) << i;
+  // A wider camera (120 degrees, half 60) sees the 60-degree line too (on its edge: in view).
+  UnseenGroundReward wide(120.0 * 3.14159265358979 / 180.0 + 1e-6, 2.0f, 0.5f);
+  r.setZero();
+  wide.accumulate(l.view, r);
+  EXPECT_EQ(r[2], 0.0f);
+  EXPECT_LT(r[3], 0.0f);
+  // The self radius: with 2 m nothing of the 1.6 m lines counts.
+  UnseenGroundReward blind_spot(69.0 * 3.14159265358979 / 180.0, 2.0f, 2.0f);
+  r.setZero();
+  blind_spot.accumulate(l.view, r);
+  EXPECT_TRUE((r == 0.0f).all());
+  EXPECT_THROW(UnseenGroundReward(0.0, 1.0f, 0.5f), Error);
+  EXPECT_THROW(UnseenGroundReward(3.2, 1.0f, 0.5f), Error);
+  // make_paper_reward adds it only with a predictor and a positive weight.
+  Config c;
+  c.reward.unseen_weight = 1.0;
+  LinearPredictor predictor(0.16f);
+  EXPECT_NE(make_paper_reward(c, &predictor).find<UnseenGroundReward>(), nullptr);
+  EXPECT_EQ(make_paper_reward(c, nullptr).find<UnseenGroundReward>(), nullptr);
+  c.reward.unseen_weight = 0.0;
+  EXPECT_EQ(make_paper_reward(c, &predictor).find<UnseenGroundReward>(), nullptr);
+}
+
 TEST(CompositeReward, SumsItsTerms) {
   const Config c;
   LinearPredictor predictor(0.16f);

@@ -152,6 +152,25 @@ TEST(Trainer, SameSeedSameWeightsWithOneAndTwoThreads) {
   EXPECT_NE(load_params(s.config, s.dir / "t3" / "w.safetensors"), w1);
 }
 
+TEST(Trainer, MirrorAugmentationIsDeterministicAndChangesTraining) {
+  // train.mirror draws its flips from the trainer's seeded generator: the same seed gives the same
+  // weights with 1 and 2 threads, and the flips change what is learned (weights differ from plain).
+  SmallRun s;
+  TrainRequest req;
+  req.out = (s.dir / "plain" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, req);
+  s.config.train.mirror = true;
+  s.config.train.threads = 1;
+  req.out = (s.dir / "m1" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, req);
+  s.config.train.threads = 2;
+  req.out = (s.dir / "m2" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, req);
+  const auto m1 = load_params(s.config, s.dir / "m1" / "w.safetensors");
+  EXPECT_EQ(m1, load_params(s.config, s.dir / "m2" / "w.safetensors"));
+  EXPECT_NE(m1, load_params(s.config, s.dir / "plain" / "w.safetensors"));
+}
+
 TEST(Trainer, ResumeEqualsAnUninterruptedRun) {
   SmallRun s;
   s.config.train.threads = 2;

@@ -144,6 +144,15 @@ struct CourseArgs {
   double time_limit = 600.0;
 };
 
+/// The layers under a --config file: the simulator defaults, then (--quick, --small-network) the
+/// quick network and training; the file's keys override both, so a quick run can still change, say,
+/// the image size or the epochs.
+Config simulator_base(bool quick_network) {
+  Config c = experiment::simulator_defaults();
+  if (quick_network) experiment::apply_quick_config(c);
+  return c;
+}
+
 void course_cmd(const CourseArgs& a) {
   const Config config = load_config_or_default(a.common.config, experiment::simulator_defaults());
   const sim::World world = sim::World::load(a.common.world);
@@ -171,11 +180,10 @@ struct ExperimentArgs {
 };
 
 void experiment_cmd(const ExperimentArgs& a) {
-  Config config = load_config_or_default(a.config, experiment::simulator_defaults());
+  const Config config = load_config_or_default(a.config, simulator_base(a.quick || a.small_network));
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
   experiment::ExperimentOptions options =
       a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
-  if (a.quick || a.small_network) experiment::apply_quick_config(config);
   options.seed = a.seed;
   const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
@@ -199,9 +207,8 @@ struct EvaluateArgs {
 };
 
 void evaluate_cmd(const EvaluateArgs& a) {
-  Config config = load_config_or_default(a.common.config, experiment::simulator_defaults());
   if (a.quick && a.small_network) throw Error({"", 0, 0, "--small-network"}, "give --quick or --small-network, not both");
-  if (a.quick || a.small_network) experiment::apply_quick_config(config);
+  const Config config = load_config_or_default(a.common.config, simulator_base(a.quick || a.small_network));
   const sim::World world = sim::World::load(a.common.world);
   experiment::EvaluationRequest req;
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;

@@ -86,6 +86,11 @@ struct TrainOptions {
   TrainLoss loss = TrainLoss::kMse;  ///< mse (paper) | weighted | quantile
   double loss_scale = 0.1;  ///< m, weighted: a target of loss_scale metres weighs twice a zero target
   double quantile = 0.8;    ///< quantile: the level q of the pinball loss, in (0, 1)
+  /// Mirror augmentation (docs/training.md, "Mirror augmentation"): each training sample is, with
+  /// probability 1/2 per epoch, seen mirrored left-right (every history frame flipped, every omega_t
+  /// negated; tau and e_t unchanged, since Dubins geometry and the terrain's physics are mirror
+  /// symmetric). Validation samples are never mirrored. false = the paper (no augmentation).
+  bool mirror = false;
 };
 
 /// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.
@@ -117,6 +122,12 @@ struct RewardOptions {
   bool goal_lower_clip = true;
   /// Ensembles (several weights files): tau~ = mean + ensemble_kappa * population std over the members.
   double ensemble_kappa = 1.0;
+  /// Look before you turn (docs/planner.md, "Unseen ground"): with a predictor, each sample loses
+  /// unseen_weight * (share of its H rollout positions outside the current camera's horizontal field
+  /// of view, camera.hfov_deg, and farther than unseen_self_radius from the start). The network's
+  /// tau~ is only evidence about ground the current frame shows. 0 = the paper (no such term).
+  double unseen_weight = 0.0;
+  double unseen_self_radius = 0.5;  ///< m, positions this close to the start count as seen
 };
 
 /// `navigator:` the robot-stack control loop.

@@ -7,6 +7,9 @@
 #include "mepnav/nn/error_predictor.hpp"
 
 namespace mepnav {
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+}  // namespace
 
 void GoalReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {
   const Eigen::Index n = r.samples(), horizon = r.horizon();
@@ -85,10 +88,41 @@ void ObstaclePenaltyReward::accumulate(const RolloutView& r, Eigen::ArrayXf& rew
   reward += values_;
 }
 
+UnseenGroundReward::UnseenGroundReward(double hfov_rad, float weight, float self_radius)
+    : tan_half_(float(std::tan(0.5 * hfov_rad))), weight_(weight), self_radius2_(self_radius * self_radius) {
+  if (!(hfov_rad > 0.0 && hfov_rad < kPi)) throw Error("unseen-ground reward: the field of view must be in (0, 180) degrees");
+}
+
+void UnseenGroundReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {
+  const Eigen::Index n = r.samples(), horizon = r.horizon();
+  const auto& x = *r.x;
+  const auto& y = *r.y;
+  count_.setZero(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    // The start yaw is the same for every sample; reading it per sample keeps the term exact if a
+    // caller ever mixes starts. In view: ahead (along >= 0) and |across| <= tan(hfov / 2) * along.
+    const float c = std::cos((*r.yaw)(i, 0)), s = std::sin((*r.yaw)(i, 0));
+    float unseen = 0;
+    for (Eigen::Index t = 1; t <= horizon; ++t) {
+      const float px = x(i, t), py = y(i, t);
+      const float along = c * px + s * py, across = -s * px + c * py;
+      const bool near = px * px + py * py <= self_radius2_;
+      const bool in_view = along >= 0.0f && std::abs(across) <= tan_half_ * along;
+      unseen += (near || in_view) ? 0.0f : 1.0f;
+    }
+    count_[i] = unseen;
+  }
+  values_ = -weight_ / float(horizon) * count_;
+  reward += values_;
+}
+
 CompositeReward make_paper_reward(const Config& config, ErrorPredictor* predictor) {
   CompositeReward reward;
   reward.emplace<GoalReward>(config.reward, config.model, config.label.horizon);
   if (predictor) reward.emplace<TraversabilityReward>(predictor, config.reward, config.model, config.label.horizon);
+  if (predictor && config.reward.unseen_weight > 0.0)
+    reward.emplace<UnseenGroundReward>(config.camera.hfov_deg * kPi / 180.0, float(config.reward.unseen_weight),
+                                       float(config.reward.unseen_self_radius));
   return reward;
 }
 

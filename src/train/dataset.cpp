@@ -630,7 +630,7 @@ Split Dataset::split(double val_fraction, std::uint64_t seed, double block_secon
   return out;
 }
 
-void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out) const {
+void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror) const {
   if (count < 0) throw std::invalid_argument("Dataset::fill_batch: negative count");
   const std::size_t B = static_cast<std::size_t>(count);
   const std::size_t plane = static_cast<std::size_t>(rows_) * static_cast<std::size_t>(cols_);
@@ -650,6 +650,15 @@ void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out) cons
       nn::frames_to_input(&src, 1, rows_, cols_, out.images.data() + b * per_sample_image + 3 * f * plane);
     }
     std::copy_n(actions(i), per_sample_actions, out.actions.data() + b * per_sample_actions);
+    if (mirror && mirror[b]) {
+      // Left-right mirror: a turn to the left in the mirrored image is a turn to the right in the
+      // original, so omega changes sign; distances (tau, e_t) do not change.
+      float* img = out.images.data() + b * per_sample_image;
+      for (std::size_t r = 0; r < per_sample_image; r += static_cast<std::size_t>(cols_))
+        std::reverse(img + r, img + r + static_cast<std::size_t>(cols_));
+      float* a = out.actions.data() + b * per_sample_actions;
+      for (int t = 0; t < horizon_; ++t) a[2 * t + 1] = -a[2 * t + 1];
+    }
     out.tau[b] = tau_[i];
     if (has_deviations()) std::copy_n(deviations(i), horizon_, out.deviations.data() + b * horizon_);
   }

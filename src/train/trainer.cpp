@@ -156,8 +156,8 @@ void parallel_chunks(WorkerPool& pool, int chunks, std::vector<Worker>& workers,
 /// sums. With batch_elements > 0 it also writes w.dtau = d(mean loss over batch_elements elements) /
 /// d(head outputs), the gradient the backward pass starts from.
 ChunkSums forward_chunk(const Net& net, const nn::ElementLoss& loss, const Dataset& data, const std::size_t* indices,
-                        int count, Worker& w, int batch_elements) {
-  data.fill_batch(indices, count, w.batch);
+                        int count, Worker& w, int batch_elements, const std::uint8_t* mirror = nullptr) {
+  data.fill_batch(indices, count, w.batch, mirror);
   const int K = net.outputs_per_sample();
   const std::size_t n = static_cast<std::size_t>(count) * static_cast<std::size_t>(K);
   w.pred.resize(static_cast<std::size_t>(count));
@@ -281,6 +281,7 @@ nlohmann::json run_identity(const Config& c, const Dataset& data) {
     if (c.train.loss == TrainLoss::kWeighted) id["loss_scale"] = c.train.loss_scale;
     if (c.train.loss == TrainLoss::kQuantile) id["quantile"] = c.train.quantile;
   }
+  if (c.train.mirror) id["mirror"] = true;  // likewise only when on
   return id;
 }
 
@@ -503,6 +504,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   const std::size_t n = split.train.size();
   const int batches = static_cast<int>((n + batch - 1) / batch);
   std::vector<std::size_t> order;
+  std::vector<std::uint8_t> mirror_flags;
   auto epoch_rate_start = Clock::now();
   std::size_t samples_seen = 0;
   while (!st.finished) {
@@ -510,6 +512,15 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     const auto t0 = Clock::now();
     order = split.train;
     for (std::size_t i = order.size(); i-- > 1;) std::swap(order[i], order[static_cast<std::size_t>(rng() % (i + 1))]);
+    // train.mirror: one coin per position of this epoch's order, drawn after the shuffle from the
+    // same generator, so the flips are as reproducible as the order (any thread count, --resume).
+    if (tr.mirror) {
+      mirror_flags.resize(order.size());
+      for (std::size_t i = 0; i < order.size(); i += 64) {
+        const std::uint64_t bits = rng();
+        for (std::size_t k = 0; k < 64 && i + k < order.size(); ++k) mirror_flags[i + k] = static_cast<std::uint8_t>((bits >> k) & 1u);
+      }
+    }
     double loss_sum = 0;
     auto last_report = Clock::now();
     for (int bi = 0; bi < batches; ++bi) {
@@ -518,7 +529,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       const int chunks = (B + kChunk - 1) / kChunk;
       parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
         const int start = c * kChunk, count = std::min(kChunk, B - start);
-        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K).loss;
+        const std::uint8_t* flips =
+            tr.mirror ? mirror_flags.data() + static_cast<std::size_t>(bi) * batch + static_cast<std::size_t>(start) : nullptr;
+        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips).loss;
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());

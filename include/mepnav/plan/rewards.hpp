@@ -86,6 +86,26 @@ class TraversabilityReward final : public RewardTerm {
   Eigen::ArrayXf tau_;
 };
 
+/// Look before you turn (docs/planner.md, "Unseen ground"): the network's tau~ is evidence only
+/// about ground the current image shows, so a sample is charged for the part of its rollout outside
+/// the camera's horizontal field of view at the start pose:
+///   R_u = -weight * #{t in 1..H : ||p_t|| > self_radius and |bearing(p_t) - yaw_0| > hfov / 2} / H
+/// (p_t the canonical rollout's positions relative to the start, yaw_0 the start yaw). A gentle turn
+/// (at most hfov over the horizon) stays in view; a sharp turn toward ground the camera has not shown
+/// costs up to `weight`, comparable to the goal reward's [0, 1]. The camera is taken at the robot's
+/// reference point looking along yaw_0 (camera.mount_forward is small against the rollout lengths).
+class UnseenGroundReward final : public RewardTerm {
+ public:
+  /// hfov_rad in (0, pi): the horizontal field of view; weight >= 0; self_radius >= 0 (m).
+  UnseenGroundReward(double hfov_rad, float weight, float self_radius);
+  void accumulate(const RolloutView& r, Eigen::ArrayXf& reward) override;
+  std::string name() const override { return "unseen"; }
+
+ private:
+  float tan_half_, weight_, self_radius2_;
+  Eigen::ArrayXf count_;
+};
+
 /// A disc to stay out of, in world coordinates.
 struct Circle {
   double x = 0, y = 0, radius = 0;

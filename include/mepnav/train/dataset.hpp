@@ -161,7 +161,10 @@ class Dataset {
   /// Writes samples indices[0..count) into out, in that order. Thread-safe (const, no shared state);
   /// allocates nothing when out's vectors already have the capacity (e.g. from an earlier call with
   /// the same or a larger count). Indices must be < size().
-  void fill_batch(const std::size_t* indices, int count, Batch& out) const;
+  /// mirror (optional, count flags): where mirror[b] != 0, sample b is written mirrored left-right:
+  /// every frame's columns reversed (x -> cols - 1 - x) and every omega_t negated; tau and the
+  /// deviations are unchanged (train.mirror, docs/training.md "Mirror augmentation").
+  void fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror = nullptr) const;
 
  private:
   std::size_t frame_bytes() const { return 3 * static_cast<std::size_t>(rows_) * static_cast<std::size_t>(cols_); }
