@@ -140,20 +140,25 @@ TEST(LabelKill, DatasetIsOldOrNewNeverMixedAndNoOrphansRemain) {
   const double duration = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   ASSERT_EQ(horizons(temp / "ds"), std::make_pair(20, 20));
   int old_seen = 0, new_seen = 0;
-  for (int k = 0; k < 20; ++k) {
-    // Alternate the horizon so that "old" and "new" differ; kill from 5 ms to 1.3 x an uninterrupted
-    // run's duration, so that kills land while reading, labeling, writing and after completion.
+  auto kill_after = [&](int k, double seconds) {
+    // Alternate the horizon so that "old" and "new" differ.
     const bool to_ten = k % 2 == 0;
     const std::pair<int, int> before = horizons(temp / "ds");
-    const std::string delay = std::to_string(0.005 + 1.3 * duration * k / 19.0);
     // --foreground: timeout signals only the tool and waits for it (without it, timeout KILLs its
     // own process group, itself included, and returns while the tool may still be dying).
-    label(to_ten ? "h10.yaml" : "h20.yaml", "timeout --foreground -s KILL " + delay + " ");
+    label(to_ten ? "h10.yaml" : "h20.yaml", "timeout --foreground -s KILL " + std::to_string(seconds) + " ");
     const std::pair<int, int> after = horizons(temp / "ds");
     ASSERT_EQ(after.first, after.second) << "labels.csv and summary.json from different runs, kill " << k;
     ASSERT_TRUE(after == before || after.first == (to_ten ? 10 : 20)) << k;
     (after == before ? old_seen : new_seen)++;
-  }
+  };
+  // Kills from 5 ms to 1.3 x an uninterrupted run's duration, so that they land while reading,
+  // labeling, writing and after completion.
+  for (int k = 0; k < 20; ++k) kill_after(k, 0.005 + 1.3 * duration * k / 19.0);
+  // On a loaded machine the later runs can be slower than the first, so that every kill interrupts
+  // one: then allow longer (2, 4, ... 16 x the first run's duration) until one run completes, so that
+  // the completed case is always exercised (it used to flake here under load).
+  for (int k = 20; new_seen == 0 && k < 24; ++k) kill_after(k, duration * double(2 << (k - 20)));
   // A completed run afterwards cleans up whatever the kills left.
   ASSERT_EQ(label("h10.yaml"), 0);
   EXPECT_EQ(horizons(temp / "ds"), std::make_pair(10, 10));
