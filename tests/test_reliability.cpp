@@ -349,6 +349,18 @@ TEST_F(LabelsFile, DuplicateExecutedSampleIsRejected) {
   EXPECT_EQ(load("r,0,0.1,0.2,0,0,0,1,0,1,0,a.png,b.png\nq,0,0.1,0.2,0,0,0,1,0,1,0,a.png,b.png\n").size(), 2u);
 }
 
+TEST_F(LabelsFile, TimesBeyondTheRunLogLimitAreRejected) {
+  // fuzz_labels (session 5): t = 3.3e49 loaded, then the split's block index floor(t / val_block)
+  // overflowed long long (undefined behaviour; UBSan: float-cast-overflow in Dataset::split).
+  EXPECT_CONTAINS(load_error("r,0,0.1,0.2,0,0,0,1,0,1,0,a.png,b.png\n"
+                             "r,0,33333333333333333333333333333333333333333333333333.4,0.2,0,0,0,1,0,1,0,a.png,b.png\n"),
+                  "labels.csv:3:3: field 't': t = 33333333333333333333333333333333333333333333333333.4 s is beyond the limit of 1e11 s");
+  EXPECT_CONTAINS(load_error("r,0,-2e11,0.2,0,0,0,1,0,1,0,a.png,b.png\n"), "labels.csv:2:3: field 't'");
+  // At the limit: loads and splits (two blocks 1e11 s apart).
+  const train::Dataset d = load("r,0,0,0.2,0,0,0,1,0,1,0,a.png,b.png\nr,0,1e11,0.2,0,0,0,1,0,1,0,a.png,b.png\n");
+  EXPECT_EQ(d.split(0.5, 1, 10.0).blocks, 2u);
+}
+
 TEST_F(LabelsFile, CounterfactualRowsShareTheirExecutedSiblingsTime) {
   const std::string rows =
       "r,0,0.1,0.2,0,0,0,1,0,1,0,a.png,b.png,executed\n"

@@ -30,6 +30,10 @@
 
 namespace mepnav::train {
 
+/// |t| of a labels.csv row beyond which it is rejected (s): the run logs' limit, the year 5138.
+constexpr double kMaxLabelSeconds = 1e11;
+
+
 namespace fs = std::filesystem;
 
 DatasetOptions DatasetOptions::from_config(const Config& config) {
@@ -328,6 +332,11 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
                     "expected a non-negative integer, got '" + table.text(r, c_segment) + "'");
       }
       const double t = table.number(r, c_t);
+      // The run logs' limit (log/run_log.cpp): a labels.csv t is seconds since the run's first stamp
+      // or since 1970, never beyond 1e11 s (the year 5138). Beyond it the split's block index
+      // floor(t / val_block) does not fit an integer (found by fuzz_labels).
+      if (!(std::abs(t) <= kMaxLabelSeconds))
+        throw Error(cell(table, r, c_t), "t = " + table.text(r, c_t) + " s is beyond the limit of 1e11 s (the year 5138)");
       const double tau = as_float(table, r, c_tau);
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
       for (std::size_t c : c_state) (void)table.number(r, c);  // throws naming the cell
@@ -589,7 +598,10 @@ Split Dataset::split(double val_fraction, std::uint64_t seed, double block_secon
     long long current = -1;
     for (std::size_t i : members) {
       // The small epsilon keeps a sample at exactly t_first + j B (up to rounding) in block j.
-      const long long j = static_cast<long long>(std::floor((t_[i] - t_first) / block_seconds + 1e-9));
+      // Times are within +-1e11 s (load) and blocks at least 1 ms (val_block), so j < 2e14: exact in
+      // double and in range of long long; the clamp keeps that true for any block length.
+      const double jd = std::floor((t_[i] - t_first) / block_seconds + 1e-9);
+      const long long j = static_cast<long long>(std::min(jd, 9.0e15));
       if (j != current) {
         blocks.emplace_back();
         current = j;
