@@ -97,6 +97,11 @@ def config_from_dict(doc, name="<config>"):
     for key, value in tr.items():
         if hasattr(cfg.train, key):
             setattr(cfg.train, key, _typed(value, getattr(cfg.train, key), (name, 0, 0, f"train.{key}")))
+    if tr.get("mirror") is True:
+        # mepnav's train.mirror (docs/training.md) is not implemented here: say so instead of
+        # training without it.
+        raise MepnavError("mirror augmentation is mepnav's (C++ trainer) only; the PyTorch trainer has none",
+                          name, field="train.mirror")
     label = doc.get("label") or {}
     for key in ("horizon", "history_frames"):
         if key in label:

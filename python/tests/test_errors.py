@@ -81,6 +81,13 @@ class BadInput(common.TempDirTest):
             MepnavDataset([data], tiny())
         self.assertOneLine(e.exception, "labels.csv:4:4:", "field 'tau'", "expected a finite number, got 'abc'")
 
+    def test_mirror_augmentation_is_refused_not_dropped(self):
+        # train.mirror is the C++ trainer's; the PyTorch one says so instead of training without it.
+        with self.assertRaises(MepnavError) as e:
+            config_from_dict({"train": {"mirror": True}}, "m.yaml")
+        self.assertOneLine(e.exception, "m.yaml", "train.mirror")
+        config_from_dict({"train": {"mirror": False}}, "m.yaml")  # the C++ default, as to_yaml writes it
+
 
 if __name__ == "__main__":
     import unittest
