@@ -31,18 +31,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-/// Runs f expecting mepnav::Error; returns what() ("" and a failure when nothing was thrown).
-template <class F> std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "expected a mepnav::Error";
-  return "";
-}
-
-#define EXPECT_CONTAINS(text, needle) EXPECT_NE(std::string(text).find(needle), std::string::npos) << (text)
+using test::error_of;
 
 void write(const fs::path& path, const std::string& text) {
   fs::create_directories(path.parent_path());
@@ -354,10 +343,12 @@ TEST_F(LabelsFile, TimesBeyondTheRunLogLimitAreRejected) {
   // overflowed long long (undefined behaviour; UBSan: float-cast-overflow in Dataset::split).
   EXPECT_CONTAINS(load_error("r,0,0.1,0.2,0,0,0,1,0,1,0,a.png,b.png\n"
                              "r,0,33333333333333333333333333333333333333333333333333.4,0.2,0,0,0,1,0,1,0,a.png,b.png\n"),
-                  "labels.csv:3:3: field 't': t = 33333333333333333333333333333333333333333333333333.4 s is beyond the limit of 1e11 s");
+                  "labels.csv:3:3: field 't': t = 33333333333333333333333333333333333333333333333333.4 s is not below the limit of 1e11 s");
   EXPECT_CONTAINS(load_error("r,0,-2e11,0.2,0,0,0,1,0,1,0,a.png,b.png\n"), "labels.csv:2:3: field 't'");
-  // At the limit: loads and splits (two blocks 1e11 s apart).
-  const train::Dataset d = load("r,0,0,0.2,0,0,0,1,0,1,0,a.png,b.png\nr,0,1e11,0.2,0,0,0,1,0,1,0,a.png,b.png\n");
+  // The limit is the run logs' (kMaxTimestampSeconds): exactly 1e11 s is rejected as there, just
+  // below it loads and splits (two blocks almost 1e11 s apart).
+  EXPECT_CONTAINS(load_error("r,0,1e11,0.2,0,0,0,1,0,1,0,a.png,b.png\n"), "labels.csv:2:3: field 't': t = 1e11 s is not below the limit");
+  const train::Dataset d = load("r,0,0,0.2,0,0,0,1,0,1,0,a.png,b.png\nr,0,99999999999,0.2,0,0,0,1,0,1,0,a.png,b.png\n");
   EXPECT_EQ(d.split(0.5, 1, 10.0).blocks, 2u);
 }
 

@@ -280,16 +280,13 @@ bool declared_time_unit(const YAML::Node& root, const std::string& file, TimeUni
 /// unit covers epoch times from 1973 on, seconds every relative time).
 bool detect_unit(double t, TimeUnit& unit) {
   const double m = std::abs(t);
-  if (m < 1e11) unit = TimeUnit::kSeconds;
+  if (m < kMaxTimestampSeconds) unit = TimeUnit::kSeconds;
   else if (m < 1e14) unit = TimeUnit::kMilliseconds;
   else if (m < 1e17) unit = TimeUnit::kMicroseconds;
   else if (m < 1e20) unit = TimeUnit::kNanoseconds;
   else return false;
   return true;
 }
-
-/// |t| in seconds (after the unit) beyond which a timestamp is rejected: 1e11 s is the year 5138.
-constexpr double kMaxAbsoluteSeconds = 1e11;
 
 SourceLocation t_location(const io::CsvTable& table, std::size_t r, std::size_t c) {
   return {table.path(), table.line(r), static_cast<int>(c + 1), table.header()[c]};
@@ -371,7 +368,7 @@ RunLog read_run_log(const fs::path& dir, const RunLogReadOptions& options) {
       const double t = unshifted.seconds(st.table->text(0, st.t_col), st.table->number(0, st.t_col));
       // Beyond this no unit is plausible (and the whole seconds would not fit the offset's int64),
       // e.g. time_unit: s declared for nanosecond stamps.
-      if (!(std::abs(t) < kMaxAbsoluteSeconds)) {
+      if (!(std::abs(t) < kMaxTimestampSeconds)) {
         throw Error(t_location(*st.table, 0, st.t_col),
                     "timestamp " + st.table->text(0, st.t_col) + " read as " + unit_name(log.time.unit) +
                         (log.time.unit_declared ? " (run.yaml time_unit)" : " (detected)") +

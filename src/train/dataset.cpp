@@ -26,12 +26,10 @@
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/csv.hpp"
 #include "mepnav/io/image_file.hpp"
+#include "mepnav/log/run_log.hpp"
 #include "mepnav/nn/image_input.hpp"
 
 namespace mepnav::train {
-
-/// |t| of a labels.csv row beyond which it is rejected (s): the run logs' limit, the year 5138.
-constexpr double kMaxLabelSeconds = 1e11;
 
 
 namespace fs = std::filesystem;
@@ -332,11 +330,11 @@ Dataset Dataset::load(const std::vector<std::string>& directories, const Dataset
                     "expected a non-negative integer, got '" + table.text(r, c_segment) + "'");
       }
       const double t = table.number(r, c_t);
-      // The run logs' limit (log/run_log.cpp): a labels.csv t is seconds since the run's first stamp
-      // or since 1970, never beyond 1e11 s (the year 5138). Beyond it the split's block index
-      // floor(t / val_block) does not fit an integer (found by fuzz_labels).
-      if (!(std::abs(t) <= kMaxLabelSeconds))
-        throw Error(cell(table, r, c_t), "t = " + table.text(r, c_t) + " s is beyond the limit of 1e11 s (the year 5138)");
+      // The run logs' limit (kMaxTimestampSeconds, log/run_log.hpp): a labels.csv t is seconds since
+      // the run's first stamp or since 1970, so it is below 1e11 s (the year 5138). Beyond it the
+      // split's block index floor(t / val_block) does not fit an integer (found by fuzz_labels).
+      if (!(std::abs(t) < kMaxTimestampSeconds))
+        throw Error(cell(table, r, c_t), "t = " + table.text(r, c_t) + " s is not below the limit of 1e11 s (the year 5138)");
       const double tau = as_float(table, r, c_tau);
       if (tau < 0) throw Error(cell(table, r, c_tau), "tau is a norm and must be >= 0, got " + table.text(r, c_tau));
       for (std::size_t c : c_state) (void)table.number(r, c);  // throws naming the cell

@@ -77,6 +77,10 @@ const char* to_string(TimeUnit unit);
 /// row over the three streams): 27.8 hours. A longer span is rejected before anything is resampled;
 /// it is almost always a log in ms, us or ns read as seconds (docs/data-format.md, "Timestamps").
 inline constexpr double kMaxRunSpanSeconds = 1e5;
+/// |t| in seconds (after the time unit) from which on a timestamp is rejected, in a run log and in a
+/// dataset's labels.csv alike: 1e11 s from 1970 is the year 5138. It is also where the unit detection
+/// switches from seconds to milliseconds (read_run_log).
+inline constexpr double kMaxTimestampSeconds = 1e11;
 /// An earliest timestamp (in seconds) at least this large is taken as an absolute (epoch) time and
 /// a whole-second offset is subtracted (11.6 days: no relative log starts that late).
 inline constexpr double kTimeOffsetThresholdSeconds = 1e6;
