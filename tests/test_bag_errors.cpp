@@ -49,7 +49,6 @@ std::string slurp(const std::filesystem::path& p) {
 void spit(const std::filesystem::path& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
 bool one_line(const std::string& s) { return s.find('\n') == std::string::npos; }
 
-#define EXPECT_CONTAINS(text, part) EXPECT_NE((text).find(part), std::string::npos) << (text)
 
 TEST(BagErrors, TruncatedMcap) {
   test::TempDir dir;

@@ -2,17 +2,13 @@
 
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "test_support.hpp"
 
 namespace mepnav {
 namespace {
 
 std::string error_of(const std::string& yaml) {
-  try {
-    parse_config(yaml, "mepnav.yaml");
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
+  return test::error_of([&] { parse_config(yaml, "mepnav.yaml"); });
 }
 
 TEST(Config, DefaultsAreThePapers) {

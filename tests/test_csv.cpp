@@ -9,16 +9,10 @@ namespace mepnav::io {
 namespace {
 
 std::string error_of(const std::string& text, const char* column = nullptr) {
-  try {
+  return test::error_of([&] {
     CsvTable t = CsvTable::parse(text, "odometry.csv");
-    if (column) {
-      const auto c = t.column(column);
-      t.numbers(c);
-    }
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
+    if (column) t.numbers(t.column(column));
+  });
 }
 
 TEST(Csv, ColumnsByNameInAnyOrderWithExtras) {

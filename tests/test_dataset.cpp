@@ -88,7 +88,6 @@ std::string load_error(const std::vector<std::string>& dirs, const DatasetOption
   return "(no error)";
 }
 
-#define EXPECT_CONTAINS(text, part) EXPECT_NE(std::string(text).find(part), std::string::npos) << (text)
 
 // ---------------------------------------------------------------- loading
 

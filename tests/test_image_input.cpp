@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "mepnav/error.hpp"
+#include "test_support.hpp"
 
 namespace {
 
@@ -33,12 +34,7 @@ cv::Mat pattern_bgr(int rows, int cols) {
 
 std::string error_of(const cv::Mat& m, int rows, int cols) {
   std::vector<std::uint8_t> out(3 * static_cast<std::size_t>(std::max(rows, 1)) * std::max(cols, 1));
-  try {
-    preprocess_frame(m, rows, cols, out.data());
-  } catch (const mepnav::Error& e) {
-    return e.what();
-  }
-  return "";
+  return mepnav::test::error_of([&] { preprocess_frame(m, rows, cols, out.data()); });
 }
 
 TEST(PreprocessFrame, SameSizeIsPlanarRgbRowMajor) {

@@ -9,7 +9,23 @@
 #include <string>
 #include <unistd.h>
 
+#include "mepnav/error.hpp"
+
+/// EXPECT that text contains needle (both anything std::string can be made from); prints text if not.
+#define EXPECT_CONTAINS(text, needle) EXPECT_NE(std::string(text).find(needle), std::string::npos) << (text)
+
 namespace mepnav::test {
+
+/// Runs f expecting a mepnav::Error; returns its what() ("" and a test failure when nothing was thrown).
+template <class F> std::string error_of(F&& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "expected a mepnav::Error";
+  return "";
+}
 
 /// The repo's root and ../shared/data (real recorded data; tests that need it GTEST_SKIP when absent).
 inline std::filesystem::path source_dir() { return MEPNAV_SOURCE_DIR; }

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdint>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string>
 
@@ -57,22 +58,29 @@ std::string epoch_text(double t, std::int64_t per_second) {
   return s;
 }
 
-/// Copies the example run into dir with the first column (t) of every CSV rewritten by epoch_text.
-void write_epoch_copy(const fs::path& dir, std::int64_t per_second, const std::string& run_yaml_extra = "") {
-  const fs::path src = test::source_dir() / "examples" / "data" / "example_run";
-  fs::create_directories(dir);
-  fs::copy(src / "images", dir / "images", fs::copy_options::recursive);
+/// Writes odometry.csv, commands.csv and images.csv of from_dir into to_dir (may be the same) with the
+/// first column (t) of every data row replaced by rewrite(t as text); headers and other columns kept.
+void rewrite_times(const fs::path& from_dir, const fs::path& to_dir,
+                   const std::function<std::string(const std::string&)>& rewrite) {
   for (const char* name : {"odometry.csv", "commands.csv", "images.csv"}) {
-    std::istringstream in(read_text(src / name));
+    std::istringstream in(read_text(from_dir / name));
     std::string line, out;
     std::getline(in, line);
     out += line + "\n";
     while (std::getline(in, line)) {
       const auto comma = line.find(',');
-      out += epoch_text(std::stod(line.substr(0, comma)), per_second) + line.substr(comma) + "\n";
+      out += rewrite(line.substr(0, comma)) + line.substr(comma) + "\n";
     }
-    write_text(dir / name, out);
+    write_text(to_dir / name, out);
   }
+}
+
+/// Copies the example run into dir with the first column (t) of every CSV rewritten by epoch_text.
+void write_epoch_copy(const fs::path& dir, std::int64_t per_second, const std::string& run_yaml_extra = "") {
+  const fs::path src = test::source_dir() / "examples" / "data" / "example_run";
+  fs::create_directories(dir);
+  fs::copy(src / "images", dir / "images", fs::copy_options::recursive);
+  rewrite_times(src, dir, [&](const std::string& t) { return epoch_text(std::stod(t), per_second); });
   write_text(dir / "run.yaml", read_text(src / "run.yaml") + run_yaml_extra);
 }
 
@@ -95,18 +103,7 @@ void expect_same_labels(const LabeledRun& original, const LabeledRun& epoch) {
 
 fs::path example_dir() { return test::source_dir() / "examples" / "data" / "example_run"; }
 
-/// Runs f expecting mepnav::Error; returns what().
-template <class F> std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "expected a mepnav::Error";
-  return "";
-}
-
-#define EXPECT_CONTAINS(text, needle) EXPECT_NE(std::string(text).find(needle), std::string::npos) << (text)
+using test::error_of;
 
 TEST(TimeUnits, EpochNanosecondsLabelLikeTheOriginal) {
   test::TempDir tmp;
@@ -155,17 +152,7 @@ TEST(TimeUnits, RunYamlTimeUnitIsUsed) {
   test::TempDir tmp;
   const fs::path dir = tmp / "run";
   write_epoch_copy(dir, 1000000000, "time_unit: ns\n");
-  for (const char* name : {"odometry.csv", "commands.csv", "images.csv"}) {
-    std::istringstream in(read_text(dir / name));
-    std::string line, out;
-    std::getline(in, line);
-    out += line + "\n";
-    while (std::getline(in, line)) {
-      const auto comma = line.find(',');
-      out += std::to_string(std::stoll(line.substr(0, comma)) - kEpochSeconds * 1000000000LL) + line.substr(comma) + "\n";
-    }
-    write_text(dir / name, out);
-  }
+  rewrite_times(dir, dir, [](const std::string& t) { return std::to_string(std::stoll(t) - kEpochSeconds * 1000000000LL); });
   const LabeledRun run = label_dir(dir);
   expect_same_labels(label_dir(example_dir()), run);
   EXPECT_EQ(run.time.unit, TimeUnit::kNanoseconds);

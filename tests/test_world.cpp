@@ -14,13 +14,7 @@ const char* kBase = "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n";
 
 /// Parses text expecting an error; returns what() so that tests can check file:line:col and key.
 std::string error_of(const std::string& text) {
-  try {
-    World::parse(text, "w.yaml");
-  } catch (const Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "expected an error for:\n" << text;
-  return "";
+  return test::error_of([&] { World::parse(text, "w.yaml"); });
 }
 
 #define EXPECT_ERROR(text, expected_substring)                      \
