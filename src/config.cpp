@@ -4,6 +4,7 @@
 
 #include "mepnav/io/yaml.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -36,7 +37,7 @@ template <class V> void visit(NetworkOptions& o, V& v) {
   v("image_embedding", o.image_embedding); v("init_hidden", o.init_hidden);
   v("action_hidden", o.action_hidden); v("action_embedding", o.action_embedding);
   v("lstm_hidden", o.lstm_hidden); v("head_hidden", o.head_hidden); v("leaky_slope", o.leaky_slope);
-  v("output", o.output);
+  v("output", o.output); v("path_layers", o.path_layers); v("path_heights", o.path_heights);
 }
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
@@ -215,6 +216,26 @@ std::vector<ConfigProblem> check(const NetworkOptions& o) {
   c.in_range("lstm_hidden", o.lstm_hidden, 1, 1 << 14);
   for (int v : o.head_hidden) if (v < 1 || v > (1 << 16)) c.add("head_hidden", "entries must be in [1, 65536]");
   c.in_range("leaky_slope", o.leaky_slope, 0.0, 1.0);
+  for (std::size_t i = 0; i < o.path_layers.size(); ++i) {
+    const int l = o.path_layers[i];
+    if (l < 1 || l > static_cast<int>(o.conv_channels.size())) {
+      c.add("path_layers", "entries are conv layers 1.." + std::to_string(o.conv_channels.size()) + ", got " +
+                               std::to_string(l));
+      break;
+    }
+    if (std::find(o.path_layers.begin(), o.path_layers.begin() + static_cast<std::ptrdiff_t>(i), l) !=
+        o.path_layers.begin() + static_cast<std::ptrdiff_t>(i)) {
+      c.add("path_layers", "conv layer " + std::to_string(l) + " is listed twice");
+      break;
+    }
+  }
+  if (o.path_layers.size() > 16) c.add("path_layers", "at most 16 layers");
+  if (o.path_heights.empty() || o.path_heights.size() > 8) c.add("path_heights", "expected 1 to 8 heights");
+  for (double h : o.path_heights)
+    if (!(h >= -10.0 && h <= 10.0)) {
+      c.add("path_heights", "entries must be in [-10, 10] m, got " + Checker::num(h));
+      break;
+    }
   return c.take();
 }
 std::vector<ConfigProblem> check(const TrainOptions& o) {
@@ -440,6 +461,14 @@ class Reader {
       out = values;
     }
   }
+  void operator()(const char* key, std::vector<double>& out) {
+    if (auto n = get(key)) {
+      if (!n.IsSequence()) throw Error(at(file_, n, name(key)), "expected a list of numbers, got " + describe(n));
+      std::vector<double> values;
+      for (const auto& item : n) values.push_back(scalar_double(item, key));
+      out = values;
+    }
+  }
   void operator()(const char* key, std::string& out) {
     if (auto n = get(key)) {
       if (!n.IsScalar()) throw Error(at(file_, n, name(key)), "expected a text value, got " + describe(n));
@@ -558,6 +587,9 @@ class Writer {
   void operator()(const char* key, const std::vector<int>& v) {
     out_ << YAML::Key << key << YAML::Value << YAML::Flow << v;
   }
+  void operator()(const char* key, const std::vector<double>& v) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::Precision(17) << v;
+  }
   void operator()(const char* key, const std::array<double, 2>& v) {
     out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq << v[0] << v[1] << YAML::EndSeq;
   }
@@ -608,10 +640,17 @@ std::string to_json(const NetworkOptions& o) {
     void operator()(const char* key, int v) { out[key] = v; }
     void operator()(const char* key, double v) { out[key] = v; }
     void operator()(const char* key, const std::vector<int>& v) { out[key] = v; }
+    void operator()(const char* key, const std::vector<double>& v) { out[key] = v; }
     void operator()(const char* key, NetworkOutput v) { out[key] = word(v); }
   } writer;
   NetworkOptions copy = o;
   visit(copy, writer);
+  // Without path features the JSON is the paper network's as before they existed (weights files
+  // written then, and the PyTorch twin, have neither key).
+  if (o.path_layers.empty()) {
+    writer.out.erase("path_layers");
+    writer.out.erase("path_heights");
+  }
   return writer.out.dump();
 }
 

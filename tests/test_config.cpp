@@ -95,6 +95,8 @@ TEST(Config, YamlRoundTrip) {
   c.train.seed = 12345;
   c.reward.form = TraversabilityForm::kPaper;
   c.planner.allow_reverse = true;
+  c.network.path_layers = {3, 1};
+  c.network.path_heights = {0.0, 0.6, 0.1 + 0.2};  // 0.30000000000000004 survives the text
   const Config back = parse_config(to_yaml(c));
   EXPECT_EQ(to_yaml(back), to_yaml(c));
   EXPECT_DOUBLE_EQ(back.model.speed_gain, 0.93);
@@ -102,6 +104,27 @@ TEST(Config, YamlRoundTrip) {
   EXPECT_EQ(back.network.head_hidden, (std::vector<int>{8, 4, 2}));
   EXPECT_EQ(back.train.seed, 12345u);
   EXPECT_TRUE(back.planner.allow_reverse);
+  EXPECT_EQ(back.network.path_layers, (std::vector<int>{3, 1}));
+  EXPECT_EQ(back.network.path_heights, (std::vector<double>{0.0, 0.6, 0.1 + 0.2}));
+}
+
+TEST(Config, PathFeatureKeysAreChecked) {
+  auto expect = [](const std::string& yaml, const std::string& field_and_message) {
+    const std::string e = error_of(yaml);
+    EXPECT_EQ(e.rfind("mepnav.yaml:2:", 0), 0u) << e;  // file and line of the key
+    EXPECT_CONTAINS(e, field_and_message);
+  };
+  expect("network:\n  path_layers: [4]\n", "field 'network.path_layers': entries are conv layers 1..3, got 4");
+  expect("network:\n  path_layers: [2, 2]\n", "field 'network.path_layers': conv layer 2 is listed twice");
+  expect("network:\n  path_heights: []\n", "field 'network.path_heights': expected 1 to 8 heights");
+  expect("network:\n  path_heights: [0, 20]\n", "field 'network.path_heights': entries must be in [-10, 10] m, got 20");
+  expect("network:\n  path_heights: [0, abc]\n", "field 'network.path_heights': expected a finite number, got 'abc'");
+  EXPECT_EQ(parse_config("network:\n  path_layers: [2, 3]\n").network.path_layers, (std::vector<int>{2, 3}));
+  // Without path features the weights file's network JSON is the one from before they existed.
+  EXPECT_EQ(to_json(NetworkOptions{}).find("path_"), std::string::npos);
+  NetworkOptions with;
+  with.path_layers = {2};
+  EXPECT_NE(to_json(with).find("\"path_heights\":[0.0,0.6],\"path_layers\":[2]"), std::string::npos) << to_json(with);
 }
 
 TEST(Config, NetworkTooSmallForConvolutions) {

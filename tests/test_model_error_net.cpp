@@ -6,7 +6,9 @@
 #include <opencv2/core.hpp>
 #include <random>
 
+#include "mepnav/camera.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/model/dubins.hpp"
 #include "mepnav/nn/image_input.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "nn_test_config.hpp"
@@ -88,8 +90,18 @@ TEST(ModelErrorNet, InitializationIsSeededAndBounded) {
 
 // loss = sum_k w_k out_k over the head outputs (K per sample: 1 for paper, H for per_step), so that
 // d loss / d out = w and every output carries its own random weight.
-void whole_network_gradient_check(NetworkOutput output) {
-  Config cfg = test::tiny_network_config();
+/// The tiny network with path features on both conv layers at two heights; dt 0.5 s so that the
+/// 4-step paths reach 1.6 m and their points fall both inside and outside the frame.
+Config tiny_path_config() {
+  Config c = test::tiny_network_config();
+  c.model.dt = 0.5;
+  c.network.path_layers = {1, 2};
+  c.network.path_heights = {0.0, 0.6};
+  return c;
+}
+
+void whole_network_gradient_check(NetworkOutput output, bool path_features = false) {
+  Config cfg = path_features ? tiny_path_config() : test::tiny_network_config();
   cfg.network.output = output;
   const auto shape = NetworkShape::from_config(cfg);
   ModelErrorNet<double> net(shape);
@@ -159,6 +171,9 @@ void whole_network_gradient_check(NetworkOutput output) {
   const auto g_images = numeric(images);
   std::vector<double> a_images(d_image.data(), d_image.data() + d_image.size());
   EXPECT_LT(rel(a_images, g_images), 1e-6);
+  // With path features the actions also move the sampled points, an effect d_act_in leaves out (its
+  // documented meaning), so the action gradient is only compared without them.
+  if (path_features) return;
   // d_act_in is w.r.t. the normalised actions (2, T*B) time-major; raw = normalised * (1 / scale).
   const auto g_actions = numeric(actions);
   std::vector<double> a_actions(actions.size());
@@ -175,6 +190,80 @@ TEST(ModelErrorNet, WholeNetworkGradientCheckDouble) { whole_network_gradient_ch
 // The per-step head (network.output: per_step): the same check w.r.t. every parameter tensor, the
 // images and the actions, with a separate weight on each of the H outputs of each sample.
 TEST(ModelErrorNet, WholeNetworkGradientCheckDoublePerStep) { whole_network_gradient_check(NetworkOutput::kPerStep); }
+
+// Path features: the gradients reach the conv layers through both the flattened map (fc1) and the
+// bilinear samples along each path (network.path_layers, both layers, two heights).
+TEST(ModelErrorNet, WholeNetworkGradientCheckDoublePathFeatures) {
+  whole_network_gradient_check(NetworkOutput::kPaper, true);
+  whole_network_gradient_check(NetworkOutput::kPerStep, true);
+}
+
+// The path features are what docs/network.md says: for each step, the Dubins pose (model/dubins.hpp)
+// and each listed layer's ReLU map sampled bilinearly where PinholeCamera::project (camera.hpp, the
+// renderer's camera) puts the point at each height, scaled to the network image and walked through
+// the strided convolutions. Checked against those classes, not against the network's own arithmetic.
+TEST(ModelErrorNet, PathFeaturesSampleTheMapWhereTheCameraSeesThePath) {
+  Config cfg = tiny_path_config();
+  cfg.camera.image_width = 64;  // the network image (16 x 12) is a quarter of the camera's
+  cfg.camera.image_height = 48;
+  const auto shape = NetworkShape::from_config(cfg);
+  ModelErrorNet<double> net(shape);
+  std::mt19937_64 rng(5);
+  net.parameters() = random_values<double>(rng, net.layout().size(), -0.5, 0.5);
+  const int T = net.horizon();
+  ASSERT_EQ(net.action_inputs(), 2 + 4 + 2 * ((3 + 1) + (4 + 1)));
+  const auto image = random_values<double>(rng, net.image_size(), -1, 1);
+  std::vector<double> actions;
+  for (int t = 0; t < T; ++t) actions.insert(actions.end(), {0.7, 0.4 - 0.3 * t});
+  ModelErrorNet<double>::Workspace ws;
+  double tau = 0;
+  net.forward(image.data(), actions.data(), 1, ws, &tau);
+
+  const PinholeCamera camera(cfg.camera);
+  DubinsModel<double>::Vector3 pose(0, 0, 0);
+  const double L = cfg.model.v_max * T * cfg.model.dt;
+  int in_view = 0, out_of_view = 0;
+  for (int t = 0; t < T; ++t) {
+    pose = DubinsModel<double>::step_with_rates(pose, actions[2 * t], actions[2 * t + 1], cfg.model.dt);
+    EXPECT_NEAR(ws.act_in(2, t), pose(0) / L, 1e-12);
+    EXPECT_NEAR(ws.act_in(3, t), pose(1) / L, 1e-12);
+    EXPECT_NEAR(ws.act_in(4, t), std::cos(pose(2)), 1e-12);
+    EXPECT_NEAR(ws.act_in(5, t), std::sin(pose(2)), 1e-12);
+    int row = 6;
+    for (double height : cfg.network.path_heights) {
+      Eigen::Vector2d pixel;
+      const bool front = camera.project(Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(pose(0), pose(1), height), pixel);
+      ASSERT_TRUE(front);
+      // camera pixel -> network pixel (INTER_AREA keeps pixel areas: u' = (u + 0.5) s - 0.5)
+      double u = (pixel(0) + 0.5) * 16.0 / 64.0 - 0.5, v = (pixel(1) + 0.5) * 12.0 / 48.0 - 0.5;
+      const int strides[2] = {2, 1}, rows[2] = {5, 3}, cols[2] = {7, 5}, channels[2] = {3, 4};
+      for (int l = 0; l < 2; ++l) {
+        u = (u - 1.0) / strides[l];  // (k - 1) / 2 = 1 for both kernels
+        v = (v - 1.0) / strides[l];
+        const bool inside = u >= 0 && u <= cols[l] - 1 && v >= 0 && v <= rows[l] - 1;
+        (inside ? in_view : out_of_view)++;
+        const double* map = ws.conv_out[static_cast<std::size_t>(l)].col(0).data();
+        for (int c = 0; c < channels[l]; ++c) {
+          double want = 0;
+          const int x0 = static_cast<int>(std::floor(u)), y0 = static_cast<int>(std::floor(v));
+          for (int dy = 0; dy <= 1; ++dy)
+            for (int dx = 0; dx <= 1; ++dx) {
+              const int x = x0 + dx, y = y0 + dy;
+              if (x < 0 || x >= cols[l] || y < 0 || y >= rows[l]) continue;
+              const double w = (dx ? u - x0 : 1 - (u - x0)) * (dy ? v - y0 : 1 - (v - y0));
+              want += w * map[(c * rows[l] + y) * cols[l] + x];
+            }
+          EXPECT_NEAR(ws.act_in(row + c, t), want, 1e-12) << "t " << t << " height " << height << " layer " << l;
+        }
+        EXPECT_EQ(ws.act_in(row + channels[l], t), inside ? 1.0 : 0.0);
+        row += channels[l] + 1;
+      }
+    }
+  }
+  // The path starts below the frame's lower edge and enters it: both cases are exercised.
+  EXPECT_GT(in_view, 0);
+  EXPECT_GT(out_of_view, 0);
+}
 
 void check_planning_equals_per_sample(Config cfg, int N, int per_sample_checks,
                                       NetworkOutput output = NetworkOutput::kPaper) {
@@ -233,6 +322,17 @@ TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathTiny) {
 
 TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathDefaultNetwork) {
   check_planning_equals_per_sample(Config{}, 128, 6);
+}
+
+TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathPathFeatures) {
+  // Planning samples every sequence's path from the ONE encoded image's maps; training from each
+  // sample's own: the same numbers for the same image.
+  Config c = tiny_path_config();
+  check_planning_equals_per_sample(c, 9, 9);
+  Config quick;
+  quick.network.path_layers = {2, 3};
+  quick.model.dt = 0.2;
+  check_planning_equals_per_sample(quick, 128, 6, NetworkOutput::kPerStep);
 }
 
 TEST(ModelErrorNet, PlanningPathEqualsPerSamplePathPerStep) {
@@ -341,6 +441,12 @@ TEST(ModelErrorPredictor, WarmPredictDoesNotAllocatePerStep) {
   expect_warm_predict_does_not_allocate(c);
 }
 
+TEST(ModelErrorPredictor, WarmPredictDoesNotAllocatePathFeatures) {
+  Config c;
+  c.network.path_layers = {2, 3};
+  expect_warm_predict_does_not_allocate(c);
+}
+
 TEST(ModelErrorNet, SaveLoadRoundTrip) {
   test::TempDir dir;
   const Config cfg = test::tiny_network_config();
@@ -384,6 +490,43 @@ TEST(ModelErrorNet, SaveLoadRoundTrip) {
   c = cfg;
   c.network.image_fc = 9;
   expect_error(c, "network.image_fc");
+  // The step length: H steps of another dt are another horizon.
+  EXPECT_EQ(meta.at("dt"), "0.1");
+  c = cfg;
+  c.model.dt = 0.2;
+  expect_error(c, "the weights were trained with dt 0.1 s but model.dt is 0.2 s");
+  EXPECT_EQ(meta.count("camera"), 0u);  // only path features depend on the camera
+  c = cfg;
+  c.camera.pitch_deg = 20;
+  ModelErrorNet<float> other_camera(NetworkShape::from_config(c));
+  EXPECT_NO_THROW(load_weights(other_camera, path));
+  c.network.path_layers = {2};
+  expect_error(c, "network.path_layers");  // a paper network's file does not fit a path-feature net
+}
+
+TEST(ModelErrorNet, SaveLoadRoundTripPathFeaturesChecksTheCamera) {
+  test::TempDir dir;
+  const Config cfg = tiny_path_config();
+  ModelErrorNet<float> a(NetworkShape::from_config(cfg));
+  a.initialize(4);
+  const std::string path = (dir / "path.safetensors").string();
+  save_weights(a, path);
+  ModelErrorNet<float> b(NetworkShape::from_config(cfg));
+  const auto meta = load_weights(b, path);
+  EXPECT_EQ(a.parameters(), b.parameters());
+  EXPECT_NE(meta.at("network").find("\"path_layers\":[1,2]"), std::string::npos) << meta.at("network");
+  EXPECT_NE(meta.at("camera").find("\"pitch_deg\":10"), std::string::npos) << meta.at("camera");
+  Config c = cfg;
+  c.camera.pitch_deg = 20;
+  ModelErrorNet<float> tilted(NetworkShape::from_config(c));
+  const std::string e = test::error_of([&] { load_weights(tilted, path); });
+  EXPECT_CONTAINS(e, path);
+  EXPECT_CONTAINS(e, "__metadata__.camera");
+  EXPECT_CONTAINS(e, "the path features project the path into the frame with it");
+  c = cfg;
+  c.network.path_heights = {0.0, 0.5};
+  ModelErrorNet<float> lower(NetworkShape::from_config(c));
+  EXPECT_CONTAINS(test::error_of([&] { load_weights(lower, path); }), "network.path_heights");
 }
 
 TEST(ModelErrorNet, SaveLoadRoundTripPerStepAndOutputFormCheck) {

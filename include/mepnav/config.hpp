@@ -65,6 +65,13 @@ struct NetworkOptions {
   std::vector<int> head_hidden{64, 32};  ///< head1.., each followed by LeakyReLU; then ->1
   double leaky_slope = 0.01;
   NetworkOutput output = NetworkOutput::kPaper;  ///< paper | per_step (recorded in the weights file)
+  /// Path features (mepnav's, not the paper's; docs/network.md, "Path features"): the conv layers
+  /// (1-based) whose ReLU maps are sampled, bilinearly, where each step of a candidate's canonical
+  /// (Dubins, Eq. 7) path projects into the current frame, at each of path_heights; the samples, an
+  /// in-view flag per map and height, and the step's pose join u_t at the action branch's input.
+  /// [] = off (the paper's network).
+  std::vector<int> path_layers{};
+  std::vector<double> path_heights{0.0, 0.6};  ///< m above the ground of the sampled points
 };
 
 /// The training loss per element (docs/training.md, "Loss"): `mse` (paper), `weighted` (squared

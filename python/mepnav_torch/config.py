@@ -82,6 +82,16 @@ def config_from_dict(doc, name="<config>"):
         raise MepnavError("expected a mapping of sections", name)
     net = doc.get("network") or {}
     known = {f.name: f for f in dataclasses.fields(NetworkOptions)}
+    net = dict(net)
+    # mepnav's path features (network.path_layers, docs/network.md) are not implemented here: an
+    # empty list (the paper network, what mepnav writes by default) is accepted, any other refused.
+    path_layers = net.pop("path_layers", [])
+    heights = net.pop("path_heights", [])
+    if not isinstance(heights, list) or not all(isinstance(h, (int, float)) and not isinstance(h, bool) for h in heights):
+        raise MepnavError(f"expected a list of numbers, got {heights!r}", name, field="network.path_heights")
+    if path_layers != []:
+        raise MepnavError("path features are mepnav's (C++ network) only; the PyTorch twin has none",
+                          name, field="network.path_layers")
     for key, value in net.items():
         if key not in known:
             raise MepnavError("unknown key", name, field=f"network.{key}")

@@ -88,6 +88,14 @@ class BadInput(common.TempDirTest):
         self.assertOneLine(e.exception, "m.yaml", "train.mirror")
         config_from_dict({"train": {"mirror": False}}, "m.yaml")  # the C++ default, as to_yaml writes it
 
+    def test_path_features_are_refused_not_dropped(self):
+        # network.path_layers is the C++ network's; the twin refuses it rather than build another net.
+        with self.assertRaises(MepnavError) as e:
+            config_from_dict({"network": {"path_layers": [2, 3]}}, "p.yaml")
+        self.assertOneLine(e.exception, "p.yaml", "network.path_layers")
+        # the C++ default, as to_yaml writes it
+        config_from_dict({"network": {"path_layers": [], "path_heights": [0.0, 0.6]}}, "p.yaml")
+
 
 if __name__ == "__main__":
     import unittest

@@ -11,6 +11,7 @@
 #include <random>
 #include <sstream>
 
+#include "mepnav/camera.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/io/csv.hpp"
 #include "mepnav/nn/ensemble.hpp"
@@ -26,6 +27,7 @@ void check_shape(const NetworkShape& s) {
   if (s.history_frames < 1) problems.push_back({"label.history_frames", "must be >= 1"});
   if (!(s.v_max > 0) || !std::isfinite(s.v_max)) problems.push_back({"model.v_max", "must be > 0"});
   if (!(s.omega_max > 0) || !std::isfinite(s.omega_max)) problems.push_back({"model.omega_max", "must be > 0"});
+  if (!(s.dt > 0) || !std::isfinite(s.dt)) problems.push_back({"model.dt", "must be > 0"});
   if (!problems.empty()) {
     std::string key = problems.front().first;
     if (key.find('.') == std::string::npos) key = "network." + key;
@@ -61,7 +63,28 @@ ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape)
   fc2_ = Linear<Scalar>(layout_, "fc2", n.image_fc, n.image_embedding);
   init1_ = Linear<Scalar>(layout_, "init1", n.image_embedding, n.init_hidden);
   init2_ = Linear<Scalar>(layout_, "init2", n.init_hidden, 2 * n.lstm_hidden);
-  act1_ = Linear<Scalar>(layout_, "act1", 2, n.action_hidden);
+  // Path features (docs/network.md, "Path features"): 4 pose rows, then per height, per listed layer,
+  // its channels and an in-view flag.
+  action_inputs_ = 2;
+  if (!n.path_layers.empty()) {
+    action_inputs_ += 4;
+    for (int l : n.path_layers) path_layers_.push_back(l - 1);  // check() keeps them in 1..K
+    path_heights_ = n.path_heights;
+    for (std::size_t h = 0; h < path_heights_.size(); ++h)
+      for (int l : path_layers_) action_inputs_ += convs_[static_cast<std::size_t>(l)].out_channels + 1;
+    const PinholeCamera camera(shape_.camera);  // throws on bad camera options
+    const double sx = static_cast<double>(n.image_cols) / camera.width();
+    const double sy = static_cast<double>(n.image_rows) / camera.height();
+    fx_ = camera.fx() * sx;
+    fy_ = camera.fy() * sy;
+    cx_ = (camera.cx() + 0.5) * sx - 0.5;
+    cy_ = (camera.cy() + 0.5) * sy - 0.5;
+    sin_pitch_ = std::sin(camera.pitch());
+    cos_pitch_ = std::cos(camera.pitch());
+    mount_height_ = camera.mount_height();
+    mount_forward_ = camera.mount_forward();
+  }
+  act1_ = Linear<Scalar>(layout_, "act1", action_inputs_, n.action_hidden);
   act2_ = Linear<Scalar>(layout_, "act2", n.action_hidden, n.action_embedding);
   lstm_ = Lstm<Scalar>(layout_, "lstm", n.action_embedding, n.lstm_hidden);
   // paper: the head sees [h_1; ...; h_H]; per_step: one h_t at a time.
@@ -100,7 +123,8 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   const auto& n = shape_.network;
   ws.batch = B;
   ws.training = training;
-  ws.act_in.resize(2, T * B);
+  ws.act_in.resize(action_inputs_, T * B);
+  if (path_features()) ws.path_uv.resize(2 * static_cast<Eigen::Index>(path_heights_.size() * path_layers_.size()), T * B);
   ws.act1.resize(n.action_hidden, T * B);
   ws.act2.resize(n.action_embedding, T * B);
   ws.hs.resize(Hd, (T + 1) * B);
@@ -124,7 +148,113 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   ws.dc0.resize(Hd, B);
   ws.d_act2.resize(n.action_embedding, T * B);
   ws.d_act1.resize(n.action_hidden, T * B);
-  ws.d_act_in.resize(2, T * B);
+  ws.d_act_in.resize(action_inputs_, T * B);
+  ws.d_path_map.resize(path_layers_.size());
+}
+
+namespace {
+
+// One bilinear sample of a (rows, cols) map at (u, v) (column, row; pixel centres at integers), zero
+// outside the map (PyTorch grid_sample with align_corners and zero padding). Calls f(index, weight)
+// for each of the up to four corners inside the map.
+template <class F> void bilinear_corners(double u, double v, int rows, int cols, F&& f) {
+  if (!(u > -1.0 && u < cols && v > -1.0 && v < rows)) return;  // also NaN
+  const double x0 = std::floor(u), y0 = std::floor(v);
+  const double ax = u - x0, ay = v - y0;
+  const int ix = static_cast<int>(x0), iy = static_cast<int>(y0);
+  const double w[4] = {(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay};
+  const int dx[4] = {0, 1, 0, 1}, dy[4] = {0, 0, 1, 1};
+  for (int k = 0; k < 4; ++k) {
+    const int x = ix + dx[k], y = iy + dy[k];
+    if (x >= 0 && x < cols && y >= 0 && y < rows && w[k] != 0.0) f(y * cols + x, w[k]);
+  }
+}
+
+}  // namespace
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& ws) const {
+  const int T = shape_.horizon;
+  const double dt = shape_.dt, length = shape_.v_max * T * dt;
+  const std::size_t heights = path_heights_.size(), layers = path_layers_.size();
+  for (int n = 0; n < N; ++n) {
+    const Eigen::Index map_col = per_sample_maps ? n : 0;
+    double x = 0, y = 0, yaw = 0;  // the robot frame at the image's time (Eq. 2 from the origin)
+    for (int t = 0; t < T; ++t) {
+      const Eigen::Index j = static_cast<Eigen::Index>(t) * N + n;
+      const double v = static_cast<double>(ws.act_in(0, j)) * shape_.v_max;
+      const double omega = static_cast<double>(ws.act_in(1, j)) * shape_.omega_max;
+      x += dt * v * std::cos(yaw);
+      y += dt * v * std::sin(yaw);
+      yaw += dt * omega;
+      Eigen::Index row = 2;
+      ws.act_in(row++, j) = static_cast<Scalar>(x / length);
+      ws.act_in(row++, j) = static_cast<Scalar>(y / length);
+      ws.act_in(row++, j) = static_cast<Scalar>(std::cos(yaw));
+      ws.act_in(row++, j) = static_cast<Scalar>(std::sin(yaw));
+      for (std::size_t h = 0; h < heights; ++h) {
+        // The point in the optical frame (camera.hpp: x_c right, y_c down, z_c forward).
+        const double px = x - mount_forward_, py = y, pz = path_heights_[h] - mount_height_;
+        const double xc = -py, yc = -sin_pitch_ * px - cos_pitch_ * pz, zc = cos_pitch_ * px - sin_pitch_ * pz;
+        const bool in_front = zc > 1e-3;
+        double u = in_front ? fx_ * xc / zc + cx_ : std::numeric_limits<double>::quiet_NaN();
+        double w = in_front ? fy_ * yc / zc + cy_ : std::numeric_limits<double>::quiet_NaN();
+        for (std::size_t li = 0; li < layers; ++li) {
+          const auto l = static_cast<std::size_t>(path_layers_[li]);
+          // Valid, strided convolutions: output (c, r) is centred on input (s c + (k-1)/2, s r + (k-1)/2).
+          // Layers are listed in any order, so walk from the image each time.
+          double ul = u, vl = w;
+          for (std::size_t k = 0; k <= l; ++k) {
+            const auto& c = convs_[k];
+            ul = (ul - 0.5 * (c.kernel - 1)) / c.stride;
+            vl = (vl - 0.5 * (c.kernel - 1)) / c.stride;
+          }
+          const auto& conv = convs_[l];
+          const Eigen::Index uv_row = 2 * static_cast<Eigen::Index>(h * layers + li);
+          ws.path_uv(uv_row, j) = ul;
+          ws.path_uv(uv_row + 1, j) = vl;
+          const int plane = conv.out_rows * conv.out_cols;
+          const Scalar* map = ws.conv_out[l].col(map_col).data();
+          for (int c = 0; c < conv.out_channels; ++c) ws.act_in(row + c, j) = Scalar(0);
+          bilinear_corners(ul, vl, conv.out_rows, conv.out_cols, [&](int index, double weight) {
+            for (int c = 0; c < conv.out_channels; ++c)
+              ws.act_in(row + c, j) += static_cast<Scalar>(weight) * map[static_cast<std::size_t>(c) * plane + index];
+          });
+          row += conv.out_channels;
+          const bool in_view = ul >= 0 && ul <= conv.out_cols - 1 && vl >= 0 && vl <= conv.out_rows - 1;
+          ws.act_in(row++, j) = in_view ? Scalar(1) : Scalar(0);
+        }
+      }
+    }
+  }
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::path_backward(int B, Workspace& ws) const {
+  const int T = shape_.horizon;
+  const std::size_t heights = path_heights_.size(), layers = path_layers_.size();
+  for (std::size_t li = 0; li < layers; ++li) {
+    const auto l = static_cast<std::size_t>(path_layers_[li]);
+    ws.d_path_map[li].setZero(static_cast<Eigen::Index>(convs_[l].output_size()), B);
+  }
+  for (int b = 0; b < B; ++b)
+    for (int t = 0; t < T; ++t) {
+      const Eigen::Index j = static_cast<Eigen::Index>(t) * B + b;
+      Eigen::Index row = 6;
+      for (std::size_t h = 0; h < heights; ++h)
+        for (std::size_t li = 0; li < layers; ++li) {
+          const auto& conv = convs_[static_cast<std::size_t>(path_layers_[li])];
+          const Eigen::Index uv_row = 2 * static_cast<Eigen::Index>(h * layers + li);
+          const int plane = conv.out_rows * conv.out_cols;
+          Scalar* d_map = ws.d_path_map[li].col(b).data();
+          bilinear_corners(ws.path_uv(uv_row, j), ws.path_uv(uv_row + 1, j), conv.out_rows, conv.out_cols, [&](int index, double weight) {
+                             for (int c = 0; c < conv.out_channels; ++c)
+                               d_map[static_cast<std::size_t>(c) * plane + index] +=
+                                   static_cast<Scalar>(weight) * ws.d_act_in(row + c, j);
+                           });
+          row += conv.out_channels + 1;
+        }
+    }
 }
 
 template <class Scalar>
@@ -214,6 +344,7 @@ void ModelErrorNet<Scalar>::forward(const Scalar* images, const Scalar* actions,
       ws.act_in(0, t * B + b) = a[0] * inv_v;
       ws.act_in(1, t * B + b) = a[1] * inv_w;
     }
+  if (path_features()) path_inputs(B, /*per_sample_maps=*/true, ws);
   sequence_branch(B, ws, tau);
 }
 
@@ -263,7 +394,8 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   act2_.input_gradient(p, ws.d_act2, ws.d_act1);
   relu_backward_inplace(ws.act1.data(), ws.d_act1.data(), static_cast<std::size_t>(ws.act1.size()));
   act1_.accumulate_gradients(ws.act_in, ws.d_act1, grad);
-  if (want_input_gradients) act1_.input_gradient(p, ws.d_act1, ws.d_act_in);
+  if (want_input_gradients || path_features()) act1_.input_gradient(p, ws.d_act1, ws.d_act_in);
+  if (path_features()) path_backward(B, ws);
 
   ws.d_init2.resize(init2_.out, B);
   ws.d_init2.topRows(Hd) = ws.dh0;
@@ -291,7 +423,13 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   for (std::size_t l = 0; l + 1 < L; ++l)
     ws.d_conv[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), B);
   if (want_input_gradients) ws.d_image.resize(static_cast<Eigen::Index>(image_size_), B);
+  // dL/d(ReLU map of layer l) also has the path samples' share (path_backward).
+  auto add_path_gradient = [&](std::size_t l, Mat& d_map) {
+    for (std::size_t li = 0; li < path_layers_.size(); ++li)
+      if (static_cast<std::size_t>(path_layers_[li]) == l) d_map += ws.d_path_map[li];
+  };
   Mat* d = &ws.d_flat;
+  add_path_gradient(L - 1, *d);
   relu_backward_inplace(ws.conv_out[L - 1].data(), d->data(), static_cast<std::size_t>(d->size()));
   for (std::size_t l = L; l-- > 0;) {
     for (int b = 0; b < B; ++b) {
@@ -301,6 +439,7 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
     }
     if (l > 0) {
       d = &ws.d_conv[l - 1];
+      add_path_gradient(l - 1, *d);
       relu_backward_inplace(ws.conv_out[l - 1].data(), d->data(), static_cast<std::size_t>(d->size()));
     }
   }
@@ -327,6 +466,7 @@ void ModelErrorNet<Scalar>::predict_sequences(
     ws.act_in.row(0).segment(static_cast<Eigen::Index>(t) * N, N) = v.col(t).matrix().transpose() * inv_v;
     ws.act_in.row(1).segment(static_cast<Eigen::Index>(t) * N, N) = omega.col(t).matrix().transpose() * inv_w;
   }
+  if (path_features()) path_inputs(N, /*per_sample_maps=*/false, ws);
   sequence_branch(N, ws, tau);
 }
 
@@ -338,6 +478,15 @@ template class ModelErrorNet<double>;
 namespace {
 
 constexpr const char* kFormat = "mepnav.model_error_net";
+
+// The camera as the path features use it, for __metadata__.camera (written and checked only with
+// path features: other networks do not depend on the camera).
+std::string camera_json(const CameraOptions& c) {
+  return nlohmann::json{{"image_width", c.image_width}, {"image_height", c.image_height}, {"hfov_deg", c.hfov_deg},
+                        {"fx", c.fx}, {"fy", c.fy}, {"cx", c.cx}, {"cy", c.cy}, {"mount_height", c.mount_height},
+                        {"pitch_deg", c.pitch_deg}, {"mount_forward", c.mount_forward}}
+      .dump();
+}
 
 void check_metadata(const NetworkShape& shape, const std::string& file,
                     const std::map<std::string, std::string>& meta) {
@@ -378,6 +527,15 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
   expect_int("history_frames", shape.history_frames, "label.history_frames");
   expect_real("v_max", shape.v_max, "model.v_max");
   expect_real("omega_max", shape.omega_max, "model.omega_max");
+  // dt since session 6: absent in older files (and then not checked). A network trained at one dt
+  // predicts the error of H steps of THAT length; planning at another would be silently wrong.
+  if (meta.count("dt")) {
+    const double got = as_number("dt");
+    if (std::abs(got - shape.dt) > 1e-9 * std::max(1.0, std::abs(shape.dt)))
+      throw Error(SourceLocation{file, 0, 0, "__metadata__.dt"},
+                  "the weights were trained with dt " + io::format_double(got) + " s but model.dt is " +
+                      io::format_double(shape.dt) + " s (the network predicts the error over H steps of dt)");
+  }
   nlohmann::json stored;
   try {
     stored = nlohmann::json::parse(get("network"));
@@ -397,6 +555,16 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
                   "the weights were trained with network.output " + got_output + " but the configuration has " +
                       "network.output " + want_output + " (the head's input width and outputs differ)");
   }
+  // Path features next (absent = none): their heights mean nothing without them.
+  {
+    const nlohmann::json none = nlohmann::json::array();
+    const nlohmann::json& want_layers = want.contains("path_layers") ? want["path_layers"] : none;
+    const nlohmann::json& got_layers = stored.contains("path_layers") ? stored["path_layers"] : none;
+    if (want_layers != got_layers)
+      throw Error(SourceLocation{file, 0, 0, "__metadata__.network"},
+                  "the weights were trained with network.path_layers = " + got_layers.dump() +
+                      " but the configuration has " + want_layers.dump() + " (the action branch's inputs differ)");
+  }
   for (auto w = want.begin(); w != want.end(); ++w) {
     if (w.key() == "output") continue;
     if (!stored.contains(w.key()) || stored[w.key()] != w.value())
@@ -405,18 +573,30 @@ void check_metadata(const NetworkShape& shape, const std::string& file,
                       (stored.contains(w.key()) ? stored[w.key()].dump() : std::string("(absent)")) +
                       " but the configuration has " + w.value().dump());
   }
+  // After the network options, so that a file without path features says so first.
+  if (!shape.network.path_layers.empty()) {
+    const std::string want = camera_json(shape.camera);
+    const std::string& got = get("camera");
+    if (got != want)
+      throw Error(SourceLocation{file, 0, 0, "__metadata__.camera"},
+                  "the weights were trained with camera " + got + " but the configuration has " + want +
+                      " (the path features project the path into the frame with it)");
+  }
 }
 
 }  // namespace
 
 std::map<std::string, std::string> weights_metadata(const NetworkShape& shape) {
-  return {{"format", kFormat},
+  std::map<std::string, std::string> m{{"format", kFormat},
           {"format_version", "1"},
           {"network", to_json(shape.network)},
           {"horizon", std::to_string(shape.horizon)},
           {"history_frames", std::to_string(shape.history_frames)},
           {"v_max", io::format_double(shape.v_max)},
           {"omega_max", io::format_double(shape.omega_max)}};
+  m["dt"] = io::format_double(shape.dt);
+  if (!shape.network.path_layers.empty()) m["camera"] = camera_json(shape.camera);
+  return m;
 }
 
 void add_parameters(const ModelErrorNet<float>& net, SafetensorsFile& contents, const std::string& prefix) {

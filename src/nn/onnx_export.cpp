@@ -153,6 +153,9 @@ std::string onnx_model_bytes(const NetworkShape& shape, const SafetensorsFile& t
   if (options.opset < 13 || options.opset > 17)
     throw Error("ONNX export: opset " + std::to_string(options.opset) + " is not supported (13 to 17)");
   const NetworkOptions& n = shape.network;
+  if (!n.path_layers.empty())
+    throw Error(SourceLocation{source, 0, 0, "network.path_layers"},
+                "ONNX export: the path features (sampling the conv maps along each path) are not exported");
   {
     // The tensors the network needs: ModelErrorNet's layout, with head1 per the head form.
     const ModelErrorNet<float> layout_only(shape);

@@ -12,6 +12,14 @@
 // deviations of Eq. 1 (LSTM step t consumes u_{t-1}); the predicted model error is tau~ = max_t e~_t,
 // as tau = max_t e_t (Eq. 1). The per-step head runs as ONE batch of H*B columns per layer.
 //
+// network.path_layers (mepnav's, off by default; docs/network.md, "Path features") widens the action
+// branch's input: u_t is joined by the pose after step t of the canonical path (Eq. 7 with unit gains,
+// no delay: x/L, y/L, cos yaw, sin yaw in the robot frame at the image's time, L = v_max H dt) and,
+// for each of path_heights and each listed conv layer, that layer's ReLU map sampled bilinearly where
+// the point at that height above the path's step projects into the CURRENT frame (the pinhole
+// camera of camera.hpp; zero outside the map) plus an in-view flag. The network thus reads the image
+// where each candidate goes instead of having to learn where that is.
+//
 // Two forward paths share every layer:
 //  * the training / per-sample path: B samples, each with its own image and action sequence;
 //  * the planning path (ErrorPredictor): the image branch once per history (encode_image), then N action
@@ -39,6 +47,8 @@ struct NetworkShape {
   int history_frames = 2;    ///< m+1 (label.history_frames)
   double v_max = 0.8;        ///< m/s (model.v_max); actions are divided by it inside the net
   double omega_max = 1.0;    ///< rad/s (model.omega_max)
+  double dt = 0.1;           ///< s (model.dt): H x dt is the horizon in time; the path features' step
+  CameraOptions camera;      ///< the frames' camera (camera:); used by the path features only
 
   static NetworkShape from_config(const Config& c) {
     NetworkShape s;
@@ -47,6 +57,8 @@ struct NetworkShape {
     s.history_frames = c.label.history_frames;
     s.v_max = c.model.v_max;
     s.omega_max = c.model.omega_max;
+    s.dt = c.model.dt;
+    s.camera = c.camera;
     return s;
   }
 };
@@ -65,7 +77,13 @@ class ModelErrorNet {
     std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
     Mat cols, dcols;                     ///< im2col workspaces (largest layer)
     Mat fc1, fc2, init1, init2;          ///< (width, B)
-    Mat act_in, act1, act2;              ///< (2 | act widths, H*B), column t*B + b (time-major)
+    /// act_in: (action_inputs(), H*B), column t*B + b (time-major): rows 0-1 the normalised u_t, then
+    /// the path features (path_features()); act1, act2: (act widths, H*B), the same columns
+    Mat act_in, act1, act2;
+    /// path features: (2 * heights * layers, H*B), per column the (column, row) coordinates of each
+    /// height's point in each listed layer's map, height-major; NaN when behind the camera
+    Eigen::MatrixXd path_uv;
+    std::vector<Mat> d_path_map;         ///< per listed layer, dL/d(its ReLU map) via the path samples
     Mat hs, cs, gates;                   ///< LSTM, see Lstm<Scalar>
     VectorX<Scalar> lstm_packed;         ///< LSTM weights packed for its fused step (Lstm::pack)
     Mat head_in;                         ///< paper: (H*lstm_hidden, B), column b = [h_1; ...; h_H] of sample b
@@ -100,6 +118,11 @@ class ModelErrorNet {
   /// [b * K + k] of the data. These are what the training loss compares with the targets (tau, or
   /// e_1..e_H of labels.csv) and what backward's d_outputs refers to.
   const Mat& outputs(const Workspace& ws) const { return per_step_ ? ws.step_out : ws.head.back(); }
+  /// network.path_layers is not empty.
+  bool path_features() const { return !path_layers_.empty(); }
+  /// Rows of the action branch's input per step: 2 (u_t) + path feature rows: 4 (pose) + for each
+  /// height, for each listed layer, its channels + 1 (in-view flag).
+  int action_inputs() const { return action_inputs_; }
 
   const ParameterLayout& layout() const { return layout_; }
   /// All parameters, flat, in layout() order, each tensor in PyTorch's row-major layout.
@@ -121,8 +144,9 @@ class ModelErrorNet {
   /// Backward of the last forward(ws). d_outputs: dL/d(head outputs), K = outputs_per_sample() values
   /// per sample in the layout of outputs(ws) (element [b * K + k]; paper: dL/dtau~ of sample b).
   /// ADDS dL/dtheta into grad (layout().size()). With want_input_gradients, also fills ws.d_image
-  /// (image_size(), B) and ws.d_act_in (2, H*B, time-major, w.r.t. the NORMALISED actions; divide by
-  /// v_max / omega_max for raw units).
+  /// (image_size(), B) and ws.d_act_in (action_inputs(), H*B, time-major; rows 0-1 w.r.t. the
+  /// NORMALISED actions, divide by v_max / omega_max for raw units; with path features these rows
+  /// leave out the actions' effect through the path, which moves the sampled points).
   void backward(const Scalar* images, const Scalar* d_outputs, Workspace& ws, Scalar* grad,
                 bool want_input_gradients = false) const;
 
@@ -141,12 +165,24 @@ class ModelErrorNet {
   void image_branch(const Scalar* images, int B, Workspace& ws) const;  // -> ws.init2
   void sequence_branch(int N, Workspace& ws, Scalar* tau) const;        // ws.act_in, hs/cs block 0 set
   void reserve(int B, Workspace& ws, bool training) const;
+  // Path features: fills ws.act_in rows 2.. from rows 0-1 (the N sequences' actions) and the listed
+  // layers' maps in ws.conv_out: sample n reads map column n (per_sample_maps, training) or column 0
+  // (planning: one image for all sequences).
+  void path_inputs(int N, bool per_sample_maps, Workspace& ws) const;
+  // Backward of path_inputs for B samples: ws.d_act_in's path rows -> ws.d_path_map.
+  void path_backward(int B, Workspace& ws) const;
 
   NetworkShape shape_;
   ParameterLayout layout_;
   std::vector<Scalar> params_;
   std::size_t image_size_ = 0;
   bool per_step_ = false;
+  int action_inputs_ = 2;
+  std::vector<int> path_layers_;        ///< 0-based conv layer indices
+  std::vector<double> path_heights_;    ///< m
+  // The camera as the network image sees it: intrinsics scaled from the camera's image to
+  // image_cols x image_rows (pixel centres kept: u_net = (u + 0.5) cols / width - 0.5).
+  double fx_ = 1, fy_ = 1, cx_ = 0, cy_ = 0, sin_pitch_ = 0, cos_pitch_ = 1, mount_height_ = 0, mount_forward_ = 0;
   std::vector<Conv2d<Scalar>> convs_;
   Linear<Scalar> fc1_, fc2_, init1_, init2_, act1_, act2_;
   Lstm<Scalar> lstm_;
@@ -160,8 +196,9 @@ extern template class ModelErrorNet<double>;
 // Weights files (safetensors, docs/network.md "Weights file").
 
 /// The __metadata__ a mepnav weights file carries: "format" = "mepnav.model_error_net", "network"
-/// (NetworkOptions as JSON), "horizon", "history_frames", "v_max", "omega_max", and any extra entries
-/// (the trainer adds "training", a JSON string).
+/// (NetworkOptions as JSON), "horizon", "history_frames", "v_max", "omega_max", "dt" (since session
+/// 6; checked against model.dt when present), with path features "camera" (CameraOptions as JSON),
+/// and any extra entries (the trainer adds "training", a JSON string).
 std::map<std::string, std::string> weights_metadata(const NetworkShape& shape);
 
 /// Writes the network's parameters (atomically) under their PyTorch names, F32, with weights_metadata
