@@ -100,6 +100,26 @@ BENCHMARK(BM_PlanningEvaluationByOutput)
     ->Args({128, 20, 0})->Args({128, 20, 1})->Args({128, 40, 0})->Args({128, 40, 1})
     ->Unit(benchmark::kMillisecond);
 
+// network.path_layers off (0) vs [2, 3] with heights [0, 0.6] (1), default network, N = 128, H = 20:
+// the whole planning evaluation (the path features are sampled in the sequence branch). Args: N, path.
+void BM_PlanningEvaluationPathFeatures(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  mepnav::Config c = form_config(20, false);
+  if (state.range(1) != 0) c.network.path_layers = {2, 3};
+  Setup s(N, c);
+  ModelErrorNet<float>::Workspace ws;
+  std::vector<float> tau(N);
+  s.net.encode_image(s.image.data(), ws);
+  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+  for (auto _ : state) {
+    s.net.encode_image(s.image.data(), ws);
+    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
+    benchmark::DoNotOptimize(tau.data());
+  }
+  state.SetItemsProcessed(state.iterations() * N);
+}
+BENCHMARK(BM_PlanningEvaluationPathFeatures)->Args({128, 0})->Args({128, 1})->Unit(benchmark::kMillisecond);
+
 void BM_SequenceBranchByOutput(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
   Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
