@@ -55,7 +55,8 @@ def main():
     seeds["config"].append("")
     seeds["config"].append("model:\n  dt: 0.1\n  v_max: 0.8\n  omega_max: 1.0\nplanner:\n  samples: 64\n"
                            "  noise_std: [0.5, 0.5]\n  smoothing: 0.5\nnetwork:\n  conv_channels: [8, 8]\n"
-                           "  conv_kernels: [3, 3]\n  conv_strides: [2, 2]\n  head_hidden: [16]\nlabel:\n"
+                           "  conv_kernels: [3, 3]\n  conv_strides: [2, 2]\n  head_hidden: [16]\n  path_layers: [2, 1]\n"
+                           "  path_heights: [0, 0.6]\nlabel:\n"
                            "  horizon: 10\n  error_norm: position\n")
     seeds["config"].append("train: {lr: 0.001, batch: 8, epochs: 2}\nreward: {form: paper, alpha: 1}\n"
                            "sim: {physics_dt: 0.01}\ncamera: {image_width: 64, image_height: 48}\n"
