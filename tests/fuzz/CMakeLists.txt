@@ -9,6 +9,8 @@ foreach(src ${MEPNAV_FUZZ_SOURCES})
   set(module mepnav::core)  # run logs, configs
   if(name STREQUAL "fuzz_labels")
     set(module mepnav::train)
+  elseif(name STREQUAL "fuzz_bag")
+    set(module mepnav::bag)
   elseif(name STREQUAL "fuzz_world")
     set(module mepnav::sim)
   elseif(name STREQUAL "fuzz_safetensors" OR name STREQUAL "fuzz_actions")

@@ -30,9 +30,67 @@ def safetensors(tensors, metadata=None):
     return struct.pack("<Q", len(text)) + text + data
 
 
+def cdr_odometry(stamp_s, x, y, yaw_z, yaw_w):
+    """nav_msgs/Odometry in ROS 2 CDR: 4-byte encapsulation header, alignment counted after it."""
+    body = bytearray()
+
+    def align(n):
+        body.extend(b"\0" * (-len(body) % n))
+
+    def string(text):
+        align(4)
+        raw = text.encode() + b"\0"
+        body.extend(struct.pack("<I", len(raw)) + raw)
+
+    body.extend(struct.pack("<iI", stamp_s, 0))
+    string("odom")
+    string("base_link")
+    align(8)
+    body.extend(struct.pack("<7d", x, y, 0, 0, 0, yaw_z, yaw_w) + struct.pack("<36d", *([0.0] * 36)))
+    body.extend(struct.pack("<6d", 0.5, 0, 0, 0, 0, 0.1) + struct.pack("<36d", *([0.0] * 36)))
+    return b"\0\1\0\0" + bytes(body)
+
+
+def mcap(topic, schema, payloads):
+    """A minimal MCAP file (ros2 profile): header, schema, channel, messages, data end, footer."""
+    def record(op, content):
+        return struct.pack("<BQ", op, len(content)) + content
+
+    def string(text):
+        return struct.pack("<I", len(text)) + text.encode()
+
+    out = b"\x89MCAP0\r\n" + record(0x01, string("ros2") + string("mepnav make_corpus"))
+    out += record(0x03, struct.pack("<H", 1) + string(schema) + string("ros2msg") + struct.pack("<I", 0))
+    out += record(0x04, struct.pack("<HH", 1, 1) + string(topic) + string("cdr") + struct.pack("<I", 0))
+    for i, payload in enumerate(payloads):
+        t = 1700000000 * 10**9 + i * 10**8
+        out += record(0x05, struct.pack("<HIQQ", 1, i, t, t) + payload)
+    out += record(0x0F, struct.pack("<I", 0)) + record(0x02, struct.pack("<QQI", 0, 0, 0))
+    return out + b"\x89MCAP0\r\n"
+
+
+def ros1_bag_seed():
+    """A small ROS 1 bag written by python3-rosbag when it is installed (else None)."""
+    try:
+        import rosbag
+        from geometry_msgs.msg import Twist
+    except ImportError:
+        return None
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        path = pathlib.Path(d) / "s.bag"
+        with rosbag.Bag(str(path), "w") as bag:
+            import rospy
+            for i in range(3):
+                m = Twist()
+                m.linear.x, m.angular.z = 0.5, 0.1 * i
+                bag.write("/cmd_vel", m, rospy.Time(1700000000 + i))
+        return path.read_bytes()
+
+
 def main():
     out = pathlib.Path(sys.argv[1])
-    seeds = {name: [] for name in ("run_log", "labels", "config", "world", "safetensors", "actions")}
+    seeds = {name: [] for name in ("run_log", "labels", "config", "world", "safetensors", "actions", "bag")}
 
     run = ROOT / "examples" / "data" / "example_run"
     for n in (3, 12):
@@ -79,6 +137,15 @@ def main():
 
     seeds["actions"].append("v_0,omega_0,v_1,omega_1,v_2,omega_2\n0.5,0,0.5,0.1,0.5,0.2\n0,0,0,0,0,0\n")
     seeds["actions"].append("omega_2,v_2,omega_1,v_1,omega_0,v_0,extra\n1,1,1,1,1,1,x\n")
+
+    # Bags: two hand-made MCAP files and, with python3-rosbag, a ROS 1 bag. The rosbag2 fixtures of
+    # ../shared/data (third-party, not copied) are passed to the fuzzer as a second seed directory.
+    odometry = [cdr_odometry(1700000000 + i, 0.1 * i, 0, 0, 1) for i in range(3)]
+    seeds["bag"].append(mcap("/odom", "nav_msgs/msg/Odometry", odometry))
+    seeds["bag"].append(mcap("/cmd_vel", "geometry_msgs/msg/Twist", [b"\0\1\0\0" + struct.pack("<6d", 0.5, 0, 0, 0, 0, 0.2)]))
+    ros1 = ros1_bag_seed()
+    if ros1 is not None:
+        seeds["bag"].append(ros1)
 
     for name, items in seeds.items():
         d = out / name
