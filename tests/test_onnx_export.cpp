@@ -383,6 +383,17 @@ TEST(OnnxExportPerStep, OpenCvDnnPredictsTheHeadOnEveryLstmOutput) {
   }
 }
 
+TEST(OnnxExportPathFeatures, IsRefusedNamingTheOption) {
+  // The path features sample the conv maps along each path; the exported graph has no such step, so
+  // export says so instead of writing a graph that would predict something else.
+  mepnav::Config c;
+  c.network.path_layers = {2, 3};
+  const mepnav::nn::ModelErrorNet<float> net(mepnav::nn::NetworkShape::from_config(c));
+  const std::string e = mepnav::test::error_of([&] { (void)mepnav::nn::onnx_model_bytes(net); });
+  EXPECT_CONTAINS(e, "field 'network.path_layers'");
+  EXPECT_CONTAINS(e, "the path features (sampling the conv maps along each path) are not exported");
+}
+
 TEST(OnnxExportCli, WritesAFileAndRejectsWeightsThatDoNotFit) {
   mepnav::test::TempDir dir;
   const mepnav::Config quick = quick_config();
