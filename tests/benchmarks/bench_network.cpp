@@ -80,11 +80,9 @@ void BM_SequenceBranch(benchmark::State& state) {
 }
 BENCHMARK(BM_SequenceBranch)->Arg(128)->Unit(benchmark::kMillisecond);
 
-// network.output paper (0) vs per_step (1) at H = 20 and 40, N = 128: the whole planning evaluation
-// and the sequence branch alone (the only part that differs). Args: N, H, per_step.
-void BM_PlanningEvaluationByOutput(benchmark::State& state) {
-  const int N = static_cast<int>(state.range(0));
-  Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
+// The whole planning evaluation (image branch once, then N sequences) of the network config builds.
+void planning_evaluation(benchmark::State& state, int N, const mepnav::Config& config) {
+  Setup s(N, config);
   ModelErrorNet<float>::Workspace ws;
   std::vector<float> tau(N);
   s.net.encode_image(s.image.data(), ws);
@@ -96,6 +94,13 @@ void BM_PlanningEvaluationByOutput(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * N);
 }
+
+// network.output paper (0) vs per_step (1) at H = 20 and 40, N = 128: the whole planning evaluation
+// and the sequence branch alone (the only part that differs). Args: N, H, per_step.
+void BM_PlanningEvaluationByOutput(benchmark::State& state) {
+  planning_evaluation(state, static_cast<int>(state.range(0)),
+                      form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
+}
 BENCHMARK(BM_PlanningEvaluationByOutput)
     ->Args({128, 20, 0})->Args({128, 20, 1})->Args({128, 40, 0})->Args({128, 40, 1})
     ->Unit(benchmark::kMillisecond);
@@ -106,17 +111,7 @@ void BM_PlanningEvaluationPathFeatures(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
   mepnav::Config c = form_config(20, false);
   if (state.range(1) != 0) c.network.path_layers = {2, 3};
-  Setup s(N, c);
-  ModelErrorNet<float>::Workspace ws;
-  std::vector<float> tau(N);
-  s.net.encode_image(s.image.data(), ws);
-  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-  for (auto _ : state) {
-    s.net.encode_image(s.image.data(), ws);
-    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-    benchmark::DoNotOptimize(tau.data());
-  }
-  state.SetItemsProcessed(state.iterations() * N);
+  planning_evaluation(state, N, c);
 }
 BENCHMARK(BM_PlanningEvaluationPathFeatures)->Args({128, 0})->Args({128, 1})->Unit(benchmark::kMillisecond);
 
