@@ -67,6 +67,8 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("reset_gap", o.reset_gap); v("reset_clearance", o.reset_clearance); v("view_range", o.view_range);
   v("goal_time_limit", o.goal_time_limit); v("min_goal_distance", o.min_goal_distance);
   v("counterfactual_sequences", o.counterfactual_sequences); v("counterfactual_every", o.counterfactual_every);
+  v("counterfactual_smoothing", o.counterfactual_smoothing);
+  v("counterfactual_smoothing_points", o.counterfactual_smoothing_points);
 }
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
@@ -313,6 +315,8 @@ std::vector<ConfigProblem> check(const SimOptions& o) {
   c.in_range("min_goal_distance", o.min_goal_distance, 0.0, 1e4);
   c.in_range("counterfactual_sequences", o.counterfactual_sequences, 0, 4096);
   c.in_range("counterfactual_every", o.counterfactual_every, 1, 100000);
+  c.in_range("counterfactual_smoothing", o.counterfactual_smoothing, 0.0, 5.0);
+  c.in_range("counterfactual_smoothing_points", o.counterfactual_smoothing_points, 2, 65);
   return c.take();
 }
 std::vector<ConfigProblem> check(const CameraOptions& o) {

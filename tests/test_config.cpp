@@ -67,6 +67,10 @@ TEST(Config, WrongType) {
 
 TEST(Config, OutOfRange) {
   EXPECT_EQ(error_of("model:\n  v_max: -1\n"), "mepnav.yaml:2:10: field 'model.v_max': must be in [0.001, 100], got -1");
+  EXPECT_EQ(error_of("sim:\n  counterfactual_smoothing: -0.1\n"),
+            "mepnav.yaml:2:29: field 'sim.counterfactual_smoothing': must be in [0, 5], got -0.1");
+  EXPECT_EQ(error_of("sim:\n  counterfactual_smoothing_points: 1\n"),
+            "mepnav.yaml:2:36: field 'sim.counterfactual_smoothing_points': must be in [2, 65], got 1");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "

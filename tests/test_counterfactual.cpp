@@ -197,6 +197,77 @@ TEST(Counterfactual, TauIsTheOraclesAndCandidatesArePlannerLike) {
   }
 }
 
+// Path-smoothed labels (sim.counterfactual_smoothing): the mean over sideways-shifted starts,
+// checked against robots placed at the shifted poses by hand (not the probe's own shift), and the
+// ramp they are for: a straight path that passes a shrub with 0.17 m to spare has exact tau 0, the
+// smoothed label of a 0.4 m band is positive because its left-shifted starts touch the shrub.
+TEST(Counterfactual, SmoothedLabelIsTheMeanOverShiftedStartsAndRampsBesideAShrub) {
+  const World world = World::parse(
+      "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"
+      "obstacles:\n  - {type: shrub, center: [1.5, 0.8], radius: 0.3, height: 1.0}\n",
+      "beside_shrub.yaml");
+  Config config = noise_free_config();
+  const DubinsModeld model(config.model);
+  const StateErrorNorm norm = StateErrorNorm::from(config.label);
+  DubinsModeld::Controls u(config.label.horizon, 2);
+  u.col(0).setConstant(0.8);  // 1.6 m in 2 s: the robot's front reaches past the shrub's centre
+  u.col(1).setZero();
+  SimRobot robot(world, config.model, config.sim, 3);
+  robot.set_pose(Eigen::Vector3d(0, 0, 0));
+  DubinsModeld::States canonical, realized;
+  Eigen::VectorXd e_exact, e_smooth, e_p;
+  const double exact = probe_deviations(robot, model, norm, u, canonical, realized, e_exact);
+  EXPECT_LT(exact, 0.02);  // passes: only the lag's model error
+  const double half_width = 0.4;
+  const int points = 5;
+  const double smooth = smoothed_probe_deviations(robot, model, norm, u, half_width, points, canonical, realized, e_smooth);
+  double tau_sum = 0;
+  Eigen::VectorXd e_sum = Eigen::VectorXd::Zero(u.rows());
+  int touching = 0;
+  for (int p = 0; p < points; ++p) {
+    const double y = -0.4 + 0.2 * p;  // yaw 0: left is +y
+    SimRobot placed(world, config.model, config.sim, 3);
+    placed.set_pose(Eigen::Vector3d(0, y, 0));
+    const double tau_p = probe_deviations(placed, model, norm, u, canonical, realized, e_p);
+    if (tau_p > 0.2) ++touching;
+    tau_sum += tau_p;
+    e_sum += e_p;
+  }
+  EXPECT_EQ(touching, 2);  // y = 0.2 and 0.4 reach the shrub (contact beyond y = 0.8 - 0.3 - 0.335)
+  EXPECT_LT((e_smooth - e_sum / points).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_NEAR(smooth, (e_sum / points).maxCoeff(), 1e-12);  // Eq. 1 on the mean deviations
+  EXPECT_LE(smooth, tau_sum / points + 1e-12);               // never above the mean of the shifted taus
+  EXPECT_GT(smooth, exact + 0.1);
+  // Zero half-width is the exact label.
+  EXPECT_EQ(smoothed_probe_deviations(robot, model, norm, u, 0.0, points, canonical, realized, e_p), exact);
+  // Mirrored: a shrub on the right is found by the right-shifted starts.
+  const World mirrored = World::parse(
+      "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"
+      "obstacles:\n  - {type: shrub, center: [1.5, -0.8], radius: 0.3, height: 1.0}\n",
+      "beside_shrub_right.yaml");
+  SimRobot right(mirrored, config.model, config.sim, 3);
+  right.set_pose(Eigen::Vector3d(0, 0, 0));
+  EXPECT_NEAR(smoothed_probe_deviations(right, model, norm, u, half_width, points, canonical, realized, e_p), smooth, 1e-9);
+
+  // The recorder writes the smoothed label of each of its sequences.
+  CounterfactualRecorder::Options options;
+  options.sequences = 6;
+  options.every = 1;
+  options.smoothing = half_width;
+  options.smoothing_points = points;
+  CounterfactualRecorder recorder(config, options, 4);
+  recorder.on_control_step(0, 0.0, robot, Eigen::Vector2d(0.8, 0.0));
+  const CounterfactualTable& t = recorder.table();
+  ASSERT_EQ(t.size(), 6u);
+  const std::size_t h = static_cast<std::size_t>(config.label.horizon);
+  for (std::size_t r = 0; r < t.size(); ++r) {
+    for (std::size_t j = 0; j < h; ++j)
+      u.row(static_cast<Eigen::Index>(j)) << t.v[r * h + j], t.omega[r * h + j];
+    EXPECT_EQ(t.tau[r], smoothed_probe_deviations(robot, model, norm, u, half_width, points, canonical, realized, e_p));
+    EXPECT_EQ(t.deviations[r * h + h - 1], e_p[static_cast<Eigen::Index>(h) - 1]);
+  }
+}
+
 TEST(Counterfactual, BadOptionsAreNamed) {
   const Config config;
   CounterfactualRecorder::Options options;
@@ -211,6 +282,12 @@ TEST(Counterfactual, BadOptionsAreNamed) {
   options.every = 10;
   options.sequences = -1;
   EXPECT_THROW(CounterfactualRecorder(config, options, 0), Error);
+  options.sequences = 2;
+  options.smoothing = -0.1;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_smoothing");
+  options.smoothing = 0.3;
+  options.smoothing_points = 1;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_smoothing_points");
 }
 
 TEST(CounterfactualCli, RunWritesTheFileAndTheLabelerUsesIt) {

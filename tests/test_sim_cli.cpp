@@ -134,4 +134,29 @@ TEST(SimCli, ErrorsAreOneLineNamingTheProblem) {
   EXPECT_FALSE(std::filesystem::exists(dir / "r"));
 }
 
+// --minutes-scale reaches every stage of the training schedule (the trainings' results.json
+// record the minutes they ran), and a bad value is one line naming the flag.
+TEST(SimCli, MinutesScaleScalesEveryStageOfTheTrainingSchedule) {
+  TempDir dir;
+  std::filesystem::create_directories(dir / "worlds");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "trees.yaml");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "grassland.yaml");
+  const std::string base = sim() + " evaluate --world " + world("tiny") + " --quick --arms learned --train-seeds 0 --seeds 0" +
+                           " --time-limit 2 --worlds " + (dir / "worlds").string();
+  std::string out;
+  EXPECT_EQ(run_command(base + " --minutes-scale 0 --out " + (dir / "bad").string(), &out), 1);
+  EXPECT_NE(out.find("--minutes-scale"), std::string::npos) << out;
+  EXPECT_NE(out.find("must be in (0, 1000]"), std::string::npos) << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;
+  EXPECT_FALSE(std::filesystem::exists(dir / "bad"));
+  ASSERT_EQ(run_command(base + " --minutes-scale 0.02 --out " + (dir / "ok").string(), &out), 0) << out;
+  std::ifstream in(dir / "ok" / "train_seed_0" / "results.json");
+  ASSERT_TRUE(in) << out;
+  const auto r = nlohmann::json::parse(in);
+  // The quick schedule: 1 min per pretraining iteration, 5 min exploring, 1.5 min per iteration.
+  EXPECT_NEAR(r["options"]["pretrain_minutes"].get<double>(), 0.02, 1e-12);
+  EXPECT_NEAR(r["options"]["explore_minutes"].get<double>(), 0.1, 1e-12);
+  EXPECT_NEAR(r["options"]["iteration_minutes"].get<double>(), 0.03, 1e-12);
+}
+
 }  // namespace

@@ -10,6 +10,7 @@
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -170,11 +171,22 @@ void course_cmd(const CourseArgs& a) {
   std::cout << to_json(r).dump() << std::endl;
 }
 
+/// --minutes-scale: every stage's simulated minutes (pretraining, exploration, each on-policy
+/// iteration) times S; S > 0. More distinct states for the same schedule shape (docs/experiment.md).
+void scale_minutes(experiment::ExperimentOptions& o, double scale) {
+  if (!(scale > 0) || !std::isfinite(scale) || scale > 1000)
+    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(scale));
+  o.pretrain_minutes *= scale;
+  o.explore_minutes *= scale;
+  o.iteration_minutes *= scale;
+}
+
 struct ExperimentArgs {
   std::string config;
   std::uint64_t seed = 0;
   bool quick = false;
   bool small_network = false;
+  double minutes_scale = 1.0;
   std::string out;
   std::string worlds;
 };
@@ -184,6 +196,7 @@ void experiment_cmd(const ExperimentArgs& a) {
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
   experiment::ExperimentOptions options =
       a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
+  scale_minutes(options, a.minutes_scale);
   options.seed = a.seed;
   const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
@@ -197,6 +210,7 @@ struct EvaluateArgs {
   std::string train_seeds;
   bool quick = false;
   bool small_network = false;
+  double minutes_scale = 1.0;
   std::string arms = "learned,goal-only,geometric,oracle";
   std::vector<std::string> named_arms;
   std::string seeds = "0-19";
@@ -213,6 +227,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   experiment::EvaluationRequest req;
   const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
   req.schedule = a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
+  scale_minutes(req.schedule, a.minutes_scale);
   req.config = config;
   std::stringstream list(a.arms);
   for (std::string m; std::getline(list, m, ',');)
@@ -286,6 +301,9 @@ int main(int argc, char** argv) {
   experiment_sub->add_flag("--quick", experiment.quick, "fewer minutes, smaller network and images (<= 10 min)");
   experiment_sub->add_flag("--small-network", experiment.small_network,
                            "the quick run's network, images and epochs with the full schedule's minutes");
+  experiment_sub->add_option("--minutes-scale", experiment.minutes_scale,
+                             "every stage's simulated minutes times S (pretraining, exploration, iterations)")
+      ->default_val(1.0);
   experiment_sub->add_option("--out", experiment.out, "output directory (results.json, report.md)")->required();
   experiment_sub->add_option("--seed", experiment.seed, "base seed")->default_val(0);
   experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");
@@ -303,6 +321,9 @@ int main(int argc, char** argv) {
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
   evaluate_sub->add_flag("--small-network", evaluate.small_network,
                          "train with the full schedule's minutes and the quick network (like experiment --small-network)");
+  evaluate_sub->add_option("--minutes-scale", evaluate.minutes_scale,
+                           "training: every stage's simulated minutes times S (pretraining, exploration, iterations)")
+      ->default_val(1.0);
   evaluate_sub->add_option("--arms", evaluate.arms, "comma-separated methods: learned, goal-only, geometric, oracle")
       ->default_val("learned,goal-only,geometric,oracle");
   evaluate_sub->add_option("--arm", evaluate.named_arms,

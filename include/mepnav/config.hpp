@@ -174,6 +174,13 @@ struct SimOptions {
   /// overrides it for one run.
   int counterfactual_sequences = 0;
   int counterfactual_every = 10;        ///< control steps between recorded steps (10 = 1 s at dt 0.1 s)
+  /// Path-smoothed counterfactual labels (sim/counterfactual.hpp): 0 = off (each label is the exact
+  /// tau of its sequence, a cliff between a sequence that grazes a shrub and its neighbour that
+  /// passes it); > 0 = m, the label is Eq. 1's max over j of the mean e_j of the same sequence started
+  /// from `counterfactual_smoothing_points` poses shifted sideways evenly across
+  /// [-counterfactual_smoothing, +counterfactual_smoothing], a ramp that rises as the path nears contact.
+  double counterfactual_smoothing = 0.0;
+  int counterfactual_smoothing_points = 5;  ///< shifted start poses (>= 2; odd includes the unshifted one)
 };
 
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).

@@ -8,8 +8,8 @@ namespace mepnav::sim {
 
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
-                        DubinsModeld::States& realized, Eigen::VectorXd& deviations) {
-  SimRobot probe = robot.noise_free_probe();
+                        DubinsModeld::States& realized, Eigen::VectorXd& deviations, double lateral_offset) {
+  SimRobot probe = robot.noise_free_probe(lateral_offset);
   const Eigen::Vector3d x0 = probe.pose();
   const Eigen::Index h = u.rows();
   // The canonical trajectory the planner's goal reward also uses (lags from the first command's
@@ -24,10 +24,28 @@ double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const 
   return trajectory_deviations(canonical, realized, norm, deviations);
 }
 
+double smoothed_probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
+                                 const DubinsModeld::Controls& u, double half_width, int points,
+                                 DubinsModeld::States& canonical, DubinsModeld::States& realized,
+                                 Eigen::VectorXd& deviations) {
+  if (!(half_width > 0.0) || points < 2) return probe_deviations(robot, model, norm, u, canonical, realized, deviations);
+  Eigen::VectorXd sum = Eigen::VectorXd::Zero(u.rows());
+  for (int p = 0; p < points; ++p) {
+    const double offset = -half_width + 2.0 * half_width * p / (points - 1);
+    probe_deviations(robot, model, norm, u, canonical, realized, deviations, offset);
+    sum += deviations;
+  }
+  deviations = sum / points;
+  return deviations.size() > 0 ? deviations.maxCoeff() : 0.0;
+}
+
 std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options::problems() const {
   std::vector<std::pair<std::string, std::string>> p;
   if (sequences < 0) p.emplace_back("--counterfactual", "must be >= 0 (candidate sequences per recorded step)");
   if (every < 1) p.emplace_back("--counterfactual-every", "must be >= 1 (control steps between recorded steps)");
+  if (!(smoothing >= 0.0 && smoothing <= 5.0))
+    p.emplace_back("counterfactual_smoothing", "must be in [0, 5] m (half-width of the smoothed label's band)");
+  if (smoothing_points < 2) p.emplace_back("counterfactual_smoothing_points", "must be >= 2 (shifted start poses)");
   return p;
 }
 
@@ -64,7 +82,8 @@ void CounterfactualRecorder::on_control_step(std::size_t step, double t, const S
       u_(j, 0) = std::clamp(prev_v, v_min_, v_max_);
       u_(j, 1) = std::clamp(prev_w, -omega_max_, omega_max_);
     }
-    const double tau = probe_deviations(robot, model_, norm_, u_, canonical_, realized_, deviations_);
+    const double tau = smoothed_probe_deviations(robot, model_, norm_, u_, options_.smoothing, options_.smoothing_points,
+                                                 canonical_, realized_, deviations_);
     table_.t.push_back(t);
     table_.x0.push_back(pose(0));
     table_.y0.push_back(pose(1));

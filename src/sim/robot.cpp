@@ -123,10 +123,12 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
   return ev;
 }
 
-SimRobot SimRobot::noise_free_probe() const {
+SimRobot SimRobot::noise_free_probe(double lateral_offset) const {
   SimRobot probe(*this);
   probe.noise_free_ = true;
   probe.window_.clear();
+  probe.pose_(0) -= std::sin(pose_(2)) * lateral_offset;
+  probe.pose_(1) += std::cos(pose_(2)) * lateral_offset;
   return probe;
 }
 

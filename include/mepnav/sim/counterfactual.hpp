@@ -29,18 +29,43 @@ namespace mepnav::sim {
 /// and compared with the canonical rollout of u by `model` from the same true pose.
 ///   canonical, realized: outputs, (H + 1, 3) states (row 0 = the true pose; yaw continuous)
 ///   deviations:          output, (H) e_1..e_H (trajectory_deviations)
-/// Returns tau = max_j e_j. The robot is not changed.
+/// Returns tau = max_j e_j. The robot is not changed. lateral_offset (m, to the robot's left)
+/// starts the probe and the canonical rollout from the sideways-shifted pose instead
+/// (SimRobot::noise_free_probe).
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
-                        DubinsModeld::States& realized, Eigen::VectorXd& deviations);
+                        DubinsModeld::States& realized, Eigen::VectorXd& deviations,
+                        double lateral_offset = 0.0);
+
+/// The path-smoothed label of u (sim.counterfactual_smoothing): with d = half_width and
+/// P = points, offsets o_p = -d + 2 d p / (P - 1), p = 0..P-1,
+///   e_smooth_j = (1/P) sum_p e_j(u | start shifted by o_p),   tau_smooth = max_j e_smooth_j,
+/// i.e. Eq. 1 applied to the deviations averaged over a band of parallel paths 2d wide. Why: within one state the
+/// exact tau is a cliff between neighbouring sequences (one grazes a shrub, the next passes it;
+/// docs/results.md, session 5), which a regressor blurs into the mean everywhere; the average over
+/// the band rises steadily from 0 (no shifted path touches) to tau (all do), so neighbouring
+/// sequences get neighbouring labels and a planner that keeps the label low keeps a margin of up
+/// to d. tau_smooth is the maximum of the mean deviations (so tau = max_j e_j holds in
+/// counterfactuals.csv as for every label), not the mean of the shifted paths' tau, which can only
+/// be larger; after a contact the deviations grow to the horizon's end, so the two are close where
+/// it matters. half_width 0 (or points < 2) is the exact tau. deviations: output, (H).
+double smoothed_probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
+                                 const DubinsModeld::Controls& u, double half_width, int points,
+                                 DubinsModeld::States& canonical, DubinsModeld::States& realized,
+                                 Eigen::VectorXd& deviations);
 
 class CounterfactualRecorder {
  public:
   struct Options {
     int sequences = 0;  ///< K candidate sequences per recorded step; 0 = recording off
     int every = 10;     ///< record every this many control steps (10 = once a second at dt 0.1 s)
-    /// The config's `sim.counterfactual_sequences` / `counterfactual_every`.
-    static Options from(const SimOptions& sim) { return {sim.counterfactual_sequences, sim.counterfactual_every}; }
+    double smoothing = 0.0;   ///< m, half-width of the path-smoothed label; 0 = the exact tau
+    int smoothing_points = 5; ///< shifted start poses of the smoothed label (>= 2)
+    /// The config's `sim.counterfactual_sequences` / `counterfactual_every` / `counterfactual_smoothing(_points)`.
+    static Options from(const SimOptions& sim) {
+      return {sim.counterfactual_sequences, sim.counterfactual_every, sim.counterfactual_smoothing,
+              sim.counterfactual_smoothing_points};
+    }
     /// (field, message) for every out-of-range option; empty when valid.
     std::vector<std::pair<std::string, std::string>> problems() const;
   };

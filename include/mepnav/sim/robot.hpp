@@ -57,7 +57,10 @@ class SimRobot {
   /// contact), with the noise switched off and no stuck resets: stepping it answers "where would
   /// this command sequence take the robot from here", the realized trajectory of the model error
   /// without its random part. Used by the oracle predictor (sim/oracle.hpp).
-  SimRobot noise_free_probe() const;
+  /// lateral_offset: m, the probe starts this far to the robot's left (negative: right), same yaw
+  /// and internal state, with no collision check (a shifted pose inside an obstacle is blocked at
+  /// its first substep); the path-smoothed counterfactual labels use it (sim/counterfactual.hpp).
+  SimRobot noise_free_probe(double lateral_offset = 0.0) const;
 
  private:
   bool free(const Eigen::Vector3d& p) const;
