@@ -68,7 +68,19 @@ ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape)
   action_inputs_ = 2;
   if (!n.path_layers.empty()) {
     action_inputs_ += 4;
-    for (int l : n.path_layers) path_layers_.push_back(l - 1);  // check() keeps them in 1..K
+    for (int l : n.path_layers) {
+      path_layers_.push_back(l - 1);  // check() keeps them in 1..K
+      // Valid, strided convolutions: output (c, r) is centred on input (s c + (k-1)/2, s r + (k-1)/2),
+      // so layer k maps u to (u - (k_k - 1) / 2) / s_k; compose layers 1..l once here.
+      double scale = 1, offset = 0;
+      for (std::size_t k = 0; k < static_cast<std::size_t>(l); ++k) {
+        const auto& c = convs_[k];
+        scale /= c.stride;
+        offset = (offset - 0.5 * (c.kernel - 1)) / c.stride;
+      }
+      path_scale_.push_back(scale);
+      path_offset_.push_back(offset);
+    }
     path_heights_ = n.path_heights;
     for (std::size_t h = 0; h < path_heights_.size(); ++h)
       for (int l : path_layers_) action_inputs_ += convs_[static_cast<std::size_t>(l)].out_channels + 1;
@@ -201,14 +213,7 @@ void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& 
         double w = in_front ? fy_ * yc / zc + cy_ : std::numeric_limits<double>::quiet_NaN();
         for (std::size_t li = 0; li < layers; ++li) {
           const auto l = static_cast<std::size_t>(path_layers_[li]);
-          // Valid, strided convolutions: output (c, r) is centred on input (s c + (k-1)/2, s r + (k-1)/2).
-          // Layers are listed in any order, so walk from the image each time.
-          double ul = u, vl = w;
-          for (std::size_t k = 0; k <= l; ++k) {
-            const auto& c = convs_[k];
-            ul = (ul - 0.5 * (c.kernel - 1)) / c.stride;
-            vl = (vl - 0.5 * (c.kernel - 1)) / c.stride;
-          }
+          const double ul = u * path_scale_[li] + path_offset_[li], vl = w * path_scale_[li] + path_offset_[li];
           const auto& conv = convs_[l];
           const Eigen::Index uv_row = 2 * static_cast<Eigen::Index>(h * layers + li);
           ws.path_uv(uv_row, j) = ul;

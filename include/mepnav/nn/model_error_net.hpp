@@ -179,6 +179,9 @@ class ModelErrorNet {
   bool per_step_ = false;
   int action_inputs_ = 2;
   std::vector<int> path_layers_;        ///< 0-based conv layer indices
+  /// Per listed layer: image coordinate u -> layer coordinate u * path_scale_ + path_offset_ (the
+  /// composition of conv layers 1..l's centring maps, the same for rows and columns).
+  std::vector<double> path_scale_, path_offset_;
   std::vector<double> path_heights_;    ///< m
   // The camera as the network image sees it: intrinsics scaled from the camera's image to
   // image_cols x image_rows (pixel centres kept: u_net = (u + 0.5) cols / width - 0.5).
