@@ -171,14 +171,19 @@ void course_cmd(const CourseArgs& a) {
   std::cout << to_json(r).dump() << std::endl;
 }
 
-/// --minutes-scale: every stage's simulated minutes (pretraining, exploration, each on-policy
-/// iteration) times S; S > 0. More distinct states for the same schedule shape (docs/experiment.md).
-void scale_minutes(experiment::ExperimentOptions& o, double scale) {
-  if (!(scale > 0) || !std::isfinite(scale) || scale > 1000)
-    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(scale));
-  o.pretrain_minutes *= scale;
-  o.explore_minutes *= scale;
-  o.iteration_minutes *= scale;
+/// The training schedule of `experiment` and `evaluate`: quick or full, worlds from `worlds`
+/// (default ./worlds), and --minutes-scale: every stage's simulated minutes (pretraining,
+/// exploration, each on-policy iteration) times S, S in (0, 1000]. More distinct states for the same
+/// schedule shape (docs/experiment.md).
+experiment::ExperimentOptions training_schedule(bool quick, const std::string& worlds, double minutes_scale) {
+  if (!(minutes_scale > 0) || !std::isfinite(minutes_scale) || minutes_scale > 1000)
+    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(minutes_scale));
+  const std::string dir = worlds.empty() ? std::string("worlds") : worlds;
+  experiment::ExperimentOptions o = quick ? experiment::quick_schedule(dir) : experiment::full_schedule(dir);
+  o.pretrain_minutes *= minutes_scale;
+  o.explore_minutes *= minutes_scale;
+  o.iteration_minutes *= minutes_scale;
+  return o;
 }
 
 struct ExperimentArgs {
@@ -193,10 +198,7 @@ struct ExperimentArgs {
 
 void experiment_cmd(const ExperimentArgs& a) {
   const Config config = load_config_or_default(a.config, simulator_base(a.quick || a.small_network));
-  const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
-  experiment::ExperimentOptions options =
-      a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
-  scale_minutes(options, a.minutes_scale);
+  experiment::ExperimentOptions options = training_schedule(a.quick, a.worlds, a.minutes_scale);
   options.seed = a.seed;
   const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
@@ -225,9 +227,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   const Config config = load_config_or_default(a.common.config, simulator_base(a.quick || a.small_network));
   const sim::World world = sim::World::load(a.common.world);
   experiment::EvaluationRequest req;
-  const std::string worlds = a.worlds.empty() ? std::string("worlds") : a.worlds;
-  req.schedule = a.quick ? experiment::quick_schedule(worlds) : experiment::full_schedule(worlds);
-  scale_minutes(req.schedule, a.minutes_scale);
+  req.schedule = training_schedule(a.quick, a.worlds, a.minutes_scale);
   req.config = config;
   std::stringstream list(a.arms);
   for (std::string m; std::getline(list, m, ',');)
