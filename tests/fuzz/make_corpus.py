@@ -117,7 +117,7 @@ def main():
                            "  path_heights: [0, 0.6]\nlabel:\n"
                            "  horizon: 10\n  error_norm: position\n")
     seeds["config"].append("train: {lr: 0.001, batch: 8, epochs: 2}\nreward: {form: paper, alpha: 1}\n"
-                           "sim: {physics_dt: 0.01}\ncamera: {image_width: 64, image_height: 48}\n"
+                           "sim: {physics_dt: 0.01, counterfactual_sequences: 4, counterfactual_smoothing: 0.3, counterfactual_smoothing_points: 3}\ncamera: {image_width: 64, image_height: 48}\n"
                            "calibrate: {loss: huber, delay_bounds: [0, 0.5]}\nnavigator: {goal_radius: 0.5}\n")
 
     for world in sorted((ROOT / "worlds").glob("*.yaml")):
