@@ -38,6 +38,7 @@ template <class V> void visit(NetworkOptions& o, V& v) {
   v("action_hidden", o.action_hidden); v("action_embedding", o.action_embedding);
   v("lstm_hidden", o.lstm_hidden); v("head_hidden", o.head_hidden); v("leaky_slope", o.leaky_slope);
   v("output", o.output); v("path_layers", o.path_layers); v("path_heights", o.path_heights);
+  v("path_offsets", o.path_offsets);
 }
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
@@ -58,6 +59,7 @@ template <class V> void visit(RewardOptions& o, V& v) {
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius); v("stuck_time", o.stuck_time);
   v("stuck_distance", o.stuck_distance); v("recovery_time", o.recovery_time); v("recovery_speed", o.recovery_speed);
+  v("contact_radius", o.contact_radius); v("contact_ahead", o.contact_ahead);
 }
 template <class V> void visit(SimOptions& o, V& v) {
   v("physics_dt", o.physics_dt); v("camera_rate", o.camera_rate); v("odometry_noise", o.odometry_noise);
@@ -69,6 +71,7 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("counterfactual_sequences", o.counterfactual_sequences); v("counterfactual_every", o.counterfactual_every);
   v("counterfactual_smoothing", o.counterfactual_smoothing);
   v("counterfactual_smoothing_points", o.counterfactual_smoothing_points);
+  v("counterfactual_favourites", o.counterfactual_favourites);
 }
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
@@ -238,6 +241,14 @@ std::vector<ConfigProblem> check(const NetworkOptions& o) {
       c.add("path_heights", "entries must be in [-10, 10] m, got " + Checker::num(h));
       break;
     }
+  if (o.path_offsets.empty() || o.path_offsets.size() > 8) c.add("path_offsets", "expected 1 to 8 offsets");
+  for (double d : o.path_offsets)
+    if (!(d >= -5.0 && d <= 5.0)) {
+      c.add("path_offsets", "entries must be in [-5, 5] m, got " + Checker::num(d));
+      break;
+    }
+  if (o.path_heights.size() * o.path_offsets.size() > 16)
+    c.add("path_offsets", "at most 16 sampled points per step (offsets x heights)");
   return c.take();
 }
 std::vector<ConfigProblem> check(const TrainOptions& o) {
@@ -290,6 +301,8 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   c.in_range("stuck_distance", o.stuck_distance, 0.0, 100.0);
   c.in_range("recovery_time", o.recovery_time, 0.0, 60.0);
   c.in_range("recovery_speed", o.recovery_speed, 0.0, 100.0);
+  c.in_range("contact_radius", o.contact_radius, 0.0, 20.0);
+  c.in_range("contact_ahead", o.contact_ahead, -20.0, 20.0);
   c.positive("max_image_age", o.max_image_age);
   c.finite("max_image_age", o.max_image_age);
   c.positive("goal_radius", o.goal_radius);
@@ -317,6 +330,7 @@ std::vector<ConfigProblem> check(const SimOptions& o) {
   c.in_range("counterfactual_every", o.counterfactual_every, 1, 100000);
   c.in_range("counterfactual_smoothing", o.counterfactual_smoothing, 0.0, 5.0);
   c.in_range("counterfactual_smoothing_points", o.counterfactual_smoothing_points, 2, 65);
+  c.in_range("counterfactual_favourites", o.counterfactual_favourites, 0, 4096);
   return c.take();
 }
 std::vector<ConfigProblem> check(const CameraOptions& o) {
@@ -655,6 +669,9 @@ std::string to_json(const NetworkOptions& o) {
     writer.out.erase("path_layers");
     writer.out.erase("path_heights");
   }
+  // The centre line alone is how path features were before path_offsets existed: such weights
+  // files have no key, and still load.
+  if (o.path_layers.empty() || o.path_offsets == std::vector<double>{0.0}) writer.out.erase("path_offsets");
   return writer.out.dump();
 }
 

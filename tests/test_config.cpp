@@ -71,6 +71,10 @@ TEST(Config, OutOfRange) {
             "mepnav.yaml:2:29: field 'sim.counterfactual_smoothing': must be in [0, 5], got -0.1");
   EXPECT_EQ(error_of("sim:\n  counterfactual_smoothing_points: 1\n"),
             "mepnav.yaml:2:36: field 'sim.counterfactual_smoothing_points': must be in [2, 65], got 1");
+  EXPECT_EQ(error_of("navigator:\n  contact_radius: -1\n"),
+            "mepnav.yaml:2:19: field 'navigator.contact_radius': must be in [0, 20], got -1");
+  EXPECT_EQ(error_of("sim:\n  counterfactual_favourites: -2\n"),
+            "mepnav.yaml:2:30: field 'sim.counterfactual_favourites': must be in [0, 4096], got -2");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "
@@ -101,6 +105,7 @@ TEST(Config, YamlRoundTrip) {
   c.planner.allow_reverse = true;
   c.network.path_layers = {3, 1};
   c.network.path_heights = {0.0, 0.6, 0.1 + 0.2};  // 0.30000000000000004 survives the text
+  c.network.path_offsets = {-0.35, 0.0, 0.35};
   const Config back = parse_config(to_yaml(c));
   EXPECT_EQ(to_yaml(back), to_yaml(c));
   EXPECT_DOUBLE_EQ(back.model.speed_gain, 0.93);
@@ -110,6 +115,7 @@ TEST(Config, YamlRoundTrip) {
   EXPECT_TRUE(back.planner.allow_reverse);
   EXPECT_EQ(back.network.path_layers, (std::vector<int>{3, 1}));
   EXPECT_EQ(back.network.path_heights, (std::vector<double>{0.0, 0.6, 0.1 + 0.2}));
+  EXPECT_EQ(back.network.path_offsets, (std::vector<double>{-0.35, 0.0, 0.35}));
 }
 
 TEST(Config, PathFeatureKeysAreChecked) {
@@ -123,12 +129,20 @@ TEST(Config, PathFeatureKeysAreChecked) {
   expect("network:\n  path_heights: []\n", "field 'network.path_heights': expected 1 to 8 heights");
   expect("network:\n  path_heights: [0, 20]\n", "field 'network.path_heights': entries must be in [-10, 10] m, got 20");
   expect("network:\n  path_heights: [0, abc]\n", "field 'network.path_heights': expected a finite number, got 'abc'");
+  expect("network:\n  path_offsets: []\n", "field 'network.path_offsets': expected 1 to 8 offsets");
+  expect("network:\n  path_offsets: [0, 6]\n", "field 'network.path_offsets': entries must be in [-5, 5] m, got 6");
+  expect("network:\n  path_offsets: [-0.3, -0.2, -0.1, 0, 0.1, 0.2, 0.3, 0.4]\n  path_heights: [0, 0.3, 0.6]\n",
+         "field 'network.path_offsets': at most 16 sampled points per step (offsets x heights)");
   EXPECT_EQ(parse_config("network:\n  path_layers: [2, 3]\n").network.path_layers, (std::vector<int>{2, 3}));
   // Without path features the weights file's network JSON is the one from before they existed.
   EXPECT_EQ(to_json(NetworkOptions{}).find("path_"), std::string::npos);
   NetworkOptions with;
   with.path_layers = {2};
   EXPECT_NE(to_json(with).find("\"path_heights\":[0.0,0.6],\"path_layers\":[2]"), std::string::npos) << to_json(with);
+  // The centre line alone (path_offsets [0]) is the JSON from before path_offsets existed.
+  EXPECT_EQ(to_json(with).find("path_offsets"), std::string::npos) << to_json(with);
+  with.path_offsets = {-0.3, 0.3};
+  EXPECT_NE(to_json(with).find("\"path_offsets\":[-0.3,0.3]"), std::string::npos) << to_json(with);
 }
 
 TEST(Config, NetworkTooSmallForConvolutions) {

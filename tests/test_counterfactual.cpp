@@ -4,7 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <filesystem>
+#include <memory>
+#include <vector>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -16,6 +19,8 @@
 #include "mepnav/log/run_log.hpp"
 #include "mepnav/sim/counterfactual.hpp"
 #include "mepnav/sim/explore_driver.hpp"
+#include "mepnav/sim/navigate_driver.hpp"
+#include "mepnav/plan/navigator.hpp"
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/sim/simulation.hpp"
 #include "mepnav/sim/world.hpp"
@@ -268,6 +273,135 @@ TEST(Counterfactual, SmoothedLabelIsTheMeanOverShiftedStartsAndRampsBesideAShrub
   }
 }
 
+// sim.counterfactual_favourites: a driver's planned favourites are recorded after the K sampled
+// rows, clipped to the limits, each with the tau of a probe from the true state; sequences of the
+// wrong horizon are skipped; no driver or a driver that does not plan adds nothing.
+class FixedPlanDriver : public Driver {
+ public:
+  std::vector<DubinsModeld::Controls> plan;
+  mutable int asked = 0;
+  std::string name() const override { return "fixed"; }
+  Eigen::Vector2d command(const Observation&) override { return Eigen::Vector2d::Zero(); }
+  void favourite_candidates(int count, std::vector<DubinsModeld::Controls>& out) const override {
+    EXPECT_EQ(count, 3);
+    ++asked;
+    out = plan;
+  }
+};
+
+TEST(Counterfactual, FavouritesAreTheDriversSequencesWithTheirExactTau) {
+  const World world = quiet_world();
+  const Config config;
+  SimRobot robot(world, config.model, config.sim, 5);
+  for (int k = 0; k < 15; ++k) robot.step(0.6, 0.3);
+  FixedPlanDriver driver;
+  DubinsModeld::Controls straight(20, 2), too_fast(20, 2), short_one(5, 2);
+  straight.col(0).setConstant(0.8);
+  straight.col(1).setZero();
+  too_fast.col(0).setConstant(5.0);  // above model.v_max: recorded clipped
+  too_fast.col(1).setConstant(-9.0);
+  short_one.setConstant(0.5);        // not the label's horizon: skipped
+  driver.plan = {straight, short_one, too_fast};
+  CounterfactualRecorder::Options options;
+  options.sequences = 2;
+  options.favourites = 3;
+  CounterfactualRecorder recorder(config, options, 1);
+  const Eigen::Vector2d u(0.4, -0.2);
+  recorder.on_control_step(3, 0.3, robot, u, &driver);  // not a recorded step: the driver is not asked
+  EXPECT_EQ(driver.asked, 0);
+  recorder.on_control_step(10, 1.0, robot, u, &driver);
+  EXPECT_EQ(driver.asked, 1);
+  const CounterfactualTable& t = recorder.table();
+  ASSERT_EQ(t.size(), 4u);  // 2 sampled + 2 favourites (the short one skipped)
+  EXPECT_EQ(recorder.favourite_rows(), 2u);
+  DubinsModeld::Controls clipped = too_fast;
+  clipped.col(0).setConstant(config.model.v_max);
+  clipped.col(1).setConstant(-config.model.omega_max);
+  const DubinsModeld model(config.model);
+  DubinsModeld::States canonical, realized;
+  Eigen::VectorXd e;
+  const DubinsModeld::Controls* expected[] = {&straight, &clipped};
+  for (std::size_t r = 2; r < 4; ++r) {
+    const DubinsModeld::Controls& want = *expected[r - 2];
+    for (int j = 0; j < 20; ++j) {
+      EXPECT_EQ(t.v[r * 20 + static_cast<std::size_t>(j)], want(j, 0)) << r << " " << j;
+      EXPECT_EQ(t.omega[r * 20 + static_cast<std::size_t>(j)], want(j, 1)) << r << " " << j;
+    }
+    EXPECT_EQ(t.tau[r], probe_deviations(robot, model, StateErrorNorm::from(config.label), want, canonical, realized, e));
+    EXPECT_EQ(t.t[r], 1.0);
+    EXPECT_EQ(t.x0[r], robot.pose()(0));
+  }
+  EXPECT_GT(t.tau[3], 0.0);  // 5 m/s commanded, 1 m/s possible at most: a real model error
+  // No driver: the K sampled rows only.
+  recorder.on_control_step(20, 2.0, robot, u, nullptr);
+  EXPECT_EQ(t.size(), 6u);
+  EXPECT_EQ(recorder.favourite_rows(), 2u);
+  // A driver that does not plan (the explore driver) has no favourites.
+  ExploreDriver explore(world, driver_region(world, "train"), config.model, 1);
+  recorder.on_control_step(30, 3.0, robot, u, &explore);
+  EXPECT_EQ(t.size(), 8u);
+  // K = 0 is off, whatever F.
+  options.sequences = 0;
+  CounterfactualRecorder off(config, options, 1);
+  off.on_control_step(10, 1.0, robot, u, &driver);
+  EXPECT_EQ(off.table().size(), 0u);
+}
+
+// The navigate driver's favourites are its planner's samples of that step in order of reward, and
+// a simulation run hands them to the recorder on every recorded step.
+TEST(Counterfactual, NavigateDriverGivesItsPlannersBestSamplesToTheRecorder) {
+  const World world = quiet_world();
+  Config config = noise_free_config();
+  NavigateDriver driver(world, driver_region(world, "train"), config, nullptr, 4);  // goal reward only
+  std::vector<DubinsModeld::Controls> best;
+  driver.favourite_candidates(5, best);
+  EXPECT_TRUE(best.empty());  // no command yet
+  Observation obs;
+  obs.t = 0;
+  obs.odometry = Eigen::Vector3d(0, 0, 0);
+  driver.command(obs);
+  const auto& planner = driver.navigator().planner();
+  const Eigen::ArrayXf& reward = planner.rewards();
+  driver.favourite_candidates(5, best);
+  ASSERT_EQ(best.size(), 5u);
+  float previous = std::numeric_limits<float>::infinity();
+  for (const auto& u : best) {
+    ASSERT_EQ(u.rows(), config.label.horizon);
+    // Find the sample it is: equal actions, and its reward is no higher than the one before it.
+    int found = -1;
+    for (int i = 0; i < planner.samples(); ++i)
+      if ((planner.samples_v().row(i).transpose().cast<double>().matrix() - u.col(0)).cwiseAbs().maxCoeff() == 0 &&
+          (planner.samples_omega().row(i).transpose().cast<double>().matrix() - u.col(1)).cwiseAbs().maxCoeff() == 0)
+        found = i;
+    ASSERT_GE(found, 0);
+    EXPECT_LE(reward[found], previous);
+    previous = reward[found];
+  }
+  // Nothing left out: no sample outside the five has a higher reward than the fifth.
+  int higher = 0;
+  for (int i = 0; i < planner.samples(); ++i) higher += reward[i] > previous ? 1 : 0;
+  EXPECT_LE(higher, 4);
+  driver.favourite_candidates(100000, best);
+  EXPECT_EQ(best.size(), static_cast<std::size_t>(planner.samples()));
+  driver.on_reset(obs);
+  driver.favourite_candidates(5, best);
+  EXPECT_TRUE(best.empty());  // the reset made the samples stale
+
+  // In a run: K = 1 sampled and F = 2 favourites on every 5th step; the planner plans every step.
+  Simulation sim(world, config, 4);
+  CounterfactualRecorder::Options options;
+  options.sequences = 1;
+  options.every = 5;
+  options.favourites = 2;
+  CounterfactualRecorder recorder(config, options, 4);
+  sim.set_counterfactual_recorder(&recorder);
+  NavigateDriver navigate(world, driver_region(world, "train"), config, nullptr, 4);
+  const RunSummary s = sim.run(navigate, 0.1);  // 6 s, 60 steps at the default dt
+  const std::size_t recorded = (s.steps + 4) / 5;
+  EXPECT_EQ(recorder.table().size(), 3 * recorded);
+  EXPECT_EQ(recorder.favourite_rows(), 2 * recorded);
+}
+
 TEST(Counterfactual, BadOptionsAreNamed) {
   const Config config;
   CounterfactualRecorder::Options options;
@@ -288,6 +422,9 @@ TEST(Counterfactual, BadOptionsAreNamed) {
   options.smoothing = 0.3;
   options.smoothing_points = 1;
   EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_smoothing_points");
+  options.smoothing_points = 5;
+  options.favourites = -1;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_favourites");
 }
 
 TEST(CounterfactualCli, RunWritesTheFileAndTheLabelerUsesIt) {

@@ -90,13 +90,15 @@ TEST(ModelErrorNet, InitializationIsSeededAndBounded) {
 
 // loss = sum_k w_k out_k over the head outputs (K per sample: 1 for paper, H for per_step), so that
 // d loss / d out = w and every output carries its own random weight.
-/// The tiny network with path features on both conv layers at two heights; dt 0.5 s so that the
-/// 4-step paths reach 1.6 m and their points fall both inside and outside the frame.
+/// The tiny network with path features on both conv layers at two heights and two sideways offsets
+/// (the centre line and 0.3 m to the right); dt 0.5 s so that the 4-step paths reach 1.6 m and
+/// their points fall both inside and outside the frame.
 Config tiny_path_config() {
   Config c = test::tiny_network_config();
   c.model.dt = 0.5;
   c.network.path_layers = {1, 2};
   c.network.path_heights = {0.0, 0.6};
+  c.network.path_offsets = {0.0, -0.3};
   return c;
 }
 
@@ -211,7 +213,7 @@ TEST(ModelErrorNet, PathFeaturesSampleTheMapWhereTheCameraSeesThePath) {
   std::mt19937_64 rng(5);
   net.parameters() = random_values<double>(rng, net.layout().size(), -0.5, 0.5);
   const int T = net.horizon();
-  ASSERT_EQ(net.action_inputs(), 2 + 4 + 2 * ((3 + 1) + (4 + 1)));
+  ASSERT_EQ(net.action_inputs(), 2 + 4 + 2 * 2 * ((3 + 1) + (4 + 1)));
   const auto image = random_values<double>(rng, net.image_size(), -1, 1);
   std::vector<double> actions;
   for (int t = 0; t < T; ++t) actions.insert(actions.end(), {0.7, 0.4 - 0.3 * t});
@@ -230,9 +232,12 @@ TEST(ModelErrorNet, PathFeaturesSampleTheMapWhereTheCameraSeesThePath) {
     EXPECT_NEAR(ws.act_in(4, t), std::cos(pose(2)), 1e-12);
     EXPECT_NEAR(ws.act_in(5, t), std::sin(pose(2)), 1e-12);
     int row = 6;
+    for (double offset : cfg.network.path_offsets)
     for (double height : cfg.network.path_heights) {
       Eigen::Vector2d pixel;
-      const bool front = camera.project(Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(pose(0), pose(1), height), pixel);
+      // `offset` to the left of the path: along the normal (-sin yaw, cos yaw) of the heading.
+      const Eigen::Vector3d point(pose(0) - offset * std::sin(pose(2)), pose(1) + offset * std::cos(pose(2)), height);
+      const bool front = camera.project(Eigen::Vector3d(0, 0, 0), point, pixel);
       ASSERT_TRUE(front);
       // camera pixel -> network pixel (INTER_AREA keeps pixel areas: u' = (u + 0.5) s - 0.5)
       double u = (pixel(0) + 0.5) * 16.0 / 64.0 - 0.5, v = (pixel(1) + 0.5) * 12.0 / 48.0 - 0.5;
@@ -253,7 +258,8 @@ TEST(ModelErrorNet, PathFeaturesSampleTheMapWhereTheCameraSeesThePath) {
               const double w = (dx ? u - x0 : 1 - (u - x0)) * (dy ? v - y0 : 1 - (v - y0));
               want += w * map[(c * rows[l] + y) * cols[l] + x];
             }
-          EXPECT_NEAR(ws.act_in(row + c, t), want, 1e-12) << "t " << t << " height " << height << " layer " << l;
+          EXPECT_NEAR(ws.act_in(row + c, t), want, 1e-12)
+              << "t " << t << " offset " << offset << " height " << height << " layer " << l;
         }
         EXPECT_EQ(ws.act_in(row + channels[l], t), inside ? 1.0 : 0.0);
         row += channels[l] + 1;

@@ -124,6 +124,74 @@ TEST(Navigator, StuckRobotBacksUpThenPlansAgain) {
   EXPECT_EQ(off.recoveries(), 0u);
 }
 
+// Contact memory (navigator.contact_radius): a recovery remembers a disc ahead of where the robot was
+// held; afterwards the samples that drive into it are penalised and the plan turns away from a goal
+// straight ahead, which without the memory it drives straight at; reset() forgets.
+TEST(Navigator, ContactMemoryPlansAroundWhereTheRobotWasHeld) {
+  Config cfg;
+  cfg.navigator.stuck_time = 1.0;
+  cfg.navigator.recovery_time = 0.5;
+  cfg.navigator.contact_radius = 0.8;
+  cfg.navigator.contact_ahead = 1.0;
+  const Eigen::Vector2d goal(10, 0);
+  auto drive_held_then_back_off = [&](Navigator& nav) {
+    double t = 0;
+    NavCommand c;
+    for (; t < 3.0; t += 0.1) {
+      c = nav.command(t, {2, 1, 0}, goal);  // held at (2, 1), facing +x
+      if (c.status != NavStatus::kOk) break;
+    }
+    EXPECT_EQ(c.status, NavStatus::kRecovering);
+    for (; c.status == NavStatus::kRecovering; t += 0.1) c = nav.command(t, {1.85, 1, 0}, goal);
+    // Planning again from 0.15 m behind: a few steps for the mean sequence to settle.
+    for (int k = 0; k < 8; ++k, t += 0.1) {  // under stuck_time: no second recovery
+      c = nav.command(t, {1.85, 1, 0}, goal);
+      EXPECT_EQ(c.status, NavStatus::kOk);
+    }
+    // The plan's closest approach to the disc's centre (3, 1): its mean sequence's rollout,
+    // relative to the start (1.85, 1).
+    double closest = 1e9;
+    const auto& p = nav.planner();
+    for (Eigen::Index k = 1; k < p.mean_rollout_x().cols(); ++k)
+      closest = std::min(closest, std::hypot(p.mean_rollout_x()(0, k) + 1.85 - 3.0, p.mean_rollout_y()(0, k)));
+    return closest;
+  };
+  Navigator memory(cfg, nullptr);
+  const double closest = drive_held_then_back_off(memory);
+  ASSERT_EQ(memory.contacts().size(), 1u);
+  EXPECT_NEAR(memory.contacts()[0].x, 3.0, 1e-12);
+  EXPECT_NEAR(memory.contacts()[0].y, 1.0, 1e-12);
+  EXPECT_EQ(memory.contacts()[0].radius, 0.8);
+  // The last plan: every sample whose rollout entered the disc carries the penalty, the others none.
+  const auto* term = memory.reward().find<ObstaclePenaltyReward>();
+  ASSERT_NE(term, nullptr);
+  const Eigen::ArrayXf& values = term->last_values();
+  const auto& planner = memory.planner();
+  int penalised = 0;
+  for (int i = 0; i < planner.samples(); ++i) {
+    bool inside = false;
+    for (int t = 1; t <= planner.horizon(); ++t) {
+      // Rollouts are relative to the start (1.85, 1).
+      const double dx = planner.rollout_x()(i, t) + 1.85 - 3.0, dy = planner.rollout_y()(i, t) + 1.0 - 1.0;
+      inside = inside || dx * dx + dy * dy < 0.8 * 0.8;
+    }
+    EXPECT_EQ(values[i], inside ? -10.0f : 0.0f) << i;
+    penalised += inside ? 1 : 0;
+  }
+  EXPECT_GT(penalised, 0);
+  EXPECT_LT(penalised, planner.samples());
+  EXPECT_GT(closest, 0.8);  // around the disc, not into it
+  // Without the memory the same robot drives straight at the goal.
+  Config plain = cfg;
+  plain.navigator.contact_radius = 0;
+  Navigator no_memory(plain, nullptr);
+  EXPECT_LT(drive_held_then_back_off(no_memory), 0.3);  // straight through where it was held
+  EXPECT_TRUE(no_memory.contacts().empty());
+  EXPECT_EQ(no_memory.reward().find<ObstaclePenaltyReward>(), nullptr);
+  memory.reset();
+  EXPECT_TRUE(memory.contacts().empty());
+}
+
 TEST(Navigator, MissingStaleAndIncompleteHistoriesStop) {
   auto nav = make(StubPredictor::Mode::kZero);
   EXPECT_EQ(nav.command(10, {0, 0, 0}, {5, 0}).status, NavStatus::kNoImages);

@@ -72,6 +72,10 @@ struct NetworkOptions {
   /// [] = off (the paper's network).
   std::vector<int> path_layers{};
   std::vector<double> path_heights{0.0, 0.6};  ///< m above the ground of the sampled points
+  /// m, sideways offsets (to the left of the path's heading) of the sampled points: each step reads
+  /// the maps at every (offset, height) pair, so that offsets of about +-half the robot's width
+  /// cover its footprint, where a contact happens, not only its centre line. [0] = the centre line.
+  std::vector<double> path_offsets{0.0};
 };
 
 /// The training loss per element (docs/training.md, "Loss"): `mse` (paper), `weighted` (squared
@@ -141,13 +145,20 @@ struct RewardOptions {
 struct NavigatorOptions {
   double max_image_age = 0.5;  ///< s, stop if the newest image is older than this
   double goal_radius = 0.5;    ///< m, goal reached inside this radius
-  /// Stuck recovery (issue 11 item 6; docs/planner.md, "Navigator"): when the planned speed stayed
-  /// >= a quarter of model.v_max for stuck_time seconds and the robot moved less than stuck_distance,
+  /// Stuck recovery (issue 11 item 6; docs/planner.md, "Navigator"): when the planned speed averaged
+  /// >= an eighth of model.v_max over stuck_time seconds and the robot moved less than stuck_distance,
   /// back up at recovery_speed for recovery_time seconds, then plan afresh. 0 = off (the paper).
   double stuck_time = 0.0;       ///< s
   double stuck_distance = 0.1;   ///< m
   double recovery_time = 1.5;    ///< s
   double recovery_speed = 0.3;   ///< m/s, the reverse speed while recovering
+  /// Contact memory (mepnav's, not the paper's; docs/planner.md, "Contact memory"): with the stuck
+  /// recovery on, each recovery also remembers a disc of contact_radius whose centre is contact_ahead
+  /// in front of where the robot was held (odometry frame), and the planner's samples whose canonical
+  /// rollout enters a remembered disc get the geometric baseline's penalty (-10). The robot then
+  /// backs out and plans around what held it instead of into it again. 0 = off.
+  double contact_radius = 0.0;   ///< m
+  double contact_ahead = 1.0;    ///< m, ahead of the robot's reference point
 };
 
 /// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself
@@ -181,6 +192,13 @@ struct SimOptions {
   /// [-counterfactual_smoothing, +counterfactual_smoothing], a ramp that rises as the path nears contact.
   double counterfactual_smoothing = 0.0;
   int counterfactual_smoothing_points = 5;  ///< shifted start poses (>= 2; odd includes the unshifted one)
+  /// The planner's own favourites as counterfactual labels (sim/counterfactual.hpp): at every
+  /// recorded step, besides the K sampled sequences, the F candidates of that control step's plan
+  /// with the highest MPPI reward (the ones the weighted mean leans on), each with its exact tau.
+  /// Only a driver that plans (the on-policy navigate driver) has candidates; the explore driver
+  /// records the K sampled ones alone. 0 = off. Why: the planner picks the candidates whose
+  /// prediction is lowest, i.e. exactly where the network errs on the low side (docs/results.md).
+  int counterfactual_favourites = 0;
 };
 
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).

@@ -87,6 +87,7 @@ def config_from_dict(doc, name="<config>"):
     # empty list (the paper network, what mepnav writes by default) is accepted, any other refused.
     path_layers = net.pop("path_layers", [])
     heights = net.pop("path_heights", [])
+    net.pop("path_offsets", None)  # read with path_layers, which must be [] here
     if not isinstance(heights, list) or not all(isinstance(h, (int, float)) and not isinstance(h, bool) for h in heights):
         raise MepnavError(f"expected a list of numbers, got {heights!r}", name, field="network.path_heights")
     if path_layers != []:

@@ -81,8 +81,9 @@ ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape)
       path_scale_.push_back(scale);
       path_offset_.push_back(offset);
     }
-    path_heights_ = n.path_heights;
-    for (std::size_t h = 0; h < path_heights_.size(); ++h)
+    for (double offset : n.path_offsets)
+      for (double height : n.path_heights) path_points_.emplace_back(offset, height);
+    for (std::size_t h = 0; h < path_points_.size(); ++h)
       for (int l : path_layers_) action_inputs_ += convs_[static_cast<std::size_t>(l)].out_channels + 1;
     const PinholeCamera camera(shape_.camera);  // throws on bad camera options
     const double sx = static_cast<double>(n.image_cols) / camera.width();
@@ -136,7 +137,7 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   ws.batch = B;
   ws.training = training;
   ws.act_in.resize(action_inputs_, T * B);
-  if (path_features()) ws.path_uv.resize(2 * static_cast<Eigen::Index>(path_heights_.size() * path_layers_.size()), T * B);
+  if (path_features()) ws.path_uv.resize(2 * static_cast<Eigen::Index>(path_points_.size() * path_layers_.size()), T * B);
   ws.act1.resize(n.action_hidden, T * B);
   ws.act2.resize(n.action_embedding, T * B);
   ws.hs.resize(Hd, (T + 1) * B);
@@ -188,7 +189,7 @@ template <class Scalar>
 void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& ws) const {
   const int T = shape_.horizon;
   const double dt = shape_.dt, length = shape_.v_max * T * dt;
-  const std::size_t heights = path_heights_.size(), layers = path_layers_.size();
+  const std::size_t heights = path_points_.size(), layers = path_layers_.size();
   for (int n = 0; n < N; ++n) {
     const Eigen::Index map_col = per_sample_maps ? n : 0;
     double x = 0, y = 0, yaw = 0;  // the robot frame at the image's time (Eq. 2 from the origin)
@@ -205,8 +206,11 @@ void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& 
       ws.act_in(row++, j) = static_cast<Scalar>(std::cos(yaw));
       ws.act_in(row++, j) = static_cast<Scalar>(std::sin(yaw));
       for (std::size_t h = 0; h < heights; ++h) {
-        // The point in the optical frame (camera.hpp: x_c right, y_c down, z_c forward).
-        const double px = x - mount_forward_, py = y, pz = path_heights_[h] - mount_height_;
+        // The point, path_offsets to the left of the path, in the optical frame (camera.hpp: x_c
+        // right, y_c down, z_c forward).
+        const double lateral = path_points_[h].first;
+        const double px = x - lateral * std::sin(yaw) - mount_forward_, py = y + lateral * std::cos(yaw);
+        const double pz = path_points_[h].second - mount_height_;
         const double xc = -py, yc = -sin_pitch_ * px - cos_pitch_ * pz, zc = cos_pitch_ * px - sin_pitch_ * pz;
         const bool in_front = zc > 1e-3;
         double u = in_front ? fx_ * xc / zc + cx_ : std::numeric_limits<double>::quiet_NaN();
@@ -237,7 +241,7 @@ void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& 
 template <class Scalar>
 void ModelErrorNet<Scalar>::path_backward(int B, Workspace& ws) const {
   const int T = shape_.horizon;
-  const std::size_t heights = path_heights_.size(), layers = path_layers_.size();
+  const std::size_t heights = path_points_.size(), layers = path_layers_.size();
   for (std::size_t li = 0; li < layers; ++li) {
     const auto l = static_cast<std::size_t>(path_layers_[li]);
     ws.d_path_map[li].setZero(static_cast<Eigen::Index>(convs_[l].output_size()), B);

@@ -66,6 +66,8 @@ Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predi
     throw Error({"", 0, 0, "label.history_frames"},
                 "the predictor expects " + std::to_string(predictor_->history_frames()) + " frames, the config says " +
                     std::to_string(config_.label.history_frames));
+  if (config_.navigator.contact_radius > 0 && config_.navigator.stuck_time > 0)
+    contact_term_ = planner_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, 0.0);
 }
 
 bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
@@ -145,8 +147,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
     }
     const NavigatorOptions& nav = config_.navigator;
     if (t < recover_until_) return backing_up(nav, "backing up after no progress");
-    if (nav.stuck_time > 0 && !pushing_.empty() && t - pushing_.front().first >= nav.stuck_time &&
-        (state.head<2>() - pushing_.front().second).norm() < nav.stuck_distance) {
+    if (nav.stuck_time > 0 && held(t, state.head<2>())) {
       // Planned forward for stuck_time and did not move: something the predictor did not see holds
       // the robot. Back up, then plan from standstill with a fresh mean sequence.
       pushing_.clear();
@@ -154,6 +155,14 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       planner_.set_previous_action({float(-nav.recovery_speed), 0.0f});
       recover_until_ = t + nav.recovery_time;
       ++recoveries_;
+      if (contact_term_) {
+        // What held the robot is in front of it (it planned forward and did not move).
+        const double yaw = state(2);
+        if (contacts_.size() == kMaxContacts) contacts_.erase(contacts_.begin());
+        contacts_.push_back({state(0) + nav.contact_ahead * std::cos(yaw), state(1) + nav.contact_ahead * std::sin(yaw),
+                             nav.contact_radius});
+        contact_term_->set_circles(contacts_);
+      }
       return backing_up(nav, "no progress for " + short_number(nav.stuck_time) + " s: backing up");
     }
     if (predictor_) {
@@ -182,12 +191,8 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
     c.v = u.x();
     c.omega = u.y();
     if (nav.stuck_time > 0) {
-      if (c.v >= 0.25 * config_.model.v_max) {
-        pushing_.emplace_back(t, state.head<2>());
-        while (pushing_.size() > 1 && t - pushing_[1].first >= nav.stuck_time) pushing_.pop_front();
-      } else {
-        pushing_.clear();
-      }
+      pushing_.push_back({t, state.head<2>(), c.v});
+      while (pushing_.size() > 1 && t - pushing_[1].t >= nav.stuck_time) pushing_.pop_front();
     }
     return c;
   } catch (const std::exception& e) {
@@ -197,6 +202,21 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
   }
 }
 
+bool Navigator::held(double t, const Eigen::Vector2d& position) const {
+  // Planned forward, on average at least v_max / 8, for stuck_time, and stayed within stuck_distance
+  // of where that began. The mean, not every step: a robot pressed into a shrub plans slowly and
+  // unevenly (0.05-0.35 m/s at v_max 1 in the simulator), so a per-step threshold never fired.
+  const NavigatorOptions& nav = config_.navigator;
+  if (pushing_.empty() || t - pushing_.front().t < nav.stuck_time) return false;
+  double mean_v = 0, moved = (position - pushing_.front().position).norm();
+  for (const PlannedStep& s : pushing_) {
+    mean_v += s.v;
+    moved = std::max(moved, (s.position - pushing_.front().position).norm());
+  }
+  mean_v /= static_cast<double>(pushing_.size());
+  return mean_v >= 0.125 * config_.model.v_max && moved < nav.stuck_distance;
+}
+
 void Navigator::reset() {
   planner_.reset();
   pushing_.clear();
@@ -204,6 +224,8 @@ void Navigator::reset() {
   images_.clear();
   history_.clear();
   history_times_.clear();
+  contacts_.clear();
+  if (contact_term_) contact_term_->set_circles({});
 }
 
 }  // namespace mepnav

@@ -46,6 +46,7 @@ std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options
   if (!(smoothing >= 0.0 && smoothing <= 5.0))
     p.emplace_back("counterfactual_smoothing", "must be in [0, 5] m (half-width of the smoothed label's band)");
   if (smoothing_points < 2) p.emplace_back("counterfactual_smoothing_points", "must be >= 2 (shifted start poses)");
+  if (favourites < 0) p.emplace_back("counterfactual_favourites", "must be >= 0 (planned favourites per recorded step)");
   return p;
 }
 
@@ -68,10 +69,8 @@ CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Optio
 }
 
 void CounterfactualRecorder::on_control_step(std::size_t step, double t, const SimRobot& robot,
-                                             const Eigen::Vector2d& command) {
+                                             const Eigen::Vector2d& command, const Driver* driver) {
   if (options_.sequences == 0 || step % static_cast<std::size_t>(options_.every) != 0) return;
-  const Eigen::Vector3d& pose = robot.pose();
-  const auto h = static_cast<std::size_t>(horizon_);
   for (int i = 0; i < options_.sequences; ++i) {
     // PDDM filtering of the unclipped values, clipped afterwards (as MppiPlanner::sample_and_filter).
     double prev_v = command(0), prev_w = command(1);
@@ -82,20 +81,39 @@ void CounterfactualRecorder::on_control_step(std::size_t step, double t, const S
       u_(j, 0) = std::clamp(prev_v, v_min_, v_max_);
       u_(j, 1) = std::clamp(prev_w, -omega_max_, omega_max_);
     }
-    const double tau = smoothed_probe_deviations(robot, model_, norm_, u_, options_.smoothing, options_.smoothing_points,
-                                                 canonical_, realized_, deviations_);
-    table_.t.push_back(t);
-    table_.x0.push_back(pose(0));
-    table_.y0.push_back(pose(1));
-    table_.yaw0.push_back(pose(2));
-    for (std::size_t j = 0; j < h; ++j) {
-      table_.v.push_back(u_(static_cast<Eigen::Index>(j), 0));
-      table_.omega.push_back(u_(static_cast<Eigen::Index>(j), 1));
-    }
-    table_.tau.push_back(tau);
-    table_.deviations.insert(table_.deviations.end(), deviations_.data(), deviations_.data() + horizon_);
-    table_.line.push_back(0);
+    record(t, robot, u_);
   }
+  if (options_.favourites <= 0 || driver == nullptr) return;
+  driver->favourite_candidates(options_.favourites, favourites_);
+  for (const auto& u : favourites_) {
+    // A driver's sequences must have the label's horizon; anything else is a bug in the driver.
+    if (u.rows() != horizon_ || !u.allFinite()) continue;
+    // Clipped to the model's limits as the sampled rows are (a planner's samples already are, with
+    // the same limits), so that the label is the tau of the sequence the file holds.
+    for (int j = 0; j < horizon_; ++j) {
+      u_(j, 0) = std::clamp(u(j, 0), v_min_, v_max_);
+      u_(j, 1) = std::clamp(u(j, 1), -omega_max_, omega_max_);
+    }
+    record(t, robot, u_);
+    ++favourite_rows_;
+  }
+}
+
+void CounterfactualRecorder::record(double t, const SimRobot& robot, const DubinsModeld::Controls& u) {
+  const double tau = smoothed_probe_deviations(robot, model_, norm_, u, options_.smoothing, options_.smoothing_points,
+                                               canonical_, realized_, deviations_);
+  const Eigen::Vector3d& pose = robot.pose();
+  table_.t.push_back(t);
+  table_.x0.push_back(pose(0));
+  table_.y0.push_back(pose(1));
+  table_.yaw0.push_back(pose(2));
+  for (int j = 0; j < horizon_; ++j) {
+    table_.v.push_back(u(j, 0));
+    table_.omega.push_back(u(j, 1));
+  }
+  table_.tau.push_back(tau);
+  table_.deviations.insert(table_.deviations.end(), deviations_.data(), deviations_.data() + horizon_);
+  table_.line.push_back(0);
 }
 
 }  // namespace mepnav::sim

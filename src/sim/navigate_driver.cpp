@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 
 #include "mepnav/plan/navigator.hpp"
 
@@ -55,14 +56,40 @@ Eigen::Vector2d NavigateDriver::command(const Observation& obs) {
     new_goal(obs);
   }
   const NavCommand c = navigator_->command(obs.t, x, goal_);
+  planned_ = c.ok();
   if (c.drive()) return Eigen::Vector2d(c.v, c.omega);
   ++stops_;
   return Eigen::Vector2d::Zero();
 }
 
+void NavigateDriver::favourite_candidates(int count, std::vector<Eigen::Matrix<double, Eigen::Dynamic, 2>>& out) const {
+  out.clear();
+  if (!planned_ || count <= 0) return;
+  const Navigator::Planner& planner = navigator_->planner();
+  const Eigen::ArrayXf& reward = planner.rewards();
+  const Eigen::ArrayXXf& v = planner.samples_v();
+  const Eigen::ArrayXXf& w = planner.samples_omega();
+  std::vector<int> order;
+  for (int i = 0; i < static_cast<int>(reward.size()); ++i)
+    if (std::isfinite(reward[i])) order.push_back(i);
+  const auto k = std::min(order.size(), static_cast<std::size_t>(count));
+  // Highest reward first; ties by sample index, so that the choice is deterministic.
+  std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(k), order.end(), [&](int a, int b) {
+    return reward[a] > reward[b] || (reward[a] == reward[b] && a < b);
+  });
+  out.resize(k);
+  for (std::size_t j = 0; j < k; ++j) {
+    const int i = order[j];
+    out[j].resize(v.cols(), 2);
+    out[j].col(0) = v.row(i).transpose().cast<double>();
+    out[j].col(1) = w.row(i).transpose().cast<double>();
+  }
+}
+
 void NavigateDriver::on_reset(const Observation& obs) {
   // A human carried the robot: the planner's warm start and the image history are stale.
   navigator_->reset();
+  planned_ = false;
   goal_deadline_ = std::max(goal_deadline_, obs.t + 0.5 * config_.sim.goal_time_limit);
 }
 

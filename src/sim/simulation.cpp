@@ -149,7 +149,7 @@ StepEvents Simulation::step(Driver& driver) {
   u(0) = std::clamp(u(0), -config_.model.v_max, config_.model.v_max);
   u(1) = std::clamp(u(1), -config_.model.omega_max, config_.model.omega_max);
   if (logging_) log_.commands.push_back(t_, u(0), u(1));
-  if (counterfactuals_) counterfactuals_->on_control_step(steps_, t_, robot_, u);
+  if (counterfactuals_) counterfactuals_->on_control_step(steps_, t_, robot_, u, &driver);
   // 4. motion
   const StepEvents ev = robot_.step(u(0), u(1));
   ++steps_;

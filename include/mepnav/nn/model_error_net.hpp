@@ -15,8 +15,8 @@
 // network.path_layers (mepnav's, off by default; docs/network.md, "Path features") widens the action
 // branch's input: u_t is joined by the pose after step t of the canonical path (Eq. 7 with unit gains,
 // no delay: x/L, y/L, cos yaw, sin yaw in the robot frame at the image's time, L = v_max H dt) and,
-// for each of path_heights and each listed conv layer, that layer's ReLU map sampled bilinearly where
-// the point at that height above the path's step projects into the CURRENT frame (the pinhole
+// for each (path_offsets, path_heights) pair and each listed conv layer, that layer's ReLU map sampled
+// bilinearly where the point that far to the left of the path's step, at that height, projects into the CURRENT frame (the pinhole
 // camera of camera.hpp; zero outside the map) plus an in-view flag. The network thus reads the image
 // where each candidate goes instead of having to learn where that is.
 //
@@ -30,6 +30,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "mepnav/config.hpp"
@@ -182,7 +183,8 @@ class ModelErrorNet {
   /// Per listed layer: image coordinate u -> layer coordinate u * path_scale_ + path_offset_ (the
   /// composition of conv layers 1..l's centring maps, the same for rows and columns).
   std::vector<double> path_scale_, path_offset_;
-  std::vector<double> path_heights_;    ///< m
+  /// (lateral offset m, height m) of each sampled point, offsets outer, heights inner.
+  std::vector<std::pair<double, double>> path_points_;
   // The camera as the network image sees it: intrinsics scaled from the camera's image to
   // image_cols x image_rows (pixel centres kept: u_net = (u + 0.5) cols / width - 0.5).
   double fx_ = 1, fy_ = 1, cx_ = 0, cy_ = 0, sin_pitch_ = 0, cos_pitch_ = 1, mount_height_ = 0, mount_forward_ = 0;

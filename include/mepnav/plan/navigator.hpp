@@ -79,6 +79,10 @@ class Navigator {
   std::size_t rejected_images() const { return rejected_images_; }
   /// Stuck recoveries started since construction (navigator.stuck_time > 0).
   std::size_t recoveries() const { return recoveries_; }
+  /// The remembered contact discs (navigator.contact_radius > 0), world/odometry frame, oldest
+  /// first; at most kMaxContacts (the oldest is forgotten). reset() clears them.
+  const std::vector<Circle>& contacts() const { return contacts_; }
+  static constexpr std::size_t kMaxContacts = 16;
   /// Times of the frames the last successful predictor call used, current first.
   const std::vector<double>& history_times() const { return history_times_; }
   /// The history frames (same order) of the last successful predictor call.
@@ -87,6 +91,8 @@ class Navigator {
  private:
   NavCommand stop(NavStatus status, std::string message);
   NavStatus select_history(double t, std::string& message);
+  /// The stuck test of navigator.stuck_time (docs/planner.md, "Stuck recovery").
+  bool held(double t, const Eigen::Vector2d& position) const;
 
   Config config_;
   std::unique_ptr<ErrorPredictor> predictor_;
@@ -95,11 +101,18 @@ class Navigator {
   std::vector<cv::Mat> history_;
   std::vector<double> history_times_;
   std::size_t rejected_images_ = 0;
-  // Stuck detection: (time, position) of the recent planned steps whose speed was >= v_max / 4; a
-  // step below that, a stop or a reset clears it.
-  std::deque<std::pair<double, Eigen::Vector2d>> pushing_;
+  // Stuck detection: the recent planned steps (time, position, planned speed) over the last
+  // stuck_time; a stop or a reset clears them.
+  struct PlannedStep {
+    double t;
+    Eigen::Vector2d position;
+    double v;
+  };
+  std::deque<PlannedStep> pushing_;
   double recover_until_ = -1e300;
   std::size_t recoveries_ = 0;
+  std::vector<Circle> contacts_;
+  ObstaclePenaltyReward* contact_term_ = nullptr;  ///< owned by the planner's reward; null when off
 };
 
 }  // namespace mepnav

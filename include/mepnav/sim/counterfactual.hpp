@@ -19,6 +19,7 @@
 #include "mepnav/model/dubins.hpp"
 #include "mepnav/model/trajectory_error.hpp"
 #include "mepnav/random.hpp"
+#include "mepnav/sim/driver.hpp"
 #include "mepnav/sim/robot.hpp"
 
 namespace mepnav::sim {
@@ -61,10 +62,12 @@ class CounterfactualRecorder {
     int every = 10;     ///< record every this many control steps (10 = once a second at dt 0.1 s)
     double smoothing = 0.0;   ///< m, half-width of the path-smoothed label; 0 = the exact tau
     int smoothing_points = 5; ///< shifted start poses of the smoothed label (>= 2)
-    /// The config's `sim.counterfactual_sequences` / `counterfactual_every` / `counterfactual_smoothing(_points)`.
+    int favourites = 0;       ///< F of the driver's planned favourites per recorded step, besides the K
+    /// The config's `sim.counterfactual_sequences` / `counterfactual_every` / `counterfactual_smoothing(_points)`
+    /// / `counterfactual_favourites`.
     static Options from(const SimOptions& sim) {
       return {sim.counterfactual_sequences, sim.counterfactual_every, sim.counterfactual_smoothing,
-              sim.counterfactual_smoothing_points};
+              sim.counterfactual_smoothing_points, sim.counterfactual_favourites};
     }
     /// (field, message) for every out-of-range option; empty when valid.
     std::vector<std::pair<std::string, std::string>> problems() const;
@@ -83,13 +86,24 @@ class CounterfactualRecorder {
   static constexpr std::uint64_t kSeedStream = 11;
 
   /// Called by the simulation once per control step, before the robot moves under `command`.
-  /// Records when step % every == 0: K rows at time t from the robot's true state.
-  void on_control_step(std::size_t step, double t, const SimRobot& robot, const Eigen::Vector2d& command);
+  /// Records when step % every == 0: K rows at time t from the robot's true state, then (F > 0 and
+  /// a driver given) one row for each of driver->favourite_candidates(F), the sequences the
+  /// driver's planner scored best at this step (fewer or none when the driver did not plan), each
+  /// labelled as the sampled ones are (probe from the true state, smoothing as set). With K = 0 the
+  /// recorder is off, whatever F.
+  void on_control_step(std::size_t step, double t, const SimRobot& robot, const Eigen::Vector2d& command,
+                       const Driver* driver = nullptr);
+
+  /// Rows recorded from a driver's favourites so far (included in table().size()).
+  std::size_t favourite_rows() const { return favourite_rows_; }
 
   const Options& options() const { return options_; }
   const CounterfactualTable& table() const { return table_; }
 
  private:
+  /// Appends one row: u ((H, 2), within the limits) from the robot's true state at time t.
+  void record(double t, const SimRobot& robot, const DubinsModeld::Controls& u);
+
   Options options_;
   DubinsModeld model_;
   StateErrorNorm norm_;
@@ -98,6 +112,8 @@ class CounterfactualRecorder {
   Rng rng_;
   CounterfactualTable table_;
   DubinsModeld::Controls u_;
+  std::vector<DubinsModeld::Controls> favourites_;
+  std::size_t favourite_rows_ = 0;
   DubinsModeld::States canonical_, realized_;
   Eigen::VectorXd deviations_;
 };

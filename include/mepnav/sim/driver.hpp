@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <string>
+#include <vector>
 
 #include <opencv2/core/mat.hpp>
 
@@ -54,6 +55,13 @@ class Driver {
   /// The robot was reset (the clock has jumped); observation is the one after the reset.
   virtual void on_reset(const Observation& /*observation*/) {}
   virtual void add_counts(RunSummary& /*summary*/) const {}
+  /// The planner's favourites of the last command() (sim.counterfactual_favourites): up to `count`
+  /// of its sampled action sequences with the highest reward, best first, each (H, 2) with row
+  /// t = (v, omega) sent at step t. Empty for a driver that does not plan (the default) and when the
+  /// last command was not planned (a stop or a stuck recovery).
+  virtual void favourite_candidates(int /*count*/, std::vector<Eigen::Matrix<double, Eigen::Dynamic, 2>>& out) const {
+    out.clear();
+  }
 };
 
 /// The region a driver keeps to: regions[name] if name is not empty, else the bounds shrunk by 1 m.

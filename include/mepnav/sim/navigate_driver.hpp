@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "mepnav/config.hpp"
 #include "mepnav/nn/error_predictor.hpp"
@@ -32,6 +33,8 @@ class NavigateDriver : public Driver {
   Eigen::Vector2d command(const Observation& obs) override;
   void on_reset(const Observation& obs) override;
   void add_counts(RunSummary& summary) const override;
+  /// The planner's highest-reward samples of the last command, when it was planned (Driver).
+  void favourite_candidates(int count, std::vector<Eigen::Matrix<double, Eigen::Dynamic, 2>>& out) const override;
   const Eigen::Vector2d& goal() const { return goal_; }
   Navigator& navigator() { return *navigator_; }
 
@@ -44,6 +47,7 @@ class NavigateDriver : public Driver {
   Rng rng_;
   Eigen::Vector2d goal_{0, 0};
   double goal_deadline_ = -1;
+  bool planned_ = false;  ///< the last command came from planner_.plan (its samples are current)
   int reached_ = 0, given_ = 0, timed_out_ = 0, stops_ = 0;
 };
 
