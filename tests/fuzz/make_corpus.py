@@ -114,11 +114,11 @@ def main():
     seeds["config"].append("model:\n  dt: 0.1\n  v_max: 0.8\n  omega_max: 1.0\nplanner:\n  samples: 64\n"
                            "  noise_std: [0.5, 0.5]\n  smoothing: 0.5\nnetwork:\n  conv_channels: [8, 8]\n"
                            "  conv_kernels: [3, 3]\n  conv_strides: [2, 2]\n  head_hidden: [16]\n  path_layers: [2, 1]\n"
-                           "  path_heights: [0, 0.6]\nlabel:\n"
+                           "  path_heights: [0, 0.6]\n  path_offsets: [-0.3, 0.3]\nlabel:\n"
                            "  horizon: 10\n  error_norm: position\n")
     seeds["config"].append("train: {lr: 0.001, batch: 8, epochs: 2}\nreward: {form: paper, alpha: 1}\n"
-                           "sim: {physics_dt: 0.01, counterfactual_sequences: 4, counterfactual_smoothing: 0.3, counterfactual_smoothing_points: 3}\ncamera: {image_width: 64, image_height: 48}\n"
-                           "calibrate: {loss: huber, delay_bounds: [0, 0.5]}\nnavigator: {goal_radius: 0.5}\n")
+                           "sim: {physics_dt: 0.01, counterfactual_sequences: 4, counterfactual_smoothing: 0.3, counterfactual_smoothing_points: 3, counterfactual_favourites: 2}\ncamera: {image_width: 64, image_height: 48}\n"
+                           "calibrate: {loss: huber, delay_bounds: [0, 0.5]}\nnavigator: {goal_radius: 0.5, stuck_time: 1.5, contact_radius: 0.8}\n")
 
     for world in sorted((ROOT / "worlds").glob("*.yaml")):
         seeds["world"].append(world.read_text())
