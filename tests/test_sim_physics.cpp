@@ -156,6 +156,21 @@ TEST(SimPhysics, AStuckRobotIsResetToAFreePoseNearby) {
   EXPECT_FALSE(robot.in_contact());
 }
 
+// "Moved" is the farthest from where the window began, not the net displacement: driving 0.3 m out
+// and back to the start within stuck_time is not stuck; pushing at a tree without moving is.
+TEST(SimPhysics, ARobotThatDrivesOutAndBackIsNotStuck) {
+  const World w = make_world("");
+  SimRobot robot(w, ModelOptions{}, quiet(), 3);
+  bool reset = false;
+  for (int k = 0; k < 10; ++k) reset = reset || robot.step(0.3, 0.0).reset;   // 1 s forward
+  for (int k = 0; k < 10; ++k) reset = reset || robot.step(-0.3, 0.0).reset;  // 1 s back
+  for (int k = 0; k < 10; ++k) reset = reset || robot.step(0.0, 0.0).reset;   // 1 s still
+  // 3 s window: mean |v| 0.2 m/s > 0.1, net displacement about 0.
+  EXPECT_LT(robot.pose().head<2>().norm(), 0.1);
+  EXPECT_FALSE(reset);
+  EXPECT_EQ(robot.resets(), 0);
+}
+
 TEST(SimPhysics, TheBoundsAreAWallButNotACollision) {
   const World w = World::parse("bounds: [-3, -3, 3, 3]\nstart: [0, 0, 0]\n", "b.yaml");
   SimOptions o = quiet();

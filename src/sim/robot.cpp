@@ -112,7 +112,11 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
       double mean_v = 0;
       for (const auto& w : window_) mean_v += w(2);
       mean_v /= static_cast<double>(window_.size());
-      const double moved = (window_.back().head<2>() - window_.front().head<2>()).norm();
+      // The farthest the robot got from where the window began, not the net displacement: a robot
+      // that backs out of a shrub to where it was 3 s ago has moved (a stuck recovery,
+      // navigator.stuck_time), and the human of the paper's resets would not carry it.
+      double moved = 0;
+      for (const auto& w : window_) moved = std::max(moved, (w.head<2>() - window_.front().head<2>()).norm());
       if (mean_v > 0.1 && moved < options_.stuck_distance) {
         reset_nearby();
         ev.reset = true;
