@@ -10,3 +10,5 @@ label:
   history_spacing: 10  # grid steps between the two frames: 1 s at dt = 0.1 s
 sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
+network:
+  path_layers: []               # the paper's network; the simulator default reads the conv maps along each candidate's footprint

@@ -32,6 +32,12 @@ Config simulator_defaults() {
   c.label.history_spacing = 5;    // still 1 s between the two frames (paper)
   c.sim.counterfactual_sequences = 8;
   c.sim.counterfactual_every = 3;  // 0.6 s
+  // Footprint path features (docs/network.md, "Path features"; docs/results.md, "Session 8"): the
+  // last conv layer read at 0.6 m above the path's centre line and 0.35 m to either side (about
+  // half the simulated robot's 0.67 m width), where a contact happens.
+  c.network.path_layers = {3};
+  c.network.path_heights = {0.6};
+  c.network.path_offsets = {-0.35, 0.0, 0.35};
   return c;
 }
 
