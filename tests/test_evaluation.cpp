@@ -217,6 +217,26 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   EXPECT_EQ(again.attempts[0].weights_from, "given");
   EXPECT_EQ(again.attempts[0].dir, "attempts/learned/given_seed0");
   EXPECT_EQ(ex::to_json(again.attempts[0].result), ex::to_json(result.attempts[0].result));
+  // Ensembles: --train-seeds 0,1 --ensemble 2 is one ensemble of the two trainings, the same
+  // attempt as the two files given as a comma-separated --weights.
+  ex::EvaluationRequest ensemble = r;
+  ensemble.arms = {ex::standard_arm("learned")};
+  ensemble.ensemble = 2;
+  ensemble.progress = nullptr;
+  mepnav::test::TempDir tmp4;
+  const auto grouped = ex::evaluate(world, ensemble, tmp4.path());
+  ASSERT_EQ(grouped.trainings.size(), 2u);
+  ASSERT_EQ(grouped.attempts.size(), 1u);
+  EXPECT_EQ(grouped.attempts[0].weights_from, "train seeds 0,1");
+  EXPECT_EQ(grouped.attempts[0].train_seed, 0);
+  ex::EvaluationRequest both = given;
+  both.weights = (tmp4 / grouped.trainings[0].weights).string() + "," + (tmp4 / grouped.trainings[1].weights).string();
+  mepnav::test::TempDir tmp5;
+  const auto pair = ex::evaluate(world, both, tmp5.path());
+  EXPECT_EQ(ex::to_json(pair.attempts[0].result), ex::to_json(grouped.attempts[0].result));
+  EXPECT_NE(ex::to_json(pair.attempts[0].result), ex::to_json(result.attempts[0].result));  // not one member alone
+  ensemble.train_seeds = {0, 1, 2};
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, ensemble, tmp5.path()); }), "groups of 2");
   // A weights file that does not exist fails before any attempt runs.
   given.weights = (tmp2 / "missing.safetensors").string();
   mepnav::test::TempDir tmp3;

@@ -5,7 +5,7 @@
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR]   (docs/experiment.md)
-//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--quick]] [--arms ...]
+//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
@@ -210,6 +210,7 @@ struct EvaluateArgs {
   std::string out;
   std::string weights;
   std::string train_seeds;
+  int ensemble = 1;
   bool quick = false;
   bool small_network = false;
   double minutes_scale = 1.0;
@@ -240,6 +241,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   // The default protocol: three training seeds when an arm needs weights and none were given.
   if (!a.train_seeds.empty()) req.train_seeds = experiment::parse_seed_list(a.train_seeds, "--train-seeds");
   else if (weights_needed && req.weights.empty()) req.train_seeds = {0, 1, 2};
+  req.ensemble = a.ensemble;
   req.course = req.schedule.course;
   req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
   if (a.time_limit > 0) req.course.time_limit_s = a.time_limit;
@@ -318,6 +320,9 @@ int main(int argc, char** argv) {
   evaluate_sub->add_option("--train-seeds", evaluate.train_seeds,
                            "train the learned arms' weights with the experiment schedule once per seed, e.g. 0,1,2 "
                            "(default when an arm needs weights and --weights is not given)");
+  evaluate_sub->add_option("--ensemble", evaluate.ensemble,
+                           "K: the learned arms use ensembles of K networks, the training seeds in consecutive groups "
+                           "of K (e.g. --train-seeds 0-8 --ensemble 3: three ensembles); reward.ensemble_kappa applies");
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
   evaluate_sub->add_flag("--small-network", evaluate.small_network,
                          "train with the full schedule's minutes and the quick network (like experiment --small-network)");

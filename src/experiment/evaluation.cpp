@@ -363,7 +363,7 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
   nlohmann::json arms_in = nlohmann::json::array();
   for (const auto& a : r.arms)
     arms_in.push_back({{"name", a.name}, {"method", a.method}, {"own_config", a.config.has_value()}});
-  j["options"] = {{"course_seeds", r.course_seeds}, {"train_seeds", r.train_seeds}, {"weights", r.weights},
+  j["options"] = {{"course_seeds", r.course_seeds}, {"train_seeds", r.train_seeds}, {"ensemble", r.ensemble}, {"weights", r.weights},
                   {"seed", r.seed}, {"time_limit_s", r.course.time_limit_s}, {"reach_radius", r.course.reach_radius},
                   {"quick", r.schedule.quick}, {"arms", arms_in}, {"bootstrap_resamples", r.bootstrap_resamples},
                   {"bootstrap_seed", r.bootstrap_seed}, {"config_yaml", to_yaml(r.config)}};
@@ -407,6 +407,10 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
     m << " x " << trainings.size() << " training seed(s) (" << (r.schedule.quick ? "quick" : "full") << " schedule:";
     for (const auto& t : trainings) m << " " << t.train_seed;
     m << ")";
+    if (r.ensemble > 1)
+      m << ", the learned arms as " << trainings.size() / static_cast<std::size_t>(r.ensemble) << " ensemble(s) of "
+        << r.ensemble << " consecutive training seeds (kappa " << fmt(r.config.reward.ensemble_kappa, 2)
+        << "; per-training-seed rows are per ensemble, named by its first seed)";
   } else if (!r.weights.empty()) {
     m << ", weights `" << r.weights << "`";
   }
@@ -513,6 +517,13 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     throw Error({"", 0, 0, "--train-seeds"}, "give either --weights or --train-seeds, not both");
   if (!weights_needed && !request.train_seeds.empty())
     throw Error({"", 0, 0, "--train-seeds"}, "no arm uses weights (add learned to --arms, or drop --train-seeds)");
+  if (request.ensemble < 1 || request.ensemble > 64)
+    throw Error({"", 0, 0, "--ensemble"}, "must be in [1, 64], got " + std::to_string(request.ensemble));
+  if (request.ensemble > 1 && request.train_seeds.empty())
+    throw Error({"", 0, 0, "--ensemble"}, "needs --train-seeds (given weights are an ensemble already when comma-separated)");
+  if (request.train_seeds.size() % static_cast<std::size_t>(request.ensemble) != 0)
+    throw Error({"", 0, 0, "--ensemble"}, std::to_string(request.train_seeds.size()) + " training seeds do not split into groups of " +
+                                              std::to_string(request.ensemble));
   validate(request.config);
   for (const auto& a : request.arms)
     if (a.config) validate(*a.config);
@@ -553,8 +564,11 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   };
   // Records in report order: arm, training seed, course seed.
   std::vector<AttemptJob> jobs_without, jobs_with;
+  // Ensembles: group g is trainings g K .. g K + K - 1.
+  const auto K = static_cast<std::size_t>(request.ensemble);
+  const std::size_t n_groups = n_train / K;
   for (const auto& arm : request.arms) {
-    const int n_t = arm.uses_weights() && trained ? static_cast<int>(n_train) : 1;
+    const int n_t = arm.uses_weights() && trained ? static_cast<int>(n_groups) : 1;
     for (int t = 0; t < n_t; ++t)
       for (const std::uint64_t s : request.course_seeds) {
         AttemptRecord rec;
@@ -563,8 +577,15 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
         rec.course_seed = s;
         if (arm.uses_weights()) {
           if (trained) {
-            rec.train_seed = static_cast<std::int64_t>(request.train_seeds[static_cast<std::size_t>(t)]);
-            rec.weights_from = "train seed " + std::to_string(rec.train_seed);
+            const std::size_t first = static_cast<std::size_t>(t) * K;
+            rec.train_seed = static_cast<std::int64_t>(request.train_seeds[first]);
+            if (K == 1) {
+              rec.weights_from = "train seed " + std::to_string(rec.train_seed);
+            } else {
+              rec.weights_from = "train seeds ";
+              for (std::size_t m = 0; m < K; ++m)
+                rec.weights_from += (m ? "," : "") + std::to_string(request.train_seeds[first + m]);
+            }
           } else {
             rec.weights_from = "given";
           }
@@ -624,10 +645,14 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     std::string weights;
     if (job.arm->uses_weights()) {
       if (job.training >= 0) {
+        // The group's K trainings (K = 1 without an ensemble); the weights list is comma-separated.
+        const std::size_t first = static_cast<std::size_t>(job.training) * K;
         std::unique_lock<std::mutex> lock(mutex);
-        trained_cv.wait(lock, [&] { return training_state[static_cast<std::size_t>(job.training)] != 0; });
-        if (training_state[static_cast<std::size_t>(job.training)] < 0) return;  // its training failed (reported)
-        weights = (out / result.trainings[static_cast<std::size_t>(job.training)].weights).string();
+        for (std::size_t m = first; m < first + K; ++m) {
+          trained_cv.wait(lock, [&] { return training_state[m] != 0; });
+          if (training_state[m] < 0) return;  // a member's training failed (reported)
+          weights += (m > first ? "," : "") + (out / result.trainings[m].weights).string();
+        }
       } else {
         weights = request.weights;
       }

@@ -78,6 +78,10 @@ struct EvaluationRequest {
   /// ... or networks trained by `schedule` once per training seed T (schedule.seed = T and
   /// config.train.seed = T; the schedule's course step is skipped). Default protocol: 0, 1, 2.
   std::vector<std::uint64_t> train_seeds;
+  /// K > 1: the arms with weights use ensembles of K networks (reward.ensemble_kappa; docs/network.md,
+  /// "Ensembles"): train_seeds in consecutive groups of K, one ensemble per group (its attempts carry
+  /// the group's first seed as train_seed); the size of train_seeds must be a multiple of K.
+  int ensemble = 1;
   ExperimentOptions schedule;  ///< quick_schedule or full_schedule (training only)
   CourseOptions course;        ///< scoring and time limit of every attempt
   std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
@@ -106,7 +110,7 @@ double first_leg_progress(const sim::World& world, const std::vector<Eigen::Vect
 
 struct AttemptRecord {
   std::string arm, method;
-  std::string weights_from;          ///< "" (no weights), "given", or "train seed T"
+  std::string weights_from;          ///< "" (no weights), "given", "train seed T" or "train seeds T1,T2,..." (an ensemble)
   std::int64_t train_seed = -1;      ///< -1 unless weights came from a training seed
   std::uint64_t course_seed = 0;     ///< the entry of course_seeds; result.seed is the simulator seed
   std::string dir;                   ///< relative to OUT
