@@ -229,6 +229,9 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   ASSERT_EQ(grouped.attempts.size(), 1u);
   EXPECT_EQ(grouped.attempts[0].weights_from, "train seeds 0,1");
   EXPECT_EQ(grouped.attempts[0].train_seed, 0);
+  const std::string grouped_md = read(tmp4 / "evaluation.md");
+  EXPECT_NE(grouped_md.find("## Success per ensemble\n\n| arm | train seeds 0,1 |\n| --- | --- |\n| learned | "),
+            std::string::npos) << grouped_md;
   ex::EvaluationRequest both = given;
   both.weights = (tmp4 / grouped.trainings[0].weights).string() + "," + (tmp4 / grouped.trainings[1].weights).string();
   mepnav::test::TempDir tmp5;

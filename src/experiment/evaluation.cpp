@@ -446,15 +446,23 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
   }
   // Per training seed, for arms with weights from training seeds.
   if (!trainings.empty()) {
-    m << "\n## Success per training seed\n\n| arm |";
-    for (const auto& t : trainings) m << " train seed " << t.train_seed << " |";
+    // One column per training seed, or per ensemble (its first seed) with --ensemble.
+    const auto K = static_cast<std::size_t>(std::max(1, r.ensemble));
+    std::vector<TrainingRecord> columns;
+    for (std::size_t i = 0; i < trainings.size(); i += K) columns.push_back(trainings[i]);
+    m << "\n## Success per " << (K > 1 ? "ensemble" : "training seed") << "\n\n| arm |";
+    for (std::size_t i = 0; i < columns.size(); ++i) {
+      m << " train seed" << (K > 1 ? "s " : " ");
+      for (std::size_t j = 0; j < K; ++j) m << (j ? "," : "") << trainings[i * K + j].train_seed;
+      m << " |";
+    }
     m << "\n| --- |";
-    for (std::size_t i = 0; i < trainings.size(); ++i) m << " --- |";
+    for (std::size_t i = 0; i < columns.size(); ++i) m << " --- |";
     m << "\n";
     for (const auto& arm : r.arms) {
       if (!arm.uses_weights()) continue;
       m << "| " << arm.name << " |";
-      for (const auto& t : trainings) {
+      for (const auto& t : columns) {
         int k = 0, n = 0;
         for (const auto& a : attempts)
           if (a.arm == arm.name && a.train_seed == static_cast<std::int64_t>(t.train_seed)) {

@@ -38,6 +38,10 @@ Config simulator_defaults() {
   c.network.path_layers = {3};
   c.network.path_heights = {0.6};
   c.network.path_offsets = {-0.35, 0.0, 0.35};
+  // Ensembles (evaluate --ensemble, --weights a,b,c): tau~ = mean + 2 std over the members. On the
+  // validation course seeds one ensemble of three quick trainings finished 12, 12, 15, 12, 8 of 20
+  // with kappa 0, 1, 2, 3, 4, with the fewest collisions at 2 (docs/results.md, "Session 8").
+  c.reward.ensemble_kappa = 2.0;
   return c;
 }
 
