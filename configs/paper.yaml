@@ -12,3 +12,5 @@ sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
 network:
   path_layers: []               # the paper's network; the simulator default reads the conv maps along each candidate's footprint
+navigator:
+  stuck_time: 0                 # no stuck recovery (paper); the simulator default backs up after 1.5 s held

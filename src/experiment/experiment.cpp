@@ -42,6 +42,11 @@ Config simulator_defaults() {
   // validation course seeds one ensemble of three quick trainings finished 12, 12, 15, 12, 8 of 20
   // with kappa 0, 1, 2, 3, 4, with the fewest collisions at 2 (docs/results.md, "Session 8").
   c.reward.ensemble_kappa = 2.0;
+  // Stuck recovery (docs/planner.md, "Navigator"): back up for 1.5 s when held for 1.5 s, below the
+  // simulator's 3 s stuck reset. With ensembles it turned stuck ends into successes on the
+  // validation course seeds: 42/60 against 26/60 without, paired 18 / 2, p = 0.0004
+  // (docs/results.md, "Session 9").
+  c.navigator.stuck_time = 1.5;
   return c;
 }
 

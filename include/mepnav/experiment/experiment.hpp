@@ -59,7 +59,8 @@ struct ExperimentOptions {
 ///     counterfactual labels, issue 11 item 5; a real robot has none);
 ///   network.path_layers = [3], path_heights = [0.6], path_offsets = [-0.35, 0, 0.35] (footprint
 ///     path features; docs/results.md, "Session 8");
-///   reward.ensemble_kappa = 2 (ensembles only; the same section).
+///   reward.ensemble_kappa = 2 (ensembles only; the same section);
+///   navigator.stuck_time = 1.5 (stuck recovery; docs/results.md, "Session 9").
 Config simulator_defaults();
 
 /// The paper's schedule with the worlds under worlds_dir (trees.yaml, grassland.yaml).
