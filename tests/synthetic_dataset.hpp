@@ -56,6 +56,12 @@ struct SyntheticDatasetOptions {
   /// rest of the data is the same as without it.
   double rare_fraction = 0.0;
   double rare_error = 1.0;
+  /// > 0: after each sample, this many counterfactual rows (labels.csv `source` = counterfactual,
+  /// docs/data-format.md) at the same time with the same image history and their own actions drawn
+  /// and labeled by the same rule, as the simulator's counterfactual labels are. Drawn from their own
+  /// generator, so the executed rows are the same as without them; without them there is no `source`
+  /// column (the bytes of the default dataset do not change).
+  int counterfactuals = 0;
 };
 
 /// What was written, for tests that want the ground truth.
@@ -65,6 +71,8 @@ struct SyntheticDatasetInfo {
   std::vector<double> tau;       ///< per sample, in labels.csv order
   std::vector<double> hazard;    ///< per sample: h of its current frame
   std::vector<char> rare;        ///< per sample: got the rare extra error
+  std::vector<std::size_t> state;  ///< per sample: index of its (run, time), shared by its counterfactuals
+  std::vector<char> counterfactual;  ///< per sample: a counterfactual row
 };
 
 namespace detail {
@@ -90,10 +98,13 @@ inline SyntheticDatasetInfo write_synthetic_dataset(const std::filesystem::path&
   if (o.deviations)
     for (int j = 1; j <= o.horizon; ++j) csv << ",e_" << j;
   for (int f = 0; f < o.history_frames; ++f) csv << ",image_" << f;
+  if (o.counterfactuals > 0) csv << ",source";
   csv << "\n";
   if (o.late_onset < 0 || o.late_onset >= o.horizon)
     throw std::invalid_argument("write_synthetic_dataset: late_onset must be in [0, horizon)");
   std::mt19937_64 rare_rng(o.seed + 777);
+  std::mt19937_64 counterfactual_rng(o.seed + 4242);
+  std::size_t state = 0;
 
   const int warmup = (o.history_frames - 1) * o.history_spacing;  // frames before the first sample
   const int block = std::max(2, static_cast<int>(std::lround(o.rows / 2.5)));
@@ -134,35 +145,42 @@ inline SyntheticDatasetInfo write_synthetic_dataset(const std::filesystem::path&
     }
     for (int s = 0; s < o.samples_per_run; ++s) {
       const int k = warmup + s;
-      const double speed = uniform(rng, 0.0, o.v_max);
-      const double turn = uniform(rng, -o.omega_max, o.omega_max);
-      std::vector<double> v(o.horizon), omega(o.horizon);
-      double mean_v = 0.0, mean_omega = 0.0;
-      const int counted = o.horizon - o.late_onset;
-      for (int t = 0; t < o.horizon; ++t) {
-        v[t] = std::clamp(speed + uniform(rng, -0.1, 0.1), 0.0, o.v_max);
-        omega[t] = std::clamp(turn + uniform(rng, -0.2, 0.2), -o.omega_max, o.omega_max);
-        if (t >= o.late_onset) {
-          mean_v += v[t] / counted;
-          mean_omega += omega[t] / counted;
+      for (int row = 0; row <= o.counterfactuals; ++row) {
+        std::mt19937_64& draw = row == 0 ? rng : counterfactual_rng;
+        const double speed = uniform(draw, 0.0, o.v_max);
+        const double turn = uniform(draw, -o.omega_max, o.omega_max);
+        std::vector<double> v(o.horizon), omega(o.horizon);
+        double mean_v = 0.0, mean_omega = 0.0;
+        const int counted = o.horizon - o.late_onset;
+        for (int t = 0; t < o.horizon; ++t) {
+          v[t] = std::clamp(speed + uniform(draw, -0.1, 0.1), 0.0, o.v_max);
+          omega[t] = std::clamp(turn + uniform(draw, -0.2, 0.2), -o.omega_max, o.omega_max);
+          if (t >= o.late_onset) {
+            mean_v += v[t] / counted;
+            mean_omega += omega[t] / counted;
+          }
         }
+        double tau = hazard[k] * mean_v / o.v_max + 0.2 * std::abs(mean_omega) / o.omega_max;
+        const bool rare = row == 0 && o.rare_fraction > 0 && uniform(rare_rng, 0.0, 1.0) < o.rare_fraction;
+        if (rare) tau += o.rare_error;
+        std::vector<double> e(o.horizon);
+        for (int j = 1; j <= o.horizon; ++j)
+          e[j - 1] = j <= o.late_onset ? 0.0 : (j == o.horizon ? tau : tau * (j - o.late_onset) / counted);
+        info.tau.push_back(tau);
+        info.hazard.push_back(hazard[k]);
+        info.rare.push_back(rare);
+        info.state.push_back(state);
+        info.counterfactual.push_back(row > 0);
+        ++info.samples;
+        csv << run << ",0," << (k * o.dt) << "," << tau << "," << (0.05 * s) << ",0,0";
+        for (int t = 0; t < o.horizon; ++t) csv << "," << v[t] << "," << omega[t];
+        if (o.deviations)
+          for (double x : e) csv << "," << x;
+        for (int f = 0; f < o.history_frames; ++f) csv << "," << names[k - f * o.history_spacing];
+        if (o.counterfactuals > 0) csv << (row == 0 ? ",executed" : ",counterfactual");
+        csv << "\n";
       }
-      double tau = hazard[k] * mean_v / o.v_max + 0.2 * std::abs(mean_omega) / o.omega_max;
-      const bool rare = o.rare_fraction > 0 && uniform(rare_rng, 0.0, 1.0) < o.rare_fraction;
-      if (rare) tau += o.rare_error;
-      std::vector<double> e(o.horizon);
-      for (int j = 1; j <= o.horizon; ++j)
-        e[j - 1] = j <= o.late_onset ? 0.0 : (j == o.horizon ? tau : tau * (j - o.late_onset) / counted);
-      info.tau.push_back(tau);
-      info.hazard.push_back(hazard[k]);
-      info.rare.push_back(rare);
-      ++info.samples;
-      csv << run << ",0," << (k * o.dt) << "," << tau << "," << (0.05 * s) << ",0,0";
-      for (int t = 0; t < o.horizon; ++t) csv << "," << v[t] << "," << omega[t];
-      if (o.deviations)
-        for (double x : e) csv << "," << x;
-      for (int f = 0; f < o.history_frames; ++f) csv << "," << names[k - f * o.history_spacing];
-      csv << "\n";
+      ++state;
     }
   }
   std::ofstream out(dir / "labels.csv", std::ios::binary);

@@ -102,6 +102,16 @@ struct TrainOptions {
   /// negated; tau and e_t unchanged, since Dubins geometry and the terrain's physics are mirror
   /// symmetric). Validation samples are never mirrored. false = the paper (no augmentation).
   bool mirror = false;
+  /// Within-state ranking loss (docs/training.md, "Ranking loss"; mepnav's, not the paper's): the
+  /// samples of one state (the executed sequence and its counterfactuals, which share the image
+  /// history) are kept together in the epoch's order, and every pair of them in one chunk whose
+  /// labels differ by more than rank_margin adds rank_weight * T * softplus((p_lo - p_hi) / T)
+  /// (T = rank_temperature) per sample of the batch to the loss: it pays for predicting the larger
+  /// error below the smaller one, which is what the planner's choice between candidates of one state
+  /// depends on. 0 = off (the paper's loss alone; the epoch's order is the plain shuffle).
+  double rank_weight = 0.0;
+  double rank_margin = 0.05;       ///< m: pairs whose labels differ by less are not ranked
+  double rank_temperature = 0.05;  ///< m: T, the width of the softplus's bend
 };
 
 /// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.

@@ -113,6 +113,12 @@ def config_from_dict(doc, name="<config>"):
         # training without it.
         raise MepnavError("mirror augmentation is mepnav's (C++ trainer) only; the PyTorch trainer has none",
                           name, field="train.mirror")
+    rank_weight = tr.get("rank_weight", 0)
+    if not isinstance(rank_weight, (int, float)) or isinstance(rank_weight, bool) or rank_weight != 0:
+        # likewise mepnav's within-state ranking loss (docs/training.md, "Ranking loss")
+        raise MepnavError("the within-state ranking loss is mepnav's (C++ trainer) only; the PyTorch trainer "
+                          f"has none (train.rank_weight must be 0 here, got {rank_weight!r})", name,
+                          field="train.rank_weight")
     label = doc.get("label") or {}
     for key in ("horizon", "history_frames"):
         if key in label:

@@ -88,6 +88,13 @@ class BadInput(common.TempDirTest):
         self.assertOneLine(e.exception, "m.yaml", "train.mirror")
         config_from_dict({"train": {"mirror": False}}, "m.yaml")  # the C++ default, as to_yaml writes it
 
+    def test_ranking_loss_is_refused_not_dropped(self):
+        # train.rank_weight is the C++ trainer's too; 0 (the default, as to_yaml writes it) is accepted.
+        with self.assertRaises(MepnavError) as e:
+            config_from_dict({"train": {"rank_weight": 0.5}}, "m.yaml")
+        self.assertOneLine(e.exception, "m.yaml", "train.rank_weight")
+        config_from_dict({"train": {"rank_weight": 0.0, "rank_margin": 0.05, "rank_temperature": 0.05}}, "m.yaml")
+
     def test_path_features_are_refused_not_dropped(self):
         # network.path_layers is the C++ network's; the twin refuses it rather than build another net.
         with self.assertRaises(MepnavError) as e:

@@ -23,6 +23,7 @@
 #include <random>
 #include <sstream>
 #include <thread>
+#include <unordered_map>
 
 #include "mepnav/error.hpp"
 #include "mepnav/io/atomic_file.hpp"
@@ -156,7 +157,8 @@ void parallel_chunks(WorkerPool& pool, int chunks, std::vector<Worker>& workers,
 /// sums. With batch_elements > 0 it also writes w.dtau = d(mean loss over batch_elements elements) /
 /// d(head outputs), the gradient the backward pass starts from.
 ChunkSums forward_chunk(const Net& net, const nn::ElementLoss& loss, const Dataset& data, const std::size_t* indices,
-                        int count, Worker& w, int batch_elements, const std::uint8_t* mirror = nullptr) {
+                        int count, Worker& w, int batch_elements, const std::uint8_t* mirror = nullptr,
+                        const nn::RankLoss& rank = {}) {
   data.fill_batch(indices, count, w.batch, mirror);
   const int K = net.outputs_per_sample();
   const std::size_t n = static_cast<std::size_t>(count) * static_cast<std::size_t>(K);
@@ -177,6 +179,33 @@ ChunkSums forward_chunk(const Net& net, const nn::ElementLoss& loss, const Datas
   for (int i = 0; i < count; ++i) {
     const double d = static_cast<double>(w.pred[static_cast<std::size_t>(i)]) - w.batch.tau[static_cast<std::size_t>(i)];
     sums.tau_se += d * d;
+  }
+  // The within-state ranking term (nn/loss.hpp, RankLoss), training only: every pair of this chunk's
+  // samples with the same current image (and the same mirror flip) whose tau differ by more than the
+  // margin. It ranks tau~ (= max_t e~_t for per_step: the slope goes to the largest output, the
+  // subgradient of the max), and is scaled per sample of the batch, like the element loss per element:
+  // the objective is (1 / (B K)) sum l + (rank.weight / B) sum_pairs r.
+  if (rank.on() && batch_elements > 0) {
+    const double scale = rank.weight / (static_cast<double>(batch_elements) / K);
+    auto argmax = [&](int i) {
+      const float* o = out + static_cast<std::size_t>(i) * K;
+      return static_cast<std::size_t>(i) * K + static_cast<std::size_t>(std::max_element(o, o + K) - o);
+    };
+    for (int i = 1; i < count; ++i) {
+      for (int j = 0; j < i; ++j) {
+        if (data.image_index(indices[i], 0) != data.image_index(indices[j], 0)) continue;
+        if (mirror && mirror[i] != mirror[j]) continue;
+        const double yi = w.batch.tau[static_cast<std::size_t>(i)], yj = w.batch.tau[static_cast<std::size_t>(j)];
+        const bool i_high = rank.ranked(yi, yj);
+        if (!i_high && !rank.ranked(yj, yi)) continue;
+        const int hi = i_high ? i : j, lo = i_high ? j : i;
+        double slope = 0;
+        const double r = rank.value(w.pred[static_cast<std::size_t>(hi)], w.pred[static_cast<std::size_t>(lo)], &slope);
+        sums.loss += rank.weight * r * K;  // the caller divides sums.loss by B K
+        w.dtau[argmax(hi)] -= static_cast<float>(scale * slope);
+        w.dtau[argmax(lo)] += static_cast<float>(scale * slope);
+      }
+    }
   }
   return sums;
 }
@@ -282,6 +311,11 @@ nlohmann::json run_identity(const Config& c, const Dataset& data) {
     if (c.train.loss == TrainLoss::kQuantile) id["quantile"] = c.train.quantile;
   }
   if (c.train.mirror) id["mirror"] = true;  // likewise only when on
+  if (c.train.rank_weight > 0) {
+    id["rank_weight"] = c.train.rank_weight;
+    id["rank_margin"] = c.train.rank_margin;
+    id["rank_temperature"] = c.train.rank_temperature;
+  }
   return id;
 }
 
@@ -446,6 +480,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
                 "missing column: network.output per_step trains on the per-step deviations e_1..e_" +
                     std::to_string(shape.horizon) + " (labels.csv from an older mepnav-label has none; label the runs again)");
   const nn::ElementLoss loss = nn::ElementLoss::from_config(tr);
+  const nn::RankLoss rank = nn::RankLoss::from_config(tr);
 
   const Split split = data.split(tr.val_fraction, tr.seed);
   if (split.train.empty())
@@ -505,13 +540,45 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   const int batches = static_cast<int>((n + batch - 1) / batch);
   std::vector<std::size_t> order;
   std::vector<std::uint8_t> mirror_flags;
+  // train.rank_weight > 0: the training samples grouped by current image (a state: the executed
+  // sequence and its counterfactuals), groups in order of first appearance in the ascending split.
+  std::vector<std::vector<std::size_t>> states;
+  if (rank.on()) {
+    std::unordered_map<std::size_t, std::size_t> state_of_image;
+    for (std::size_t i : split.train) {
+      auto [it, added] = state_of_image.try_emplace(data.image_index(i, 0), states.size());
+      if (added) states.emplace_back();
+      states[it->second].push_back(i);
+    }
+    if (log) {
+      const auto ranked = std::count_if(states.begin(), states.end(), [](const auto& m) { return m.size() > 1; });
+      *log << "mepnav-train: ranking loss (weight " << rank.weight << "): " << states.size() << " training states, "
+           << ranked << " with more than one sequence\n";
+    }
+  }
   auto epoch_rate_start = Clock::now();
   std::size_t samples_seen = 0;
   while (!st.finished) {
     const int epoch = st.epochs_done + 1;
     const auto t0 = Clock::now();
-    order = split.train;
-    for (std::size_t i = order.size(); i-- > 1;) std::swap(order[i], order[static_cast<std::size_t>(rng() % (i + 1))]);
+    if (!rank.on()) {
+      order = split.train;
+      for (std::size_t i = order.size(); i-- > 1;) std::swap(order[i], order[static_cast<std::size_t>(rng() % (i + 1))]);
+    } else {
+      // The states in shuffled order, each state's samples together (in shuffled order), so that the
+      // ranking term finds its pairs in the chunks (a state cut by a chunk boundary loses the pairs
+      // across it). The same generator and Fisher-Yates shuffles: reproducible with any thread count.
+      std::vector<std::size_t> state_order(states.size());
+      for (std::size_t k = 0; k < state_order.size(); ++k) state_order[k] = k;
+      for (std::size_t i = state_order.size(); i-- > 1;)
+        std::swap(state_order[i], state_order[static_cast<std::size_t>(rng() % (i + 1))]);
+      order.clear();
+      for (std::size_t k : state_order) {
+        auto& members = states[k];
+        for (std::size_t i = members.size(); i-- > 1;) std::swap(members[i], members[static_cast<std::size_t>(rng() % (i + 1))]);
+        order.insert(order.end(), members.begin(), members.end());
+      }
+    }
     // train.mirror: one coin per position of this epoch's order, drawn after the shuffle from the
     // same generator, so the flips are as reproducible as the order (any thread count, --resume).
     if (tr.mirror) {
@@ -531,7 +598,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
         const int start = c * kChunk, count = std::min(kChunk, B - start);
         const std::uint8_t* flips =
             tr.mirror ? mirror_flags.data() + static_cast<std::size_t>(bi) * batch + static_cast<std::size_t>(start) : nullptr;
-        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips).loss;
+        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips, rank).loss;
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
