@@ -13,4 +13,4 @@ sim:
 network:
   path_layers: []               # the paper's network; the simulator default reads the conv maps along each candidate's footprint
 navigator:
-  stuck_time: 0                 # no stuck recovery (paper); the simulator default backs up after 1.5 s held
+  stuck_time: 0                 # no stuck recovery (paper); the simulator default backs up for 3 s after 1 s held

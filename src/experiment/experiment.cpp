@@ -38,15 +38,19 @@ Config simulator_defaults() {
   c.network.path_layers = {3};
   c.network.path_heights = {0.6};
   c.network.path_offsets = {-0.35, 0.0, 0.35};
-  // Ensembles (evaluate --ensemble, --weights a,b,c): tau~ = mean + 2 std over the members. On the
-  // validation course seeds one ensemble of three quick trainings finished 12, 12, 15, 12, 8 of 20
-  // with kappa 0, 1, 2, 3, 4, with the fewest collisions at 2 (docs/results.md, "Session 8").
-  c.reward.ensemble_kappa = 2.0;
-  // Stuck recovery (docs/planner.md, "Navigator"): back up for 1.5 s when held for 1.5 s, below the
-  // simulator's 3 s stuck reset. With ensembles it turned stuck ends into successes on the
-  // validation course seeds: 42/60 against 26/60 without, paired 18 / 2, p = 0.0004
-  // (docs/results.md, "Session 9").
-  c.navigator.stuck_time = 1.5;
+  // Ensembles (evaluate --ensemble, --weights a,b,c): tau~ = mean + 1 std over the members (the
+  // library's default kappa). Session 8 chose 2 without a recovery; with the recovery below, on the
+  // validation course seeds, kappa 1 with the rest of these settings finished 52/60 where kappa 2
+  // with the session-9 recovery finished 31/60 (docs/results.md, "Session 10").
+  c.reward.ensemble_kappa = 1.0;
+  // Stuck recovery (docs/planner.md, "Navigator"): when held for 1 s, back up for 3 s (0.9 m at
+  // 0.3 m/s), then plan afresh. Held 1 s leaves the recovery time to act before the simulator's 3 s
+  // stuck reset (at 1.5 s, 26 of 29 stuck ends came while a recovery was under way), and 0.9 m
+  // gives the 4 s plans room to turn past what held the robot. Session 9's 1.5 s / 1.5 s turned
+  // stuck ends into successes (42/60 against 26/60 on the validation seeds, docs/results.md,
+  // "Session 9"); these settings were chosen on the validation seeds in session 10.
+  c.navigator.stuck_time = 1.0;
+  c.navigator.recovery_time = 3.0;
   return c;
 }
 

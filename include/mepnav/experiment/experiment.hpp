@@ -59,8 +59,9 @@ struct ExperimentOptions {
 ///     counterfactual labels, issue 11 item 5; a real robot has none);
 ///   network.path_layers = [3], path_heights = [0.6], path_offsets = [-0.35, 0, 0.35] (footprint
 ///     path features; docs/results.md, "Session 8");
-///   reward.ensemble_kappa = 2 (ensembles only; the same section);
-///   navigator.stuck_time = 1.5 (stuck recovery; docs/results.md, "Session 9").
+///   reward.ensemble_kappa = 1 (ensembles only; docs/results.md, "Session 10");
+///   navigator.stuck_time = 1, recovery_time = 3 (stuck recovery: held 1 s, back up 3 s;
+///     docs/results.md, "Sessions 9 and 10").
 Config simulator_defaults();
 
 /// The paper's schedule with the worlds under worlds_dir (trees.yaml, grassland.yaml).
