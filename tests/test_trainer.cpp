@@ -490,14 +490,7 @@ TEST(ConfigKeys, OutputLossAndEnsembleKappa) {
   EXPECT_EQ(d.network.output, NetworkOutput::kPaper);
   EXPECT_EQ(d.train.loss, TrainLoss::kMse);
   EXPECT_EQ(d.reward.ensemble_kappa, 1.0);
-  auto error = [](const std::string& yaml) {
-    try {
-      parse_config(yaml, "m.yaml");
-    } catch (const Error& e) {
-      return std::string(e.what());
-    }
-    return std::string("(no error)");
-  };
+  auto error = [](const std::string& yaml) { return test::error_of([&] { parse_config(yaml, "m.yaml"); }); };
   EXPECT_NE(error("network:\n  output: max\n").find("network.output': expected one of paper, per_step, got 'max'"),
             std::string::npos);
   EXPECT_NE(error("train:\n  loss: huber\n").find("expected one of mse, quantile, weighted"), std::string::npos);
@@ -514,14 +507,7 @@ TEST(ConfigKeys, RankingLoss) {
   EXPECT_EQ(back.train.rank_margin, 0.1);
   EXPECT_EQ(back.train.rank_temperature, 0.02);
   EXPECT_EQ(Config{}.train.rank_weight, 0.0);  // off by default: the paper's loss
-  auto error = [](const std::string& yaml) {
-    try {
-      parse_config(yaml, "m.yaml");
-    } catch (const Error& e) {
-      return std::string(e.what());
-    }
-    return std::string("(no error)");
-  };
+  auto error = [](const std::string& yaml) { return test::error_of([&] { parse_config(yaml, "m.yaml"); }); };
   EXPECT_NE(error("train:\n  rank_weight: -1\n").find("train.rank_weight'"), std::string::npos);
   EXPECT_NE(error("train:\n  rank_margin: -0.1\n").find("train.rank_margin'"), std::string::npos);
   EXPECT_NE(error("train:\n  rank_temperature: 0\n").find("train.rank_temperature'"), std::string::npos);
@@ -620,6 +606,37 @@ TEST(Trainer, RankingLossOrdersTheCandidatesOfAState) {
   // (seed 0, the one tested: 0.89 and 0.95).
   EXPECT_GT(acc_ranked, acc_plain + 0.03);
   EXPECT_GT(acc_ranked, 0.9);
+}
+
+// With train.rank_weight the epoch's order shuffles states; an interrupted run resumed from its
+// checkpoint still ends with the same weights as an uninterrupted one.
+TEST(Trainer, RankingLossResumesExactly) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.runs = 2;
+  o.samples_per_run = 30;
+  o.counterfactuals = 3;
+  test::write_synthetic_dataset(dir / "data", o);
+  Config c = learning_config();
+  c.train.epochs = 3;
+  c.train.patience = 10;
+  c.train.batch = 20;
+  c.train.lr = 1e-3;
+  c.train.threads = 2;
+  c.train.rank_weight = 1.0;
+  const Dataset data = Dataset::load({(dir / "data").string()}, c);
+  TrainRequest full;
+  full.out = (dir / "full" / "w.safetensors").string();
+  Trainer(c).train(data, full);
+  TrainRequest part;
+  part.out = (dir / "part" / "w.safetensors").string();
+  part.after_epoch = [](const EpochRecord& r) { return r.epoch < 2; };  // "killed" after epoch 2
+  EXPECT_TRUE(Trainer(c).train(data, part).interrupted);
+  TrainRequest resume;
+  resume.out = part.out;
+  resume.resume = true;
+  Trainer(c).train(data, resume);
+  EXPECT_EQ(load_params(c, part.out), load_params(c, full.out));
 }
 
 }  // namespace

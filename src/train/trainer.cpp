@@ -561,21 +561,27 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   while (!st.finished) {
     const int epoch = st.epochs_done + 1;
     const auto t0 = Clock::now();
+    // Fisher-Yates with the trainer's generator, written out so the order is the same with every
+    // standard library.
+    auto shuffle = [&rng](std::vector<std::size_t>& v) {
+      for (std::size_t i = v.size(); i-- > 1;) std::swap(v[i], v[static_cast<std::size_t>(rng() % (i + 1))]);
+    };
     if (!rank.on()) {
       order = split.train;
-      for (std::size_t i = order.size(); i-- > 1;) std::swap(order[i], order[static_cast<std::size_t>(rng() % (i + 1))]);
+      shuffle(order);
     } else {
       // The states in shuffled order, each state's samples together (in shuffled order), so that the
       // ranking term finds its pairs in the chunks (a state cut by a chunk boundary loses the pairs
-      // across it). The same generator and Fisher-Yates shuffles: reproducible with any thread count.
+      // across it). Each epoch shuffles copies of the ascending states, so the order depends on the
+      // generator alone, which the checkpoint keeps: --resume continues exactly.
       std::vector<std::size_t> state_order(states.size());
       for (std::size_t k = 0; k < state_order.size(); ++k) state_order[k] = k;
-      for (std::size_t i = state_order.size(); i-- > 1;)
-        std::swap(state_order[i], state_order[static_cast<std::size_t>(rng() % (i + 1))]);
+      shuffle(state_order);
       order.clear();
+      std::vector<std::size_t> members;
       for (std::size_t k : state_order) {
-        auto& members = states[k];
-        for (std::size_t i = members.size(); i-- > 1;) std::swap(members[i], members[static_cast<std::size_t>(rng() % (i + 1))]);
+        members = states[k];
+        shuffle(members);
         order.insert(order.end(), members.begin(), members.end());
       }
     }
