@@ -209,6 +209,47 @@ TEST(Labeler, DeviationsAreTheTrajectoriesErrors) {
   }
 }
 
+TEST(Labeler, WindowsAgreeWithTheModelsRolloutOverAnHourOfWinding) {
+  // Without lags the labeler derives every window's headings from one prefix sum of the yaw rates
+  // (angle addition, labeler.cpp); with lags it rolls each window out. Both must give the model's
+  // own rollout (trajectories()) to rounding, also after an hour of turning one way (the prefix sum
+  // reaches about 600 rad here) and with gains other than 1.
+  for (const bool lagged : {false, true}) {
+    for (const ErrorNorm norm : {ErrorNorm::kPose, ErrorNorm::kPosition}) {
+      Synthetic synthetic;
+      synthetic.duration = 3600.0;
+      synthetic.cmd = [](double t) { return std::make_pair(0.5 + 0.3 * std::sin(0.01 * t), 0.17 + 0.4 * std::sin(0.05 * t)); };
+      synthetic.model.speed_gain = 0.9;
+      synthetic.model.yaw_rate_gain = 1.1;
+      RunLog log = synthetic.make();
+      for (std::size_t i = 0; i < log.odometry.size(); ++i) {
+        log.odometry.x[i] += 0.02 * std::sin(0.37 * static_cast<double>(i));
+        log.odometry.yaw[i] = wrap_angle_fast(log.odometry.yaw[i] + 0.03 * std::cos(0.23 * static_cast<double>(i)));
+      }
+      ModelOptions model = synthetic.model;
+      if (lagged) model.lag_omega = 0.3;
+      const ModelErrorLabeler labeler(model, label_options(norm));
+      const LabeledRun run = labeler.label(log);
+      ASSERT_GT(run.samples.size(), 35000u);
+      DubinsModeld::States canonical, realized;
+      double worst = 0.0;
+      for (std::size_t s = 0; s < run.samples.size(); ++s) {
+        labeler.trajectories(run, s, canonical, realized);
+        double tau = 0.0;
+        for (int j = 1; j <= 20; ++j) {
+          const double e = labeler.state_error(canonical(j, 0) - realized(j, 0), canonical(j, 1) - realized(j, 1),
+                                               canonical(j, 2) - realized(j, 2));
+          worst = std::max(worst, std::fabs(run.samples.deviations[s * 20 + static_cast<std::size_t>(j - 1)] - e));
+          tau = std::max(tau, e);
+        }
+        worst = std::max(worst, std::fabs(run.samples.tau[s] - tau));
+      }
+      EXPECT_LT(worst, 1e-9) << "lagged " << lagged << " norm " << static_cast<int>(norm);
+      EXPECT_GT(run.samples.tau[run.samples.size() / 2], 0.001);
+    }
+  }
+}
+
 TEST(Labeler, HeadingErrorShowsInPoseNotInPosition) {
   // Commanded to turn in place at 0.5 rad/s; the robot turns at 0.2 rad/s and does not move.
   RunLog log;

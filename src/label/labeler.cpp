@@ -232,6 +232,34 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
   out.reserve(reserve);
 
+  // Without lags (the default) every window's canonical heading is its start yaw plus a difference
+  // of one prefix sum along the segment: yaw_{k,j} = yaw_k + (Phi_{k+j} - Phi_k), Phi_m = sum over
+  // the segment's steps i < m of dt yaw_rate_gain omega_i (Eq. 7). So cos and sin of every heading
+  // follow by angle addition from cos/sin of Phi, computed once per grid time, and one sincos of
+  // alpha_k = yaw_k - Phi_k per window, instead of a cos and a sin per step of every window (the
+  // trig was almost all of the labeling time: docs/performance.md, "Labeling"). The states agree
+  // with DubinsModel::rollout to rounding (a few 1e-16 times the size of Phi; tested to 1e-9 on an
+  // hour-long winding run); with lags the rates depend on where the window starts, so rollout()
+  // runs per window as before.
+  const bool windows_share_headings = !(model_.lag_v > 0.0) && !(model_.lag_omega > 0.0);
+  std::vector<double> phi, cos_phi, sin_phi;
+  if (windows_share_headings) {
+    phi.assign(static_cast<std::size_t>(n), 0.0);
+    cos_phi.assign(static_cast<std::size_t>(n), 1.0);
+    sin_phi.assign(static_cast<std::size_t>(n), 0.0);
+    for (std::ptrdiff_t k = 0; k < n; ++k) {
+      const int s = g.segment[static_cast<std::size_t>(k)];
+      if (s < 0) continue;
+      const auto i = static_cast<std::size_t>(k);
+      phi[i] = k == seg_first[static_cast<std::size_t>(s)]
+                   ? 0.0
+                   : phi[i - 1] + model_.dt * (model_.yaw_rate_gain * g.omega(k - 1));
+      cos_phi[i] = std::cos(phi[i]);
+      sin_phi[i] = std::sin(phi[i]);
+    }
+  }
+  const double step_scale = model_.dt * model_.speed_gain;
+
   for (std::ptrdiff_t k = 0; k < n; ++k) {
     const int s = g.segment[static_cast<std::size_t>(k)];
     if (s < 0) {
@@ -258,14 +286,35 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     }
 
     // Eq. 1: canonical rollout from the realized state xhat_k with the actions u_k .. u_{k+H-1}.
-    u.col(0) = g.v.segment(k, horizon).matrix();
-    u.col(1) = g.omega.segment(k, horizon).matrix();
-    const Eigen::Vector3d x0(g.x(k), g.y(k), g.yaw(k));
-    model_.rollout(x0, u, states);
-    realized.col(0) = g.x.segment(k, horizon + 1).matrix();
-    realized.col(1) = g.y.segment(k, horizon + 1).matrix();
-    realized.col(2) = g.yaw.segment(k, horizon + 1).matrix();
-    const double tau = trajectory_deviations(states, realized, norm_, deviations);
+    double tau = 0.0;
+    if (windows_share_headings) {
+      const auto i = static_cast<std::size_t>(k);
+      const double alpha = g.yaw(k) - phi[i];
+      const double cos_alpha = std::cos(alpha), sin_alpha = std::sin(alpha);
+      double x = g.x(k), y = g.y(k);
+      for (int j = 0; j < horizon; ++j) {
+        const std::size_t m = i + static_cast<std::size_t>(j);
+        // Eq. 7's Euler step uses the heading before the step, yaw_{k,j}.
+        const double cos_yaw = cos_alpha * cos_phi[m] - sin_alpha * sin_phi[m];
+        const double sin_yaw = sin_alpha * cos_phi[m] + cos_alpha * sin_phi[m];
+        const double step = step_scale * g.v(k + j);
+        x += step * cos_yaw;
+        y += step * sin_yaw;
+        const double yaw = alpha + phi[m + 1];
+        const double e = mepnav::state_error(x - g.x(k + j + 1), y - g.y(k + j + 1), yaw - g.yaw(k + j + 1), norm_);
+        deviations(j) = e;
+        if (tau < e) tau = e;
+      }
+    } else {
+      u.col(0) = g.v.segment(k, horizon).matrix();
+      u.col(1) = g.omega.segment(k, horizon).matrix();
+      const Eigen::Vector3d x0(g.x(k), g.y(k), g.yaw(k));
+      model_.rollout(x0, u, states);
+      realized.col(0) = g.x.segment(k, horizon + 1).matrix();
+      realized.col(1) = g.y.segment(k, horizon + 1).matrix();
+      realized.col(2) = g.yaw.segment(k, horizon + 1).matrix();
+      tau = trajectory_deviations(states, realized, norm_, deviations);
+    }
 
     out.grid_index.push_back(static_cast<std::size_t>(k));
     out.segment.push_back(s);
@@ -276,10 +325,8 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     out.x0.push_back(g.x(k));
     out.y0.push_back(g.y(k));
     out.yaw0.push_back(g.yaw(k));
-    for (int j = 0; j < horizon; ++j) {
-      out.v.push_back(g.v(k + j));
-      out.omega.push_back(g.omega(k + j));
-    }
+    out.v.insert(out.v.end(), g.v.data() + k, g.v.data() + k + horizon);
+    out.omega.insert(out.omega.end(), g.omega.data() + k, g.omega.data() + k + horizon);
     for (int f = 0; f < frames; ++f) out.images.push_back(g.image[static_cast<std::size_t>(k - f * spacing)]);
   }
 
