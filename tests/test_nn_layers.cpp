@@ -261,7 +261,7 @@ TEST(Lstm, FloatMatchesDouble) {
 
 // The float forward's fused step (register-blocked gates, detail::lstm_step_block) against the
 // double generic path (GEMMs + element-wise non-linearities), for batch sizes that exercise every
-// sequence-block width (6, 4, 2, 1) and two blocks of hidden units.
+// sequence-block width (detail::kLstmBlockSequences and the tails 4, 2, 1) and two blocks of hidden units.
 TEST(Lstm, FusedFloatStepMatchesGenericDouble) {
   const int I = 5, H = 2 * mepnav::nn::detail::kFloatLanes, T = 4;
   ParameterLayout layout, layout_f;
@@ -297,6 +297,37 @@ TEST(Lstm, FusedFloatStepMatchesGenericDouble) {
   }
 }
 
+
+// The sequence blocking is a register-allocation choice only (detail::kLstmBlockSequences follows the
+// instruction set): each sequence's sums run in the same order whatever block it falls in, so a batch
+// gives the same bits as every sequence run alone (N = 1, the one-sequence block).
+TEST(Lstm, FusedBatchIsBitIdenticalToOneSequenceAtATime) {
+  const int I = 7, H = 2 * mepnav::nn::detail::kFloatLanes, T = 3, N = 17;
+  ParameterLayout layout;
+  Lstm<float> lf(layout, "lstm", I, H);
+  ASSERT_TRUE(lf.fused());
+  std::mt19937_64 rng(77);
+  const Eigen::VectorXf pf = random_vector(rng, static_cast<Eigen::Index>(layout.size()), 0.6).cast<float>();
+  const Eigen::MatrixXf x = (random_vector(rng, I * T * N).reshaped(I, T * N) * 2.0).cast<float>();
+  Eigen::MatrixXf hs = Eigen::MatrixXf::Zero(H, (T + 1) * N), cs = hs, g(4 * H, T * N);
+  hs.leftCols(N) = random_vector(rng, H * N).reshaped(H, N).cast<float>();
+  cs.leftCols(N) = (random_vector(rng, H * N).reshaped(H, N) * 3.0).cast<float>();
+  const Eigen::MatrixXf h0 = hs.leftCols(N), c0 = cs.leftCols(N);
+  Eigen::VectorXf packed;
+  lf.forward(pf.data(), x, T, N, hs, cs, g, &packed);
+  for (int n = 0; n < N; ++n) {
+    Eigen::MatrixXf x1(I, T), hs1 = Eigen::MatrixXf::Zero(H, T + 1), cs1 = hs1, g1(4 * H, T);
+    for (int t = 0; t < T; ++t) x1.col(t) = x.col(t * N + n);
+    hs1.col(0) = h0.col(n);
+    cs1.col(0) = c0.col(n);
+    lf.forward(pf.data(), x1, T, 1, hs1, cs1, g1, &packed);
+    for (int t = 0; t < T; ++t) {
+      EXPECT_EQ(hs1.col(t + 1), hs.col((t + 1) * N + n)) << "sequence " << n << ", step " << t;
+      EXPECT_EQ(cs1.col(t + 1), cs.col((t + 1) * N + n)) << "sequence " << n << ", step " << t;
+      EXPECT_EQ(g1.col(t), g.col(t * N + n)) << "sequence " << n << ", step " << t;
+    }
+  }
+}
 
 // Adam against PyTorch's update in double (three steps on two tensors), and the trainer's split form:
 // update_range over any set of ranges, with the per-chunk gradients summed inside it, gives the same

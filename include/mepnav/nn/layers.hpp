@@ -598,6 +598,15 @@ namespace detail {
 ///   x:      input x_t, column s at x + s*ldx (rows 0..I-1);  h: h_{t-1}, column s at h + s*ldh;
 ///   c_prev, c_out, h_out: rows j0.. of c_{t-1}, c_t, h_t (column stride ldc for c, ldo for h_out);
 ///   gates:  rows j0.. of gate 0 (then + H, + 2H, + 3H for f, g, o), column stride ldg; nullptr = not kept.
+/// Sequences per fused LSTM block (lstm_step_block's NB). Each block keeps 4 x NB gate accumulators,
+/// 4 weight vectors and one broadcast input in vector registers; they must fit in the register file
+/// or the accumulators spill to the stack on every k. AVX-512 has 32 registers: NB = 6 uses 29.
+/// AVX2 and SSE have 16: NB = 3 uses 17 (one short-lived spill at most), NB = 6 spills. Measured on
+/// the AMD EPYC VM with AVX-512 disabled (-march=native -mno-avx512f, BM_SequenceBranch/128, H = 20,
+/// docs/performance.md, "Session 12"): NB = 6 2.72-3.01 ms, NB = 4 2.51-2.58, NB = 3 2.28-2.29, NB = 2 2.28-2.29.
+/// The summation order of each sequence does not depend on NB, so the results are bit-identical.
+inline constexpr int kLstmBlockSequences = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 6 : 3;
+
 template <int NB>
 inline void lstm_step_block(const float* w, const float* bias, int I, int H, const float* x, std::ptrdiff_t ldx,
                             const float* h, std::ptrdiff_t ldh, const float* c_prev, float* c_out, std::ptrdiff_t ldc,
@@ -607,7 +616,8 @@ inline void lstm_step_block(const float* w, const float* bias, int I, int H, con
   using Packet = FloatPacket;
   constexpr int P = kFloatLanes;
   // The 4 x NB accumulators are named variables, not an array: GCC keeps an array of 24 vectors on
-  // the stack (stored every iteration), named ones stay in registers (24 of the 32 zmm).
+  // the stack (stored every iteration), named ones stay in registers (kLstmBlockSequences says how
+  // many fit).
   const Packet b0 = pload<Packet>(bias), b1 = pload<Packet>(bias + P), b2 = pload<Packet>(bias + 2 * P),
                b3 = pload<Packet>(bias + 3 * P);
 #define MEPNAV_LSTM_ACC(s) Packet i##s = b0, f##s = b1, g##s = b2, o##s = b3;
@@ -789,10 +799,15 @@ struct Lstm {
                                       hs.data() + (c0 + N) * ldh + j0, ldh, gates ? gates + c0 * ldg + j0 : nullptr,
                                       ldg);
         };
+        constexpr int NB = detail::kLstmBlockSequences;
         int n = 0;
-        for (; n + 6 <= N; n += 6) block(std::integral_constant<int, 6>{}, n);
-        if (n + 4 <= N) block(std::integral_constant<int, 4>{}, n), n += 4;
-        if (n + 2 <= N) block(std::integral_constant<int, 2>{}, n), n += 2;
+        for (; n + NB <= N; n += NB) block(std::integral_constant<int, NB>{}, n);
+        if constexpr (NB > 4) {
+          if (n + 4 <= N) block(std::integral_constant<int, 4>{}, n), n += 4;
+        }
+        if constexpr (NB > 2) {
+          if (n + 2 <= N) block(std::integral_constant<int, 2>{}, n), n += 2;
+        }
         if (n < N) block(std::integral_constant<int, 1>{}, n);
       }
     }
