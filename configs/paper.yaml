@@ -12,5 +12,6 @@ sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
 network:
   path_layers: []               # the paper's network; the simulator default reads the conv maps along each candidate's footprint
+  output: paper                 # the paper's single head (Fig. 3); the simulator default predicts every e_t (per_step)
 navigator:
   stuck_time: 0                 # no stuck recovery (paper); the simulator default backs up for 3 s after 1 s held

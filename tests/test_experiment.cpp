@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <map>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -189,4 +191,45 @@ TEST(Experiment, CounterfactualLabelsReachTheDatasets) {
   // generator): same sample count in the plain run.
   EXPECT_EQ(plain.grassland[0].samples, executed);
   EXPECT_EQ(cf.grassland[0].samples, executed + counterfactual);
+}
+
+// configs/paper.yaml promises the paper's settings for the simulator commands: over
+// experiment::simulator_defaults() it must give the library's defaults (which are the paper's) in
+// every key that acts. Only keys that are inert once the file has switched their feature off may
+// differ. A new simulator default that the file does not undo fails here, naming the key.
+TEST(Experiment, PaperConfigUndoesEverySimulatorDefault) {
+  const std::string path = (mepnav::test::source_dir() / "configs/paper.yaml").string();
+  const mepnav::Config paper = mepnav::load_config(path, mepnav::experiment::simulator_defaults());
+  const mepnav::Config library;
+  ASSERT_EQ(paper.sim.counterfactual_sequences, 0);
+  ASSERT_TRUE(paper.network.path_layers.empty());
+  ASSERT_EQ(paper.navigator.stuck_time, 0.0);
+  // Inert with the features above off: counterfactual cadence, path feature geometry, recovery length.
+  const std::set<std::string> inert = {"sim.counterfactual_every", "network.path_heights", "network.path_offsets",
+                                       "navigator.recovery_time"};
+  auto lines = [](const mepnav::Config& c) {
+    std::map<std::string, std::string> out;
+    std::istringstream in(mepnav::to_yaml(c));
+    std::string line, section;
+    while (std::getline(in, line)) {
+      if (line.empty() || line[0] == '#') continue;
+      const auto colon = line.find(':');
+      if (colon == std::string::npos) continue;
+      if (line[0] != ' ') {
+        section = line.substr(0, colon);
+        continue;
+      }
+      const auto first = line.find_first_not_of(' ');
+      out[section + "." + line.substr(first, colon - first)] = line.substr(colon + 1);
+    }
+    return out;
+  };
+  const auto got = lines(paper), want = lines(library);
+  ASSERT_GT(want.size(), 50u);  // the dump has every section's keys
+  EXPECT_TRUE(got.count("network.output"));
+  for (const auto& [key, value] : want) {
+    if (inert.count(key)) continue;
+    ASSERT_TRUE(got.count(key)) << key;
+    EXPECT_EQ(got.at(key), value) << key << ": configs/paper.yaml over the simulator defaults differs from the paper";
+  }
 }

@@ -38,6 +38,12 @@ Config simulator_defaults() {
   c.network.path_layers = {3};
   c.network.path_heights = {0.6};
   c.network.path_offsets = {-0.35, 0.0, 0.35};
+  // Per-step error outputs (dense supervision, docs/network.md, "Output forms"): the head predicts
+  // every e_t and tau~ = max_t e~_t. With the session-10 planner it cut the contacts by about a third
+  // at the same successes, on the main course seeds (2.37 against 3.45 per attempt, paired difference
+  // -1.08 [-1.83, -0.37]) and on the validation ones (2.65 against 4.03, -1.38 [-2.62, -0.18])
+  // (docs/results.md, "Session 12"). Session 9, with its planner, had found it worse.
+  c.network.output = NetworkOutput::kPerStep;
   // Ensembles (evaluate --ensemble, --weights a,b,c): tau~ = mean + 1 std over the members (the
   // library's default kappa). Session 8 chose 2 without a recovery; with the recovery below, on the
   // validation course seeds, kappa 1 with the rest of these settings finished 52/60 where kappa 2
