@@ -31,7 +31,10 @@ Config simulator_defaults() {
   c.label.horizon = 20;
   c.label.history_spacing = 5;    // still 1 s between the two frames (paper)
   c.sim.counterfactual_sequences = 8;
-  c.sim.counterfactual_every = 3;  // 0.6 s
+  // Counterfactuals at every control step (0.2 s), three times the image states that carry them:
+  // with per-step outputs, 56/60 against 44/60 at every third step on the validation course seeds
+  // (16 / 4, p = 0.012), 52/60 against 50/60 on the main ones (docs/results.md, "Session 12").
+  c.sim.counterfactual_every = 1;
   // Footprint path features (docs/network.md, "Path features"; docs/results.md, "Session 8"): the
   // last conv layer read at 0.6 m above the path's centre line and 0.35 m to either side (about
   // half the simulated robot's 0.67 m width), where a contact happens.
