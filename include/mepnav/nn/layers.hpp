@@ -588,6 +588,15 @@ struct Conv2d {
 // ---------------------------------------------------------------------------------------------------
 namespace detail {
 
+/// Sequences per fused LSTM block (lstm_step_block's NB). Each block keeps 4 x NB gate accumulators,
+/// 4 weight vectors and one broadcast input in vector registers; they must fit in the register file
+/// or the accumulators spill to the stack on every k. AVX-512 has 32 registers: NB = 6 uses 29.
+/// AVX2 and SSE have 16: NB = 3 uses 17 (one short-lived spill at most), NB = 6 spills. Measured on
+/// the AMD EPYC VM with AVX-512 disabled (-march=native -mno-avx512f, BM_SequenceBranch/128, H = 20,
+/// docs/performance.md, "Session 12"): NB = 6 2.72-3.01 ms, NB = 4 2.51-2.58, NB = 3 2.28-2.29, NB = 2 2.28-2.29.
+/// The summation order of each sequence does not depend on NB, so the results are bit-identical.
+inline constexpr int kLstmBlockSequences = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 6 : 3;
+
 /// One fused LSTM step for NB sequences and one block of kFloatLanes hidden units j0..j0+P-1 (P =
 /// kFloatLanes): the four gate pre-activations of those units for the NB sequences are accumulated in
 /// 4 x NB registers over the I inputs and the H previous outputs, the non-linearities, c_t and h_t are
@@ -598,15 +607,6 @@ namespace detail {
 ///   x:      input x_t, column s at x + s*ldx (rows 0..I-1);  h: h_{t-1}, column s at h + s*ldh;
 ///   c_prev, c_out, h_out: rows j0.. of c_{t-1}, c_t, h_t (column stride ldc for c, ldo for h_out);
 ///   gates:  rows j0.. of gate 0 (then + H, + 2H, + 3H for f, g, o), column stride ldg; nullptr = not kept.
-/// Sequences per fused LSTM block (lstm_step_block's NB). Each block keeps 4 x NB gate accumulators,
-/// 4 weight vectors and one broadcast input in vector registers; they must fit in the register file
-/// or the accumulators spill to the stack on every k. AVX-512 has 32 registers: NB = 6 uses 29.
-/// AVX2 and SSE have 16: NB = 3 uses 17 (one short-lived spill at most), NB = 6 spills. Measured on
-/// the AMD EPYC VM with AVX-512 disabled (-march=native -mno-avx512f, BM_SequenceBranch/128, H = 20,
-/// docs/performance.md, "Session 12"): NB = 6 2.72-3.01 ms, NB = 4 2.51-2.58, NB = 3 2.28-2.29, NB = 2 2.28-2.29.
-/// The summation order of each sequence does not depend on NB, so the results are bit-identical.
-inline constexpr int kLstmBlockSequences = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 6 : 3;
-
 template <int NB>
 inline void lstm_step_block(const float* w, const float* bias, int I, int H, const float* x, std::ptrdiff_t ldx,
                             const float* h, std::ptrdiff_t ldh, const float* c_prev, float* c_out, std::ptrdiff_t ldc,
