@@ -337,6 +337,43 @@ TEST(Trainer, PerStepLearnsErrorsThatAppearLateInTheWindow) {
   EXPECT_EQ(std::count(first.begin(), first.end(), ','), 5);
 }
 
+// train.val_fraction 0: nothing is held out, so the validation figures are the epoch's running ones
+// over the training mini-batches (no second forward pass over the training set, which would give the
+// end-of-epoch weights' figures instead and differ from the train loss).
+TEST(Trainer, WithoutAValidationSplitTheValidationFiguresAreTheRunningTrainFigures) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.late_onset = 3;
+  test::write_synthetic_dataset(dir / "data", o);  // 4 x 150 samples: batches of 32 do not divide them
+  for (const NetworkOutput output : {NetworkOutput::kPaper, NetworkOutput::kPerStep}) {
+    Config c = learning_config();
+    c.network.output = output;
+    c.train.val_fraction = 0.0;
+    c.train.batch = 24;  // 600 = 25 x 24: the mean of the batch means is the mean over the samples
+    c.train.lr = 3e-3;
+    c.train.epochs = 3;
+    c.train.patience = 3;
+    c.train.threads = 2;
+    const Dataset data = Dataset::load({(dir / "data").string()}, c);
+    ASSERT_EQ(data.size(), 600u);
+    TrainRequest req;
+    req.out = (dir / ("out" + std::to_string(static_cast<int>(output))) / "w.safetensors").string();
+    const TrainResult r = Trainer(c).train(data, req);
+    ASSERT_EQ(r.validation_samples, 0u);
+    ASSERT_EQ(r.log.size(), 3u);
+    for (const auto& e : r.log) {
+      EXPECT_EQ(e.validation_loss, e.train_loss);
+      // MSE loss: the running per-element MSE is the train loss (up to the order of the sums).
+      EXPECT_NEAR(e.validation_mse, e.train_loss, 1e-9 * e.train_loss) << "epoch " << e.epoch;
+      if (output == NetworkOutput::kPaper) EXPECT_EQ(e.validation_tau_mse, e.validation_mse);
+      else EXPECT_GT(e.validation_tau_mse, 0.0);
+    }
+    // Training moves the weights within an epoch, so a pass at the end-of-epoch weights would not
+    // give the running figure: the first epoch's loss falls steeply on this dataset.
+    EXPECT_LT(r.log[2].train_loss, r.log[0].train_loss);
+  }
+}
+
 TEST(Trainer, PerStepNeedsTheDeviationColumns) {
   test::TempDir dir;
   test::SyntheticDatasetOptions o;

@@ -521,7 +521,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   const int max_chunks = (batch + kChunk - 1) / kChunk;
   const std::size_t P = net.layout().size();
   std::vector<Eigen::VectorXf> grads(static_cast<std::size_t>(max_chunks), Eigen::VectorXf::Zero(static_cast<Eigen::Index>(P)));
-  std::vector<double> chunk_sse(static_cast<std::size_t>(max_chunks));
+  std::vector<ChunkSums> chunk_sums(static_cast<std::size_t>(max_chunks));
   std::vector<const float*> grad_ptrs(static_cast<std::size_t>(max_chunks));
   for (int c = 0; c < max_chunks; ++c) grad_ptrs[static_cast<std::size_t>(c)] = grads[static_cast<std::size_t>(c)].data();
   // Adam runs on the pool over FIXED ranges of the flat parameter array (element-wise, so whichever
@@ -595,6 +595,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       }
     }
     double loss_sum = 0;
+    // The epoch's running squared errors (per element and of tau~), reported as the validation figures
+    // when there is no validation split.
+    double epoch_se = 0, epoch_tau_se = 0;
     auto last_report = Clock::now();
     for (int bi = 0; bi < batches; ++bi) {
       const std::size_t* idx = order.data() + static_cast<std::size_t>(bi) * batch;
@@ -604,7 +607,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
         const int start = c * kChunk, count = std::min(kChunk, B - start);
         const std::uint8_t* flips =
             tr.mirror ? mirror_flags.data() + static_cast<std::size_t>(bi) * batch + static_cast<std::size_t>(start) : nullptr;
-        chunk_sse[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips, rank).loss;
+        chunk_sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips, rank);
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
@@ -612,8 +615,12 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       // Fixed-order reduction (chunk 0 + chunk 1 + ..., element by element), fused into Adam's update
       // and split over the threads by fixed parameter ranges: the result does not depend on which
       // thread computed which chunk or which range.
-      double sse = chunk_sse[0];
-      for (int c = 1; c < chunks; ++c) sse += chunk_sse[static_cast<std::size_t>(c)];
+      double sse = chunk_sums[0].loss;
+      for (int c = 1; c < chunks; ++c) sse += chunk_sums[static_cast<std::size_t>(c)].loss;
+      for (int c = 0; c < chunks; ++c) {
+        epoch_se += chunk_sums[static_cast<std::size_t>(c)].se;
+        epoch_tau_se += chunk_sums[static_cast<std::size_t>(c)].tau_se;
+      }
       adam.begin_step(net.layout());
       pool.run(adam_ranges, [&](int r, int) {
         const std::size_t begin = static_cast<std::size_t>(r) * kAdamRange;
@@ -639,10 +646,20 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     rec.train_loss = loss_sum / batches;
     // Validation: the configured loss (best epoch and plateau rule), the per-element MSE and the MSE of
     // tau~ (= max_t e~_t for per_step) against tau, so that both output forms compare on tau.
-    const Evaluation val = evaluate(net, loss, data, split.validation.empty() ? split.train : split.validation, workers, pool);
-    rec.validation_loss = split.validation.empty() ? rec.train_loss : val.loss;
-    rec.validation_mse = val.mse;
-    rec.validation_tau_mse = val.tau_mse;
+    // With no validation split (train.val_fraction 0) there is nothing held out to evaluate: the
+    // figures are then the epoch's running ones over the training samples, as the train loss is, and
+    // no second forward pass over the whole training set is spent on them (it was a third of an
+    // epoch's forward work).
+    if (split.validation.empty()) {
+      rec.validation_loss = rec.train_loss;
+      rec.validation_mse = epoch_se / (static_cast<double>(n) * K);
+      rec.validation_tau_mse = epoch_tau_se / static_cast<double>(n);
+    } else {
+      const Evaluation val = evaluate(net, loss, data, split.validation, workers, pool);
+      rec.validation_loss = val.loss;
+      rec.validation_mse = val.mse;
+      rec.validation_tau_mse = val.tau_mse;
+    }
     rec.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     st.log.push_back(rec);
     if (rec.validation_loss < st.best_val) {

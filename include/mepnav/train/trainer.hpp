@@ -30,8 +30,12 @@ struct EpochRecord {
   /// train loss if the split is empty.
   double validation_loss = 0;
   double seconds = 0;         ///< wall time of the epoch
-  double validation_mse = 0;      ///< MSE per element over the validation split (per_step: per-step MSE)
-  double validation_tau_mse = 0;  ///< MSE of tau~ (per_step: max_t e~_t) against tau over the validation split
+  /// MSE per element over the validation split (per_step: per-step MSE); if the split is empty, the
+  /// running MSE over the epoch's training mini-batches (like train_loss, no extra pass).
+  double validation_mse = 0;
+  /// MSE of tau~ (per_step: max_t e~_t) against tau over the validation split; if it is empty, the
+  /// running figure over the epoch's training mini-batches.
+  double validation_tau_mse = 0;
 };
 
 struct TrainRequest {
