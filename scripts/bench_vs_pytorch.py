@@ -10,8 +10,9 @@ Times, in PyTorch (Debian's python3-torch, CPU) and in mepnav's Google Benchmark
   * training at batch 32: samples per second of forward + MSE + backward + Adam (PyTorch: one
     optimiser step on a batch already in memory; mepnav: bench_training's BM_TrainingEpoch/T, a whole
     Trainer run of 3 epochs over 640 samples, which ALSO includes batch assembly, the per-epoch
-    checkpoint, train_log.csv and the loss plot, so the comparison favours PyTorch), with one thread and
-    with two.
+    checkpoint, train_log.csv and the loss plot, so the comparison favours PyTorch; until session 13 it
+    also re-ran the forward pass over all 640 samples after every epoch for the validation figures,
+    as the trainer did when there was no validation split), with one thread and with two.
 
 The PyTorch network is the listing of docs/network.md, pasted from the doc at run time (as
 scripts/check_pytorch_parity.py does), so the doc is what is measured. Both sides run pinned with
