@@ -75,6 +75,9 @@ TEST(Config, OutOfRange) {
             "mepnav.yaml:2:19: field 'navigator.contact_radius': must be in [0, 20], got -1");
   EXPECT_EQ(error_of("sim:\n  counterfactual_favourites: -2\n"),
             "mepnav.yaml:2:30: field 'sim.counterfactual_favourites': must be in [0, 4096], got -2");
+  EXPECT_EQ(error_of("sim:\n  counterfactual_noise_std: [0.3, 0]\n"),
+            "mepnav.yaml:2:29: field 'sim.counterfactual_noise_std': entries must both be 0 (the planner's noise_std) or "
+            "both in (0, 1000] (got [0.3, 0])");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "

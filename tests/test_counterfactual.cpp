@@ -206,6 +206,35 @@ TEST(Counterfactual, TauIsTheOraclesAndCandidatesArePlannerLike) {
 // checked against robots placed at the shifted poses by hand (not the probe's own shift), and the
 // ramp they are for: a straight path that passes a shrub with 0.17 m to spare has exact tau 0, the
 // smoothed label of a 0.4 m band is positive because its left-shifted starts touch the shrub.
+// sim.counterfactual_noise_std, when set, replaces planner.noise_std for the counterfactual draws only.
+TEST(Counterfactual, ItsOwnNoiseStdReplacesThePlanners) {
+  const World world = quiet_world();
+  Config config;
+  config.planner.noise_std = {0.2, 0.4};
+  config.planner.smoothing = 0.5;
+  config.sim.counterfactual_noise_std = {0.1, 0.05};
+  SimRobot robot(world, config.model, config.sim, 5);
+  for (int k = 0; k < 15; ++k) robot.step(0.6, 0.3);
+  CounterfactualRecorder::Options options;
+  options.sequences = 4000;
+  CounterfactualRecorder recorder(config, options, 1);
+  recorder.on_control_step(20, 2.0, robot, Eigen::Vector2d(0.4, -0.2));
+  const CounterfactualTable& t = recorder.table();
+  ASSERT_EQ(t.size(), 4000u);
+  const std::size_t h = 20;
+  double sv = 0, sv2 = 0, sw = 0, sw2 = 0;
+  for (std::size_t r = 0; r < t.size(); ++r) {
+    sv += t.v[r * h];
+    sv2 += t.v[r * h] * t.v[r * h];
+    sw += t.omega[r * h];
+    sw2 += t.omega[r * h] * t.omega[r * h];
+  }
+  const double n = static_cast<double>(t.size());
+  // First action: std beta * s (beta = 0.5) with s the counterfactual noise, not the planner's.
+  EXPECT_NEAR(std::sqrt(sv2 / n - (sv / n) * (sv / n)), 0.5 * 0.1, 0.0025);
+  EXPECT_NEAR(std::sqrt(sw2 / n - (sw / n) * (sw / n)), 0.5 * 0.05, 0.00125);
+}
+
 TEST(Counterfactual, SmoothedLabelIsTheMeanOverShiftedStartsAndRampsBesideAShrub) {
   const World world = World::parse(
       "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"

@@ -56,8 +56,10 @@ CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Optio
       norm_(StateErrorNorm::from(config.label)),
       horizon_(config.label.horizon),
       beta_(config.planner.smoothing),
-      noise_v_(config.planner.noise_std[0]),
-      noise_omega_(config.planner.noise_std[1]),
+      noise_v_(config.sim.counterfactual_noise_std[0] > 0 ? config.sim.counterfactual_noise_std[0]
+                                                           : config.planner.noise_std[0]),
+      noise_omega_(config.sim.counterfactual_noise_std[1] > 0 ? config.sim.counterfactual_noise_std[1]
+                                                               : config.planner.noise_std[1]),
       v_min_(config.planner.allow_reverse ? -config.model.v_max : 0.0),
       v_max_(config.model.v_max),
       omega_max_(config.model.omega_max),

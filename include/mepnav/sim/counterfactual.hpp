@@ -74,7 +74,8 @@ class CounterfactualRecorder {
   };
 
   /// Candidates are H = label.horizon actions around the executed command: with mu = the command
-  /// u_k held for H steps and u_{-1} = u_k, eps_t ~ N(0, diag(planner.noise_std^2)),
+  /// u_k held for H steps and u_{-1} = u_k, eps_t ~ N(0, diag(s^2)) with s = sim.counterfactual_noise_std
+  /// if set, else planner.noise_std,
   ///   c_t = beta (mu + eps_t) + (1 - beta) c_{t-1},   beta = planner.smoothing,
   /// then clipped to [v_min, model.v_max] x [-model.omega_max, model.omega_max] (v_min = -v_max with
   /// planner.allow_reverse, else 0): the planner's PDDM sampling (plan/mppi.hpp) around the command
