@@ -211,8 +211,8 @@ struct SimOptions {
   int counterfactual_favourites = 0;
   /// Std of the (v, omega) noise the K counterfactual sequences are sampled with; [0, 0] = the
   /// planner's planner.noise_std (they are sampled the way the planner samples). Why a key of its own:
-  /// the planner may sample narrower than the data should cover (docs/results.md, "Session 13": the
-  /// planner at 0.3 with labels sampled at 0.3 finished fewer courses than with labels at 0.5).
+  /// so that the labels can cover more than a narrowly sampling planner considers (docs/results.md,
+  /// "Session 13", where the planner at 0.3 was trained with labels at 0.3 and at 0.5).
   std::array<double, 2> counterfactual_noise_std{0.0, 0.0};
 };
 

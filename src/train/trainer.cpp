@@ -648,8 +648,8 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     // tau~ (= max_t e~_t for per_step) against tau, so that both output forms compare on tau.
     // With no validation split (train.val_fraction 0) there is nothing held out to evaluate: the
     // figures are then the epoch's running ones over the training samples, as the train loss is, and
-    // no second forward pass over the whole training set is spent on them (it was a third of an
-    // epoch's forward work).
+    // no second forward pass over the whole training set is spent on them (about a third more work
+    // per epoch, forward and backward counted).
     if (split.validation.empty()) {
       rec.validation_loss = rec.train_loss;
       rec.validation_mse = epoch_se / (static_cast<double>(n) * K);
