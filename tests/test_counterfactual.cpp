@@ -71,6 +71,22 @@ RunSummary record_run(const World& world, const Config& config, const fs::path& 
   return s;
 }
 
+/// Mean and std over the table's rows of the first action (v_0, omega_0); h = the horizon.
+struct FirstActionMoments {
+  double mean_v = 0, std_v = 0, mean_omega = 0, std_omega = 0;
+};
+FirstActionMoments first_action_moments(const CounterfactualTable& t, std::size_t h) {
+  double sv = 0, sv2 = 0, sw = 0, sw2 = 0;
+  for (std::size_t r = 0; r < t.size(); ++r) {
+    sv += t.v[r * h];
+    sv2 += t.v[r * h] * t.v[r * h];
+    sw += t.omega[r * h];
+    sw2 += t.omega[r * h] * t.omega[r * h];
+  }
+  const double n = static_cast<double>(t.size());
+  return {sv / n, std::sqrt(sv2 / n - (sv / n) * (sv / n)), sw / n, std::sqrt(sw2 / n - (sw / n) * (sw / n))};
+}
+
 std::string read_text(const fs::path& p) {
   std::ifstream in(p);
   std::stringstream s;
@@ -161,23 +177,18 @@ TEST(Counterfactual, TauIsTheOraclesAndCandidatesArePlannerLike) {
   EXPECT_EQ(t.yaw0[0], robot.pose()(2));
   // First action: beta (u + eps) + (1 - beta) u, so mean u and std beta * noise_std (the clip to
   // the control box is 4 sigma away or more here).
-  double sv = 0, sv2 = 0, sw = 0, sw2 = 0;
   for (std::size_t r = 0; r < t.size(); ++r) {
     for (std::size_t j = 0; j < h; ++j) {
       ASSERT_GE(t.v[r * h + j], 0.0);
       ASSERT_LE(t.v[r * h + j], config.model.v_max);
       ASSERT_LE(std::fabs(t.omega[r * h + j]), config.model.omega_max);
     }
-    sv += t.v[r * h];
-    sv2 += t.v[r * h] * t.v[r * h];
-    sw += t.omega[r * h];
-    sw2 += t.omega[r * h] * t.omega[r * h];
   }
-  const double n = static_cast<double>(t.size());
-  EXPECT_NEAR(sv / n, 0.4, 0.005);
-  EXPECT_NEAR(std::sqrt(sv2 / n - (sv / n) * (sv / n)), 0.5 * 0.2, 0.005);
-  EXPECT_NEAR(sw / n, -0.2, 0.01);
-  EXPECT_NEAR(std::sqrt(sw2 / n - (sw / n) * (sw / n)), 0.5 * 0.4, 0.01);
+  const FirstActionMoments m = first_action_moments(t, h);
+  EXPECT_NEAR(m.mean_v, 0.4, 0.005);
+  EXPECT_NEAR(m.std_v, 0.5 * 0.2, 0.005);
+  EXPECT_NEAR(m.mean_omega, -0.2, 0.01);
+  EXPECT_NEAR(m.std_omega, 0.5 * 0.4, 0.01);
   // tau and e_j are exactly what the oracle computes for the same sequences.
   OraclePredictor oracle(config, &robot);
   Eigen::ArrayXXf v(10, 20), omega(10, 20);
@@ -202,10 +213,6 @@ TEST(Counterfactual, TauIsTheOraclesAndCandidatesArePlannerLike) {
   }
 }
 
-// Path-smoothed labels (sim.counterfactual_smoothing): the mean over sideways-shifted starts,
-// checked against robots placed at the shifted poses by hand (not the probe's own shift), and the
-// ramp they are for: a straight path that passes a shrub with 0.17 m to spare has exact tau 0, the
-// smoothed label of a 0.4 m band is positive because its left-shifted starts touch the shrub.
 // sim.counterfactual_noise_std, when set, replaces planner.noise_std for the counterfactual draws only.
 TEST(Counterfactual, ItsOwnNoiseStdReplacesThePlanners) {
   const World world = quiet_world();
@@ -221,20 +228,16 @@ TEST(Counterfactual, ItsOwnNoiseStdReplacesThePlanners) {
   recorder.on_control_step(20, 2.0, robot, Eigen::Vector2d(0.4, -0.2));
   const CounterfactualTable& t = recorder.table();
   ASSERT_EQ(t.size(), 4000u);
-  const std::size_t h = 20;
-  double sv = 0, sv2 = 0, sw = 0, sw2 = 0;
-  for (std::size_t r = 0; r < t.size(); ++r) {
-    sv += t.v[r * h];
-    sv2 += t.v[r * h] * t.v[r * h];
-    sw += t.omega[r * h];
-    sw2 += t.omega[r * h] * t.omega[r * h];
-  }
-  const double n = static_cast<double>(t.size());
   // First action: std beta * s (beta = 0.5) with s the counterfactual noise, not the planner's.
-  EXPECT_NEAR(std::sqrt(sv2 / n - (sv / n) * (sv / n)), 0.5 * 0.1, 0.0025);
-  EXPECT_NEAR(std::sqrt(sw2 / n - (sw / n) * (sw / n)), 0.5 * 0.05, 0.00125);
+  const FirstActionMoments m = first_action_moments(t, 20);
+  EXPECT_NEAR(m.std_v, 0.5 * 0.1, 0.0025);
+  EXPECT_NEAR(m.std_omega, 0.5 * 0.05, 0.00125);
 }
 
+// Path-smoothed labels (sim.counterfactual_smoothing): the mean over sideways-shifted starts,
+// checked against robots placed at the shifted poses by hand (not the probe's own shift), and the
+// ramp they are for: a straight path that passes a shrub with 0.17 m to spare has exact tau 0, the
+// smoothed label of a 0.4 m band is positive because its left-shifted starts touch the shrub.
 TEST(Counterfactual, SmoothedLabelIsTheMeanOverShiftedStartsAndRampsBesideAShrub) {
   const World world = World::parse(
       "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"

@@ -50,16 +50,22 @@ std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options
   return p;
 }
 
+namespace {
+/// sim.counterfactual_noise_std if set, else the planner's (the config check allows only both
+/// entries 0 or both positive).
+const std::array<double, 2>& counterfactual_noise_std(const Config& config) {
+  return config.sim.counterfactual_noise_std[0] > 0 ? config.sim.counterfactual_noise_std : config.planner.noise_std;
+}
+}  // namespace
+
 CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Options& options, std::uint64_t seed)
     : options_(options),
       model_(config.model),
       norm_(StateErrorNorm::from(config.label)),
       horizon_(config.label.horizon),
       beta_(config.planner.smoothing),
-      noise_v_(config.sim.counterfactual_noise_std[0] > 0 ? config.sim.counterfactual_noise_std[0]
-                                                           : config.planner.noise_std[0]),
-      noise_omega_(config.sim.counterfactual_noise_std[1] > 0 ? config.sim.counterfactual_noise_std[1]
-                                                               : config.planner.noise_std[1]),
+      noise_v_(counterfactual_noise_std(config)[0]),
+      noise_omega_(counterfactual_noise_std(config)[1]),
       v_min_(config.planner.allow_reverse ? -config.model.v_max : 0.0),
       v_max_(config.model.v_max),
       omega_max_(config.model.omega_max),

@@ -51,6 +51,12 @@ struct ChunkSums {
   double loss = 0;     ///< sum of the configured loss l(p, y) over the elements
   double se = 0;       ///< sum of (p - y)^2 over the elements
   double tau_se = 0;   ///< sum over samples of (tau~ - tau)^2, tau~ = max_t e~_t for per_step
+  ChunkSums& operator+=(const ChunkSums& o) {
+    loss += o.loss;
+    se += o.se;
+    tau_se += o.tau_se;
+    return *this;
+  }
 };
 
 /// The targets of the head outputs of a filled batch: tau (paper, B) or e_1..e_H (per_step, B x H),
@@ -226,11 +232,7 @@ Evaluation evaluate(const Net& net, const nn::ElementLoss& loss, const Dataset& 
     sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, indices.data() + start, count, w, 0);
   });
   ChunkSums total;
-  for (const auto& s : sums) {
-    total.loss += s.loss;
-    total.se += s.se;
-    total.tau_se += s.tau_se;
-  }
+  for (const auto& s : sums) total += s;
   const double elements = static_cast<double>(n) * net.outputs_per_sample();
   return {total.loss / elements, total.se / elements, total.tau_se / n};
 }
@@ -595,9 +597,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       }
     }
     double loss_sum = 0;
-    // The epoch's running squared errors (per element and of tau~), reported as the validation figures
-    // when there is no validation split.
-    double epoch_se = 0, epoch_tau_se = 0;
+    // The epoch's running sums (squared errors per element and of tau~ are reported as the validation
+    // figures when there is no validation split).
+    ChunkSums epoch_sums;
     auto last_report = Clock::now();
     for (int bi = 0; bi < batches; ++bi) {
       const std::size_t* idx = order.data() + static_cast<std::size_t>(bi) * batch;
@@ -615,11 +617,10 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       // Fixed-order reduction (chunk 0 + chunk 1 + ..., element by element), fused into Adam's update
       // and split over the threads by fixed parameter ranges: the result does not depend on which
       // thread computed which chunk or which range.
-      double sse = chunk_sums[0].loss;
-      for (int c = 1; c < chunks; ++c) sse += chunk_sums[static_cast<std::size_t>(c)].loss;
+      double sse = 0;
       for (int c = 0; c < chunks; ++c) {
-        epoch_se += chunk_sums[static_cast<std::size_t>(c)].se;
-        epoch_tau_se += chunk_sums[static_cast<std::size_t>(c)].tau_se;
+        sse += chunk_sums[static_cast<std::size_t>(c)].loss;
+        epoch_sums += chunk_sums[static_cast<std::size_t>(c)];
       }
       adam.begin_step(net.layout());
       pool.run(adam_ranges, [&](int r, int) {
@@ -652,8 +653,8 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     // per epoch, forward and backward counted).
     if (split.validation.empty()) {
       rec.validation_loss = rec.train_loss;
-      rec.validation_mse = epoch_se / (static_cast<double>(n) * K);
-      rec.validation_tau_mse = epoch_tau_se / static_cast<double>(n);
+      rec.validation_mse = epoch_sums.se / (static_cast<double>(n) * K);
+      rec.validation_tau_mse = epoch_sums.tau_se / static_cast<double>(n);
     } else {
       const Evaluation val = evaluate(net, loss, data, split.validation, workers, pool);
       rec.validation_loss = val.loss;
