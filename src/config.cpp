@@ -74,6 +74,7 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("counterfactual_smoothing_points", o.counterfactual_smoothing_points);
   v("counterfactual_favourites", o.counterfactual_favourites);
   v("counterfactual_noise_std", o.counterfactual_noise_std);
+  v("collection_noise_std", o.collection_noise_std);
 }
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
@@ -336,13 +337,15 @@ std::vector<ConfigProblem> check(const SimOptions& o) {
   c.in_range("counterfactual_smoothing", o.counterfactual_smoothing, 0.0, 5.0);
   c.in_range("counterfactual_smoothing_points", o.counterfactual_smoothing_points, 2, 65);
   c.in_range("counterfactual_favourites", o.counterfactual_favourites, 0, 4096);
-  {
-    const auto& n = o.counterfactual_noise_std;
+  // A noise std pair that may be left unset: both 0 (take the planner's) or both a valid std.
+  const auto unset_or_std = [&c](const char* key, const std::array<double, 2>& n) {
     const bool off = n[0] == 0 && n[1] == 0;
     if (!off && !(n[0] > 0 && n[1] > 0 && n[0] <= 1000 && n[1] <= 1000))
-      c.add("counterfactual_noise_std", "entries must both be 0 (the planner's noise_std) or both in (0, 1000] (got [" +
-                                            Checker::num(n[0]) + ", " + Checker::num(n[1]) + "])");
-  }
+      c.add(key, std::string("entries must both be 0 (the planner's noise_std) or both in (0, 1000] (got [") +
+                     Checker::num(n[0]) + ", " + Checker::num(n[1]) + "])");
+  };
+  unset_or_std("counterfactual_noise_std", o.counterfactual_noise_std);
+  unset_or_std("collection_noise_std", o.collection_noise_std);
   return c.take();
 }
 std::vector<ConfigProblem> check(const CameraOptions& o) {

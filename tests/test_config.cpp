@@ -78,6 +78,9 @@ TEST(Config, OutOfRange) {
   EXPECT_EQ(error_of("sim:\n  counterfactual_noise_std: [0.3, 0]\n"),
             "mepnav.yaml:2:29: field 'sim.counterfactual_noise_std': entries must both be 0 (the planner's noise_std) or "
             "both in (0, 1000] (got [0.3, 0])");
+  EXPECT_EQ(error_of("sim:\n  collection_noise_std: [0, -0.5]\n"),
+            "mepnav.yaml:2:25: field 'sim.collection_noise_std': entries must both be 0 (the planner's noise_std) or "
+            "both in (0, 1000] (got [0, -0.5])");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "

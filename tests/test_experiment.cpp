@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "mepnav/experiment/experiment.hpp"
+#include "mepnav/label/counterfactuals.hpp"
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
@@ -191,6 +192,45 @@ TEST(Experiment, CounterfactualLabelsReachTheDatasets) {
   // generator): same sample count in the plain run.
   EXPECT_EQ(plain.grassland[0].samples, executed);
   EXPECT_EQ(cf.grassland[0].samples, executed + counterfactual);
+}
+
+// sim.collection_noise_std: the on-policy runs (explore, and navigate with the iteration's weights)
+// sample with it, the planner's noise_std is left for the course. Observed through the recorded
+// counterfactuals: the K sampled sequences follow the collecting planner's noise, and the navigate
+// run's favourites are its planner's own candidates. Their first actions at one control step are
+// u + beta eps, so their spread is about beta times the collecting noise (0.5 x 0.01 here); with
+// the planner's 0.5 it would be about 0.25 m/s.
+TEST(Experiment, CollectionRunsSampleWithTheCollectionNoise) {
+  mepnav::test::TempDir tmp;
+  mepnav::Config config = tiny_config();
+  config.planner.noise_std = {0.5, 0.5};
+  config.sim.collection_noise_std = {0.01, 0.01};
+  config.sim.counterfactual_sequences = 4;
+  config.sim.counterfactual_favourites = 4;
+  config.sim.counterfactual_every = 5;
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 10);
+  o.pretrain_world.clear();
+  o.retrain_after_course = false;
+  o.baselines.clear();
+  o.course_seeds.clear();
+  const auto r = mepnav::experiment::run_experiment(config, o, tmp.path(), nullptr);
+  ASSERT_EQ(r.grassland.size(), 2u);
+  ASSERT_EQ(r.grassland[1].driver, "navigate");
+  for (const char* run : {"grassland/explore/run", "grassland/iter_1/run"}) {
+    const mepnav::CounterfactualTable t =
+        mepnav::read_counterfactuals(tmp / run / "counterfactuals.csv", config.label.horizon);
+    ASSERT_GT(t.size(), 8u) << run;
+    const std::size_t h = static_cast<std::size_t>(t.horizon);
+    std::map<double, std::pair<double, double>> range;  // t -> (min, max) of the first v
+    for (std::size_t i = 0; i < t.size(); ++i) {
+      auto it = range.emplace(t.t[i], std::make_pair(t.v[i * h], t.v[i * h])).first;
+      it->second.first = std::min(it->second.first, t.v[i * h]);
+      it->second.second = std::max(it->second.second, t.v[i * h]);
+    }
+    double widest = 0;
+    for (const auto& [time, mm] : range) widest = std::max(widest, mm.second - mm.first);
+    EXPECT_LT(widest, 0.05) << run;  // 0.5 x 0.01 x a few sigma; about 0.25 per sigma at 0.5
+  }
 }
 
 // configs/paper.yaml promises the paper's settings for the simulator commands: over

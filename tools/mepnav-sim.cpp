@@ -66,7 +66,8 @@ struct RunArgs {
 };
 
 void run_cmd(const RunArgs& a) {
-  const Config config = load_config_or_default(a.common.config);
+  // A run collects data: it plans with sim.collection_noise_std when that is set.
+  const Config config = sim::collection_config(load_config_or_default(a.common.config));
   const sim::World world = sim::World::load(a.common.world);
   const sim::Rect region = sim::driver_region(world, a.region);
   if (!(a.minutes > 0)) throw Error({"", 0, 0, "--minutes"}, "must be > 0");

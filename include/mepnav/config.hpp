@@ -214,6 +214,13 @@ struct SimOptions {
   /// so that the labels can cover more than a narrowly sampling planner considers (docs/results.md,
   /// "Session 13", where the planner at 0.3 was trained with labels at 0.3 and at 0.5).
   std::array<double, 2> counterfactual_noise_std{0.0, 0.0};
+  /// Std of the (v, omega) noise the planner samples with while the simulator collects training
+  /// data (the on-policy iterations' navigate driver and `mepnav-sim run`); [0, 0] = planner.noise_std.
+  /// The course and every deployment plan with planner.noise_std. Why a key of its own: networks
+  /// trained on data collected at the paper's 0.5 touch shrubs far less when the course is driven
+  /// at 0.3, while collecting at 0.3 as well costs successes (docs/results.md, "Session 13" and
+  /// "Session 14"). The counterfactual draws follow this noise when counterfactual_noise_std is unset.
+  std::array<double, 2> collection_noise_std{0.0, 0.0};
 };
 
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).

@@ -127,12 +127,14 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
   row.iteration = iteration;
   row.driver = explore ? "explore" : "navigate";
   row.weights_used = explore || weights.empty() ? "none" : rel(weights, out);
+  // The run plans with the collection noise (sim.collection_noise_std); labels and training use config.
+  const Config collecting = sim::collection_config(config);
   std::unique_ptr<sim::Driver> driver;
   if (explore || weights.empty()) {
     driver = std::make_unique<sim::ExploreDriver>(*stage.world, stage.region, config.model, seed);
     row.driver = "explore";
   } else {
-    driver = std::make_unique<sim::NavigateDriver>(*stage.world, stage.region, config,
+    driver = std::make_unique<sim::NavigateDriver>(*stage.world, stage.region, collecting,
                                                    load_error_predictor(weights, config), seed);
   }
   const std::string step = stage.name + (iteration == 0 ? std::string(" explore") : " iter " + std::to_string(iteration)) +
@@ -142,7 +144,7 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
   if (fs::exists(dir)) fs::remove_all(dir);
   fs::create_directories(dir);
   const sim::RunSummary s =
-      collect(*stage.world, config, *driver, minutes, seed, dir / "run", "experiment_step: \"" + step + "\"\n", step, progress);
+      collect(*stage.world, collecting, *driver, minutes, seed, dir / "run", "experiment_step: \"" + step + "\"\n", step, progress);
   progress.finish_step(minutes);
   row.goals_reached = s.goals_reached;
   row.goals_given = s.goals_given;

@@ -27,6 +27,12 @@ const Config& checked(const Config& c) {
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
+Config collection_config(const Config& config) {
+  Config c = config;
+  if (config.sim.collection_noise_std[0] > 0) c.planner.noise_std = config.sim.collection_noise_std;
+  return c;
+}
+
 Simulation::Simulation(const World& world, const Config& config, std::uint64_t seed)
     : world_(world),
       config_(checked(config)),

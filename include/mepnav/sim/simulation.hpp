@@ -33,6 +33,13 @@
 
 namespace mepnav::sim {
 
+/// The configuration a data-collection run plans with: `config` with planner.noise_std replaced by
+/// sim.collection_noise_std when that is set (both entries > 0), else `config` itself. The
+/// on-policy iterations and `mepnav-sim run` collect with it (their navigate driver and the
+/// counterfactual draws, which follow the collecting planner's noise unless
+/// sim.counterfactual_noise_std is set); labeling, training and the course use `config`.
+Config collection_config(const Config& config);
+
 class CounterfactualRecorder;
 
 class Simulation {
