@@ -116,7 +116,7 @@ TEST(Counterfactual, ZeroNoiseCandidateEqualToTheExecutedSequenceHasTheExecutedT
     ASSERT_EQ(s.grid_index[e], s.grid_index[i]);
     bool same_actions = true;
     for (std::size_t j = 0; j < h; ++j)
-      same_actions &= s.v[i * h + j] == s.v[e * h + j] && s.omega[i * h + j] == s.omega[e * h + j];
+      same_actions &= run.v_window(i)[j] == run.v_window(e)[j] && run.omega_window(i)[j] == run.omega_window(e)[j];
     if (!same_actions) continue;
     ++compared;
     with_error += s.tau[e] > 0.05;

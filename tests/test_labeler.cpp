@@ -382,8 +382,8 @@ TEST(Labeler, SampleHoldsActionsImagesAndStartState) {
   EXPECT_NEAR(s.x0[0], log.odometry.x[10], 1e-12);
   EXPECT_NEAR(s.yaw0[0], log.odometry.yaw[10], 1e-12);
   for (int j = 0; j < 20; ++j) {
-    EXPECT_NEAR(s.v[j], log.commands.v[10 + j], 1e-12);
-    EXPECT_NEAR(s.omega[j], log.commands.omega[10 + j], 1e-12);
+    EXPECT_NEAR(run.v_window(0)[j], log.commands.v[10 + j], 1e-12);
+    EXPECT_NEAR(run.omega_window(0)[j], log.commands.omega[10 + j], 1e-12);
   }
   EXPECT_EQ(s.images[0], 10);  // current
   EXPECT_EQ(s.images[1], 0);   // 1 s before
@@ -494,7 +494,7 @@ TEST(Dataset, WritesLabelsSummaryAndTrajectories) {
   EXPECT_EQ(labels.text(0, labels.column("image_0")), "../../runs/r1/images/10.png");
   EXPECT_EQ(labels.text(0, labels.column("image_1")), "../../runs/r1/images/0.png");
   EXPECT_EQ(labels.number(3, labels.column("t")), runs[0].samples.t[3]);  // exact round trip
-  EXPECT_EQ(labels.number(3, labels.column("omega_4")), runs[0].samples.omega[3 * 5 + 4]);
+  EXPECT_EQ(labels.number(3, labels.column("omega_4")), runs[0].omega_window(3)[4]);
   for (std::size_t r = 0; r < labels.rows(); ++r) {
     // tau = max_j e_j exactly, read back from the file (S1).
     double worst = 0.0;
@@ -594,7 +594,7 @@ TEST(Counterfactuals, RowsJoinTheirExecutedSiblingAndTheRestAreCounted) {
     EXPECT_EQ(s.x0[i], s.x0[at20]);  // the executed sample's (odometry) start state
     for (int f = 0; f < s.frames; ++f) EXPECT_EQ(s.images[i * 2 + f], s.images[at20 * 2 + f]);
   }
-  EXPECT_DOUBLE_EQ(s.v[(at20 + 2) * 5], 0.31);
+  EXPECT_DOUBLE_EQ(run.v_window(at20 + 2)[0], 0.31);
   EXPECT_DOUBLE_EQ(s.tau[at20 + 1], 0.05);
   EXPECT_DOUBLE_EQ(s.deviations[(at20 + 2) * 5 + 4], 0.1);
   EXPECT_EQ(s.grid_index[at20 + 3], 21u);
@@ -623,6 +623,73 @@ TEST(Counterfactuals, RowsJoinTheirExecutedSiblingAndTheRestAreCounted) {
   // Trajectories only for executed samples (a counterfactual was never driven).
   const io::CsvTable traj = io::CsvTable::read((temp / "out/traj.csv").string());
   EXPECT_EQ(traj.rows(), executed * 6);
+}
+
+TEST(Counterfactuals, ActionWindowsAreTheGridsCommandsOrTheRowsOwn) {
+  // LabeledSamples keeps no per-sample copy of the actions: an executed sample's window points into
+  // the grid's commands from its grid index, a counterfactual row's into its own stored row. Both
+  // must be exactly the H actions the row had when every sample copied them, in labels.csv too.
+  test::TempDir temp;
+  const Synthetic synthetic;
+  RunLog log = synthetic.make();
+  log.dir = temp / "runs/r1";
+  Config config;
+  config.label.horizon = 5;
+  const std::size_t h = 5;
+  const ModelErrorLabeler labeler(config.model, config.label);
+  LabeledRun run = labeler.label(log, "runs/r1");
+  // Rows at k = 20 (two), off the grid (dropped), k = 30, k = 20 again (after the others in the
+  // file, so the third sibling at k = 20): every row's actions distinct.
+  CounterfactualTable table = concat({counterfactual_rows(2.0, 2, 5), counterfactual_rows(2.05, 1, 5),
+                                      counterfactual_rows(3.0, 1, 5), counterfactual_rows(2.0, 1, 5)});
+  for (std::size_t r = 0; r < table.size(); ++r)
+    for (std::size_t j = 0; j < h; ++j) {
+      table.v[r * h + j] = 0.5 + 0.01 * static_cast<double>(r) + 0.001 * static_cast<double>(j);
+      table.omega[r * h + j] = -0.2 - 0.01 * static_cast<double>(r) - 0.001 * static_cast<double>(j);
+    }
+  labeler.add_counterfactuals(run, table, "counterfactuals.csv");
+  const LabeledSamples& s = run.samples;
+  ASSERT_EQ(s.counterfactual_count(), 4u);
+  ASSERT_EQ(s.counterfactual_rows.size(), 4u);
+  ASSERT_EQ(s.counterfactual_v.size(), 4 * h);
+  ASSERT_EQ(s.counterfactual_omega.size(), 4 * h);
+  const std::vector<std::size_t> table_row_of_counterfactual = {0, 1, 4, 3};  // k = 20, 20, 20, 30
+  std::size_t c = 0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const double* v = run.v_window(i);
+    const double* omega = run.omega_window(i);
+    if (s.counterfactual[i]) {
+      ASSERT_LT(c, 4u);
+      EXPECT_EQ(s.counterfactual_rows[c], i);
+      const std::size_t r = table_row_of_counterfactual[c++];
+      for (std::size_t j = 0; j < h; ++j) {
+        EXPECT_EQ(v[j], table.v[r * h + j]) << i << " " << j;
+        EXPECT_EQ(omega[j], table.omega[r * h + j]) << i << " " << j;
+      }
+    } else {
+      const auto k = static_cast<Eigen::Index>(s.grid_index[i]);
+      EXPECT_EQ(v, run.grid.v.data() + k);  // not a copy
+      EXPECT_EQ(omega, run.grid.omega.data() + k);
+      for (std::size_t j = 0; j < h; ++j) {
+        EXPECT_EQ(v[j], run.grid.v(k + static_cast<Eigen::Index>(j)));
+        EXPECT_EQ(omega[j], run.grid.omega(k + static_cast<Eigen::Index>(j)));
+      }
+    }
+  }
+  EXPECT_EQ(c, 4u);
+  // A copy of the run gives the same windows from its own arrays.
+  const LabeledRun copy = run;
+  EXPECT_EQ(copy.v_window(s.counterfactual_rows[2])[1], run.v_window(s.counterfactual_rows[2])[1]);
+  EXPECT_NE(copy.v_window(s.counterfactual_rows[2]), run.v_window(s.counterfactual_rows[2]));
+
+  write_dataset(temp / "out/ds", {run}, config);
+  const io::CsvTable labels = io::CsvTable::read((temp / "out/ds/labels.csv").string());
+  ASSERT_EQ(labels.rows(), s.size());
+  for (std::size_t i = 0; i < s.size(); ++i)
+    for (std::size_t j = 0; j < h; ++j) {
+      EXPECT_EQ(labels.number(i, labels.column("v_" + std::to_string(j))), run.v_window(i)[j]) << i << " " << j;
+      EXPECT_EQ(labels.number(i, labels.column("omega_" + std::to_string(j))), run.omega_window(i)[j]) << i << " " << j;
+    }
 }
 
 TEST(Counterfactuals, TheLabelerReadsTheFileFromTheRunDirectory) {

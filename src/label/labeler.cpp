@@ -28,14 +28,40 @@ DropCounts& DropCounts::operator+=(const DropCounts& o) {
   return *this;
 }
 
-void LabeledSamples::reserve(std::size_t n) {
+void LabeledSamples::reserve(std::size_t n, std::size_t counterfactual_rows_wanted) {
   const auto h = static_cast<std::size_t>(horizon), f = static_cast<std::size_t>(frames);
   for (auto* a : {&t, &tau, &x0, &y0, &yaw0}) a->reserve(n);
-  for (auto* a : {&v, &omega, &deviations}) a->reserve(n * h);
+  deviations.reserve(n * h);
   grid_index.reserve(n);
   segment.reserve(n);
   images.reserve(n * f);
   counterfactual.reserve(n);
+  counterfactual_rows.reserve(counterfactual_rows_wanted);
+  counterfactual_v.reserve(counterfactual_rows_wanted * h);
+  counterfactual_omega.reserve(counterfactual_rows_wanted * h);
+}
+
+namespace {
+
+/// Sample s's actions in the layout of LabeledSamples: the grid's from its grid index, or its
+/// counterfactual row's.
+const double* action_window(const LabeledRun& run, std::size_t s, const Eigen::ArrayXd& grid_values,
+                            const std::vector<double>& counterfactual_values) {
+  const LabeledSamples& samples = run.samples;
+  if (!samples.counterfactual[s]) return grid_values.data() + samples.grid_index[s];
+  const auto& rows = samples.counterfactual_rows;
+  const auto c = static_cast<std::size_t>(std::lower_bound(rows.begin(), rows.end(), s) - rows.begin());
+  return counterfactual_values.data() + c * static_cast<std::size_t>(samples.horizon);
+}
+
+}  // namespace
+
+const double* LabeledRun::v_window(std::size_t s) const {
+  return action_window(*this, s, grid.v, samples.counterfactual_v);
+}
+
+const double* LabeledRun::omega_window(std::size_t s) const {
+  return action_window(*this, s, grid.omega, samples.counterfactual_omega);
 }
 
 std::size_t LabeledSamples::counterfactual_count() const {
@@ -325,8 +351,6 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     out.x0.push_back(g.x(k));
     out.y0.push_back(g.y(k));
     out.yaw0.push_back(g.yaw(k));
-    out.v.insert(out.v.end(), g.v.data() + k, g.v.data() + k + horizon);
-    out.omega.insert(out.omega.end(), g.omega.data() + k, g.omega.data() + k + horizon);
     for (int f = 0; f < frames; ++f) out.images.push_back(g.image[static_cast<std::size_t>(k - f * spacing)]);
   }
 
@@ -378,7 +402,7 @@ void ModelErrorLabeler::add_counterfactuals(LabeledRun& run, const Counterfactua
   LabeledSamples out;
   out.horizon = in.horizon;
   out.frames = in.frames;
-  out.reserve(in.size() + attached);
+  out.reserve(in.size() + attached, attached);
   auto copy_row = [](std::vector<double>& to, const std::vector<double>& from, std::size_t row, std::size_t width) {
     to.insert(to.end(), from.begin() + static_cast<std::ptrdiff_t>(row * width),
               from.begin() + static_cast<std::ptrdiff_t>((row + 1) * width));
@@ -397,14 +421,13 @@ void ModelErrorLabeler::add_counterfactuals(LabeledRun& run, const Counterfactua
   for (std::size_t s = 0; s < in.size(); ++s) {
     push_sibling(s, 0);
     out.tau.push_back(in.tau[s]);
-    copy_row(out.v, in.v, s, h);
-    copy_row(out.omega, in.omega, s, h);
     copy_row(out.deviations, in.deviations, s, h);
     for (const std::size_t r : rows_of[s]) {
+      out.counterfactual_rows.push_back(out.size());
       push_sibling(s, 1);
       out.tau.push_back(table.tau[r]);
-      copy_row(out.v, table.v, r, h);
-      copy_row(out.omega, table.omega, r, h);
+      copy_row(out.counterfactual_v, table.v, r, h);
+      copy_row(out.counterfactual_omega, table.omega, r, h);
       copy_row(out.deviations, table.deviations, r, h);
     }
   }
@@ -525,6 +548,8 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
     for (std::size_t r = 0; r < runs.size(); ++r) {
       const LabeledSamples& s = runs[r].samples;
       for (std::size_t i = 0; i < s.size(); ++i) {
+        const double* v = runs[r].v_window(i);
+        const double* omega = runs[r].omega_window(i);
         line.clear();
         line += runs[r].name;
         line += ',';
@@ -535,9 +560,9 @@ void write_dataset(const fs::path& out_dir, const std::vector<LabeledRun>& runs,
         }
         for (int j = 0; j < horizon; ++j) {
           line += ',';
-          line += io::format_double(s.v[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+          line += io::format_double(v[j]);
           line += ',';
-          line += io::format_double(s.omega[i * static_cast<std::size_t>(horizon) + static_cast<std::size_t>(j)]);
+          line += io::format_double(omega[j]);
         }
         for (int j = 0; j < horizon; ++j) {
           line += ',';

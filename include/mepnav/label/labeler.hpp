@@ -63,7 +63,14 @@ struct DropCounts {
   DropCounts& operator+=(const DropCounts& o);
 };
 
-/// The samples of one run, as structures of arrays; N = size().
+/// The samples of one run, as structures of arrays; N = size(), C = counterfactual_count().
+///
+/// Memory layout: every array with one entry per sample (row s = 0 .. N-1) is indexed by s; the
+/// (N, H) and (N, frames) arrays are row-major. The actions are not stored per sample: an executed
+/// sample's actions u_k .. u_{k+H-1} are the H consecutive grid commands ResampledRun::v / omega
+/// from its grid index k, and only the counterfactual rows, whose actions are not on the grid, keep
+/// theirs, in counterfactual_v / counterfactual_omega. LabeledRun::v_window / omega_window give
+/// either as a pointer to H consecutive values.
 struct LabeledSamples {
   int horizon = 0;  ///< H
   int frames = 0;   ///< m + 1
@@ -77,14 +84,19 @@ struct LabeledSamples {
   /// (N) 1 for a counterfactual row (docs/data-format.md, counterfactuals.csv), 0 for an executed one.
   std::vector<std::uint8_t> counterfactual;
   std::vector<double> x0, y0, yaw0;     ///< realized start state xhat_k, yaw0 wrapped to (-pi, pi]
-  /// Row-major (N, H): action j of sample s is v[s * H + j], omega[s * H + j] (u_{k+j}).
-  std::vector<double> v, omega;
+  /// (C) the rows s with counterfactual[s] == 1, increasing.
+  std::vector<std::size_t> counterfactual_rows;
+  /// Row-major (C, H): action j of the counterfactual row counterfactual_rows[c] is
+  /// counterfactual_v[c * H + j], counterfactual_omega[c * H + j]. Executed samples' actions are on
+  /// the grid (see above).
+  std::vector<double> counterfactual_v, counterfactual_omega;
   /// Row-major (N, frames): image f of sample s is images[s * frames + f], an index into
   /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
   std::vector<int> images;
   std::size_t size() const { return t.size(); }
-  /// Reserves every array for n samples (horizon and frames must be set).
-  void reserve(std::size_t n);
+  /// Reserves every array for n samples of which `counterfactual` are counterfactual rows (horizon
+  /// and frames must be set).
+  void reserve(std::size_t n, std::size_t counterfactual = 0);
   /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
   std::size_t counterfactual_count() const;
 };
@@ -99,6 +111,13 @@ struct LabeledRun {
   DropCounts dropped;      ///< grid times without a sample, by reason
   RunLogDrops log_drops;   ///< rows the run-log reader dropped (duplicates), copied from RunLog
   RunLogTime time;         ///< the files' time unit and the offset subtracted, copied from RunLog
+
+  /// Sample s's H actions u_k .. u_{k+H-1} (labels.csv v_0 .. v_{H-1}): a pointer to H consecutive
+  /// values, into grid.v from the sample's grid index k for an executed sample, into
+  /// samples.counterfactual_v for a counterfactual row. Valid while the run is not modified.
+  const double* v_window(std::size_t s) const;
+  /// Likewise for omega (labels.csv omega_0 .. omega_{H-1}).
+  const double* omega_window(std::size_t s) const;
 };
 
 /// At most this many grid times per run (checked before allocating; 1e5 s at dt = 0.01 s).
