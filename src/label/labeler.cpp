@@ -8,6 +8,10 @@
 #include <ostream>
 #include <system_error>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include "mepnav/error.hpp"
 #include "mepnav/io/csv.hpp"
 #include "mepnav/io/atomic_file.hpp"
@@ -28,6 +32,30 @@ DropCounts& DropCounts::operator+=(const DropCounts& o) {
   return *this;
 }
 
+namespace {
+
+/// Maps the whole pages inside [data, data + bytes) writable now, in one system call, instead of one
+/// page fault per 4 KiB page at the first write (MADV_POPULATE_WRITE, Linux 5.14; the contents are
+/// unchanged). A hint: ignored where unavailable or when it fails.
+void prefault(const void* data, std::size_t bytes) {
+#if defined(__linux__) && defined(MADV_POPULATE_WRITE)
+  constexpr std::uintptr_t kPage = 4096;
+  const auto begin = (reinterpret_cast<std::uintptr_t>(data) + kPage - 1) & ~(kPage - 1);
+  const auto end = (reinterpret_cast<std::uintptr_t>(data) + bytes) & ~(kPage - 1);
+  if (end > begin) (void)::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_POPULATE_WRITE);
+#else
+  (void)data;
+  (void)bytes;
+#endif
+}
+
+template <typename T>
+void prefault_capacity(const std::vector<T>& v) {
+  prefault(v.data(), v.capacity() * sizeof(T));
+}
+
+}  // namespace
+
 void LabeledSamples::reserve(std::size_t n, std::size_t counterfactual_rows_wanted) {
   const auto h = static_cast<std::size_t>(horizon), f = static_cast<std::size_t>(frames);
   for (auto* a : {&t, &tau, &x0, &y0, &yaw0}) a->reserve(n);
@@ -42,6 +70,56 @@ void LabeledSamples::reserve(std::size_t n, std::size_t counterfactual_rows_want
 }
 
 namespace {
+
+/// The prefix sums of label()'s windows without lags, Phi_m (0 at each segment's first grid time
+/// and in gaps), with cos Phi_m and sin Phi_m, for the grid times m = next - R .. next - 1 in a ring
+/// of R >= H + 1 entries (R a power of two). They are computed in grid order on demand: the windows
+/// read m = k .. k + H with k increasing, so each is computed once, and nothing per grid time is
+/// stored (three arrays of the run's length were first-touched memory on every call).
+class HeadingPrefixRing {
+ public:
+  HeadingPrefixRing(const ResampledRun& grid, const std::vector<std::ptrdiff_t>& segment_first, double dt,
+                    double yaw_rate_gain, int horizon)
+      : grid_(grid), segment_first_(segment_first), dt_(dt), yaw_rate_gain_(yaw_rate_gain) {
+    std::size_t size = 1;
+    while (size < static_cast<std::size_t>(horizon) + 1) size *= 2;
+    mask_ = size - 1;
+    phi_.resize(size);
+    cos_.resize(size);
+    sin_.resize(size);
+  }
+  /// Computes the entries up to grid time last (inclusive); last must not decrease between calls.
+  void extend_to(std::ptrdiff_t last) {
+    for (; next_ <= last; ++next_) {
+      const int s = grid_.segment[static_cast<std::size_t>(next_)];
+      double phi = 0.0, c = 1.0, sn = 0.0;
+      if (s >= 0) {
+        phi = next_ == segment_first_[static_cast<std::size_t>(s)]
+                  ? 0.0
+                  : previous_ + dt_ * (yaw_rate_gain_ * grid_.omega(next_ - 1));
+        c = std::cos(phi);
+        sn = std::sin(phi);
+      }
+      const std::size_t r = static_cast<std::size_t>(next_) & mask_;
+      phi_[r] = phi;
+      cos_[r] = c;
+      sin_[r] = sn;
+      previous_ = phi;
+    }
+  }
+  double phi(std::ptrdiff_t m) const { return phi_[static_cast<std::size_t>(m) & mask_]; }
+  double cos_phi(std::ptrdiff_t m) const { return cos_[static_cast<std::size_t>(m) & mask_]; }
+  double sin_phi(std::ptrdiff_t m) const { return sin_[static_cast<std::size_t>(m) & mask_]; }
+
+ private:
+  const ResampledRun& grid_;
+  const std::vector<std::ptrdiff_t>& segment_first_;
+  double dt_, yaw_rate_gain_;
+  std::size_t mask_ = 0;
+  std::vector<double> phi_, cos_, sin_;
+  std::ptrdiff_t next_ = 0;  ///< first grid time not computed yet
+  double previous_ = 0.0;    ///< Phi of grid time next_ - 1
+};
 
 /// Sample s's actions in the layout of LabeledSamples: the grid's from its grid index, or its
 /// counterfactual row's.
@@ -62,6 +140,14 @@ const double* LabeledRun::v_window(std::size_t s) const {
 
 const double* LabeledRun::omega_window(std::size_t s) const {
   return action_window(*this, s, grid.omega, samples.counterfactual_omega);
+}
+
+void LabeledSamples::prefault() const {
+  for (const auto* a : {&t, &tau, &x0, &y0, &yaw0, &deviations}) prefault_capacity(*a);
+  prefault_capacity(grid_index);
+  prefault_capacity(segment);
+  prefault_capacity(images);
+  prefault_capacity(counterfactual);
 }
 
 std::size_t LabeledSamples::counterfactual_count() const {
@@ -164,8 +250,13 @@ ResampledRun resample_run(const RunLog& log, const ModelOptions& model, const La
   g.yaw.resize(n);
   g.v.resize(n);
   g.omega.resize(n);
-  g.image.assign(static_cast<std::size_t>(n), -1);
-  g.segment.assign(static_cast<std::size_t>(n), -1);
+  for (const auto* a : {&g.t, &g.x, &g.y, &g.yaw, &g.v, &g.omega})
+    prefault(a->data(), static_cast<std::size_t>(a->size()) * sizeof(double));
+  for (auto* a : {&g.image, &g.segment}) {
+    a->reserve(static_cast<std::size_t>(n));
+    prefault_capacity(*a);
+    a->assign(static_cast<std::size_t>(n), -1);
+  }
 
   // Realized states: the one odometry resampler (yaw unwrapped along the stream, interpolated,
   // wrapped), driven by this loop's cursor.
@@ -257,33 +348,19 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   Eigen::VectorXd deviations(horizon);
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
   out.reserve(reserve);
+  out.prefault();
 
   // Without lags (the default) every window's canonical heading is its start yaw plus a difference
   // of one prefix sum along the segment: yaw_{k,j} = yaw_k + (Phi_{k+j} - Phi_k), Phi_m = sum over
   // the segment's steps i < m of dt yaw_rate_gain omega_i (Eq. 7). So cos and sin of every heading
-  // follow by angle addition from cos/sin of Phi, computed once per grid time, and one sincos of
-  // alpha_k = yaw_k - Phi_k per window, instead of a cos and a sin per step of every window (the
-  // trig was almost all of the labeling time: docs/performance.md, "Labeling"). The states agree
-  // with DubinsModel::rollout to rounding (a few 1e-16 times the size of Phi; tested to 1e-9 on an
-  // hour-long winding run); with lags the rates depend on where the window starts, so rollout()
-  // runs per window as before.
+  // follow by angle addition from cos/sin of Phi, computed once per grid time (HeadingPrefixRing),
+  // and one sincos of alpha_k = yaw_k - Phi_k per window, instead of a cos and a sin per step of
+  // every window (the trig was almost all of the labeling time: docs/performance.md, "Labeling").
+  // The states agree with DubinsModel::rollout to rounding (a few 1e-16 times the size of Phi;
+  // tested to 1e-9 on an hour-long winding run); with lags the rates depend on where the window
+  // starts, so rollout() runs per window as before.
   const bool windows_share_headings = !(model_.lag_v > 0.0) && !(model_.lag_omega > 0.0);
-  std::vector<double> phi, cos_phi, sin_phi;
-  if (windows_share_headings) {
-    phi.assign(static_cast<std::size_t>(n), 0.0);
-    cos_phi.assign(static_cast<std::size_t>(n), 1.0);
-    sin_phi.assign(static_cast<std::size_t>(n), 0.0);
-    for (std::ptrdiff_t k = 0; k < n; ++k) {
-      const int s = g.segment[static_cast<std::size_t>(k)];
-      if (s < 0) continue;
-      const auto i = static_cast<std::size_t>(k);
-      phi[i] = k == seg_first[static_cast<std::size_t>(s)]
-                   ? 0.0
-                   : phi[i - 1] + model_.dt * (model_.yaw_rate_gain * g.omega(k - 1));
-      cos_phi[i] = std::cos(phi[i]);
-      sin_phi[i] = std::sin(phi[i]);
-    }
-  }
+  HeadingPrefixRing prefix(g, seg_first, model_.dt, model_.yaw_rate_gain, horizon);
   const double step_scale = model_.dt * model_.speed_gain;
 
   for (std::ptrdiff_t k = 0; k < n; ++k) {
@@ -314,19 +391,19 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
     // Eq. 1: canonical rollout from the realized state xhat_k with the actions u_k .. u_{k+H-1}.
     double tau = 0.0;
     if (windows_share_headings) {
-      const auto i = static_cast<std::size_t>(k);
-      const double alpha = g.yaw(k) - phi[i];
+      prefix.extend_to(k + horizon);
+      const double alpha = g.yaw(k) - prefix.phi(k);
       const double cos_alpha = std::cos(alpha), sin_alpha = std::sin(alpha);
       double x = g.x(k), y = g.y(k);
       for (int j = 0; j < horizon; ++j) {
-        const std::size_t m = i + static_cast<std::size_t>(j);
+        const std::ptrdiff_t m = k + j;
         // Eq. 7's Euler step uses the heading before the step, yaw_{k,j}.
-        const double cos_yaw = cos_alpha * cos_phi[m] - sin_alpha * sin_phi[m];
-        const double sin_yaw = sin_alpha * cos_phi[m] + cos_alpha * sin_phi[m];
+        const double cos_yaw = cos_alpha * prefix.cos_phi(m) - sin_alpha * prefix.sin_phi(m);
+        const double sin_yaw = sin_alpha * prefix.cos_phi(m) + cos_alpha * prefix.sin_phi(m);
         const double step = step_scale * g.v(k + j);
         x += step * cos_yaw;
         y += step * sin_yaw;
-        const double yaw = alpha + phi[m + 1];
+        const double yaw = alpha + prefix.phi(m + 1);
         const double e = mepnav::state_error(x - g.x(k + j + 1), y - g.y(k + j + 1), yaw - g.yaw(k + j + 1), norm_);
         deviations(j) = e;
         if (tau < e) tau = e;

@@ -11,6 +11,10 @@
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/model/angles.hpp"
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace {
 
 double min_of(const std::vector<double>& v) { return *std::min_element(v.begin(), v.end()); }
@@ -51,6 +55,28 @@ void BM_LabelOneHour(benchmark::State& state) {
   state.counters["samples_per_run"] = static_cast<double>(samples) / static_cast<double>(state.iterations());
 }
 BENCHMARK(BM_LabelOneHour)->Arg(1)->Arg(0)->ArgName("pose")->Unit(benchmark::kMillisecond)->ComputeStatistics("min", min_of);
+
+/// BM_LabelOneHour with the memory freed by the previous iteration given back to the kernel first
+/// (glibc malloc_trim, outside the timing), so every call's output arrays are fresh pages touched for
+/// the first time, as when one run is labeled once. BM_LabelOneHour's later iterations may reuse
+/// the pages malloc kept; this is the cost without that reuse.
+void BM_LabelOneHourFreshMemory(benchmark::State& state) {
+  const mepnav::RunLog log = synthetic_run(3600.0);
+  const mepnav::ModelErrorLabeler labeler(mepnav::ModelOptions{}, mepnav::LabelOptions{});
+  std::size_t samples = 0;
+  for (auto _ : state) {
+#if defined(__GLIBC__)
+    state.PauseTiming();
+    malloc_trim(0);
+    state.ResumeTiming();
+#endif
+    const mepnav::LabeledRun run = labeler.label(log);
+    samples += run.samples.size();
+    benchmark::DoNotOptimize(run.samples.tau.data());
+  }
+  state.counters["samples_per_second"] = benchmark::Counter(static_cast<double>(samples), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_LabelOneHourFreshMemory)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", min_of);
 
 void BM_ResampleOneHour(benchmark::State& state) {
   const mepnav::RunLog log = synthetic_run(3600.0);

@@ -97,6 +97,9 @@ struct LabeledSamples {
   /// Reserves every array for n samples of which `counterfactual` are counterfactual rows (horizon
   /// and frames must be set).
   void reserve(std::size_t n, std::size_t counterfactual = 0);
+  /// Maps the reserved memory of the per-sample arrays in a few system calls instead of one page
+  /// fault per page at the first write (Linux; a no-op elsewhere). Contents and sizes are unchanged.
+  void prefault() const;
   /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
   std::size_t counterfactual_count() const;
 };
