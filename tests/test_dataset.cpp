@@ -167,7 +167,7 @@ TEST(DatasetLoad, ReadsWhatTheLabelerWrites) {
     EXPECT_DOUBLE_EQ(d.t(i), samples.t[i]);
     for (int k = 0; k < 5; ++k) EXPECT_FLOAT_EQ(d.actions(i)[2 * k + 1], static_cast<float>(runs[0].omega_window(i)[k]));
     for (int f = 0; f < 2; ++f) {
-      const std::string file = runs[0].image_files[samples.images[i * 2 + f]];
+      const std::string file(runs[0].image_files[samples.images[i * 2 + f]]);
       EXPECT_EQ(fs::path(d.image_paths()[d.image_index(i, f)]), fs::absolute(log.dir / file).lexically_normal());
     }
   }

@@ -134,6 +134,21 @@ const double* action_window(const LabeledRun& run, std::size_t s, const Eigen::A
 
 }  // namespace
 
+void PackedStrings::assign(const std::vector<std::string>& strings) {
+  std::size_t total = 0;
+  for (const std::string& s : strings) total += s.size();
+  chars.clear();
+  chars.reserve(total);
+  ends.clear();
+  ends.reserve(strings.size());
+  prefault(chars.data(), chars.capacity());
+  prefault_capacity(ends);
+  for (const std::string& s : strings) {
+    chars += s;
+    ends.push_back(chars.size());
+  }
+}
+
 const double* LabeledRun::v_window(std::size_t s) const {
   return action_window(*this, s, grid.v, samples.counterfactual_v);
 }
@@ -318,7 +333,7 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   LabeledRun run;
   run.name = name.empty() ? log.dir.string() : name;
   run.dir = log.dir;
-  run.image_files = log.images.file;
+  run.image_files.assign(log.images.file);
   run.log_drops = log.drops;
   run.time = log.time;
   run.grid = resample_run(log, model_options_, label_);

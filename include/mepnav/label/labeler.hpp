@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "mepnav/config.hpp"
@@ -104,11 +105,25 @@ struct LabeledSamples {
   std::size_t counterfactual_count() const;
 };
 
+/// Strings packed into one character buffer (two allocations instead of one per string): string i
+/// is chars[ends[i - 1], ends[i]), with ends[-1] taken as 0.
+struct PackedStrings {
+  std::string chars;
+  std::vector<std::size_t> ends;
+  std::size_t size() const { return ends.size(); }
+  std::string_view operator[](std::size_t i) const {
+    const std::size_t begin = i == 0 ? 0 : ends[i - 1];
+    return std::string_view(chars).substr(begin, ends[i] - begin);
+  }
+  /// Replaces the contents by `strings`.
+  void assign(const std::vector<std::string>& strings);
+};
+
 /// One labeled run.
 struct LabeledRun {
   std::string name;                      ///< the run as the user named it (labels.csv column `run`)
   std::filesystem::path dir;             ///< RunLog::dir, image files are relative to it
-  std::vector<std::string> image_files;  ///< RunLog::images.file
+  PackedStrings image_files;             ///< RunLog::images.file, image i is image_files[i]
   ResampledRun grid;
   LabeledSamples samples;
   DropCounts dropped;      ///< grid times without a sample, by reason
