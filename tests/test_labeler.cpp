@@ -692,6 +692,25 @@ TEST(Counterfactuals, ActionWindowsAreTheGridsCommandsOrTheRowsOwn) {
     }
 }
 
+TEST(PackedStrings, HoldsEveryStringInOrderAndTheRunHoldsTheLogsImageFiles) {
+  PackedStrings packed;
+  packed.assign({});
+  EXPECT_EQ(packed.size(), 0u);
+  const std::vector<std::string> strings = {"images/0.png", "", "a", "images/long/path/with/more/than/sso/12345.png"};
+  packed.assign(strings);
+  ASSERT_EQ(packed.size(), strings.size());
+  for (std::size_t i = 0; i < strings.size(); ++i) EXPECT_EQ(packed[i], strings[i]) << i;
+  packed.assign({"x"});  // replaces, does not append
+  ASSERT_EQ(packed.size(), 1u);
+  EXPECT_EQ(packed[0], "x");
+
+  const Synthetic synthetic;
+  const RunLog log = synthetic.make();
+  const LabeledRun run = ModelErrorLabeler(synthetic.model, LabelOptions{}).label(log);
+  ASSERT_EQ(run.image_files.size(), log.images.file.size());
+  for (std::size_t i = 0; i < log.images.file.size(); ++i) EXPECT_EQ(run.image_files[i], log.images.file[i]) << i;
+}
+
 TEST(Counterfactuals, TheLabelerReadsTheFileFromTheRunDirectory) {
   test::TempDir temp;
   const Synthetic synthetic;

@@ -54,6 +54,15 @@ void prefault_capacity(const std::vector<T>& v) {
   prefault(v.data(), v.capacity() * sizeof(T));
 }
 
+/// prefault_capacity of every per-sample array of s (after reserve: what label() will write).
+void prefault_capacities(const LabeledSamples& s) {
+  for (const auto* a : {&s.t, &s.tau, &s.x0, &s.y0, &s.yaw0, &s.deviations}) prefault_capacity(*a);
+  prefault_capacity(s.grid_index);
+  prefault_capacity(s.segment);
+  prefault_capacity(s.images);
+  prefault_capacity(s.counterfactual);
+}
+
 }  // namespace
 
 void LabeledSamples::reserve(std::size_t n, std::size_t counterfactual_rows_wanted) {
@@ -155,14 +164,6 @@ const double* LabeledRun::v_window(std::size_t s) const {
 
 const double* LabeledRun::omega_window(std::size_t s) const {
   return action_window(*this, s, grid.omega, samples.counterfactual_omega);
-}
-
-void LabeledSamples::prefault() const {
-  for (const auto* a : {&t, &tau, &x0, &y0, &yaw0, &deviations}) prefault_capacity(*a);
-  prefault_capacity(grid_index);
-  prefault_capacity(segment);
-  prefault_capacity(images);
-  prefault_capacity(counterfactual);
 }
 
 std::size_t LabeledSamples::counterfactual_count() const {
@@ -363,7 +364,7 @@ LabeledRun ModelErrorLabeler::label(const RunLog& log, const std::string& name) 
   Eigen::VectorXd deviations(horizon);
   const std::size_t reserve = static_cast<std::size_t>(std::max<std::ptrdiff_t>(0, n - horizon - history));
   out.reserve(reserve);
-  out.prefault();
+  prefault_capacities(out);
 
   // Without lags (the default) every window's canonical heading is its start yaw plus a difference
   // of one prefix sum along the segment: yaw_{k,j} = yaw_k + (Phi_{k+j} - Phi_k), Phi_m = sum over

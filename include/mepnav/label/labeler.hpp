@@ -98,15 +98,14 @@ struct LabeledSamples {
   /// Reserves every array for n samples of which `counterfactual` are counterfactual rows (horizon
   /// and frames must be set).
   void reserve(std::size_t n, std::size_t counterfactual = 0);
-  /// Maps the reserved memory of the per-sample arrays in a few system calls instead of one page
-  /// fault per page at the first write (Linux; a no-op elsewhere). Contents and sizes are unchanged.
-  void prefault() const;
   /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
   std::size_t counterfactual_count() const;
 };
 
-/// Strings packed into one character buffer (two allocations instead of one per string): string i
-/// is chars[ends[i - 1], ends[i]), with ends[-1] taken as 0.
+/// Strings packed into one character buffer: string i is chars[ends[i - 1], ends[i]), with
+/// ends[-1] taken as 0. Two allocations instead of one per string (an hour's 36,000 image file
+/// names copied one by one were about a sixth of the labeling time once the actions were no longer
+/// copied: docs/performance.md, "Session 14: labeler").
 struct PackedStrings {
   std::string chars;
   std::vector<std::size_t> ends;
@@ -132,7 +131,8 @@ struct LabeledRun {
 
   /// Sample s's H actions u_k .. u_{k+H-1} (labels.csv v_0 .. v_{H-1}): a pointer to H consecutive
   /// values, into grid.v from the sample's grid index k for an executed sample, into
-  /// samples.counterfactual_v for a counterfactual row. Valid while the run is not modified.
+  /// samples.counterfactual_v for a counterfactual row (found by a binary search over
+  /// samples.counterfactual_rows). Valid while the run is not modified.
   const double* v_window(std::size_t s) const;
   /// Likewise for omega (labels.csv omega_0 .. omega_{H-1}).
   const double* omega_window(std::size_t s) const;
