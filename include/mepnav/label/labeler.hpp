@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "mepnav/config.hpp"
@@ -63,7 +64,14 @@ struct DropCounts {
   DropCounts& operator+=(const DropCounts& o);
 };
 
-/// The samples of one run, as structures of arrays; N = size().
+/// The samples of one run, as structures of arrays; N = size(), C = counterfactual_count().
+///
+/// Memory layout: every array with one entry per sample (row s = 0 .. N-1) is indexed by s; the
+/// (N, H) and (N, frames) arrays are row-major. The actions are not stored per sample: an executed
+/// sample's actions u_k .. u_{k+H-1} are the H consecutive grid commands ResampledRun::v / omega
+/// from its grid index k, and only the counterfactual rows, whose actions are not on the grid, keep
+/// theirs, in counterfactual_v / counterfactual_omega. LabeledRun::v_window / omega_window give
+/// either as a pointer to H consecutive values.
 struct LabeledSamples {
   int horizon = 0;  ///< H
   int frames = 0;   ///< m + 1
@@ -77,28 +85,57 @@ struct LabeledSamples {
   /// (N) 1 for a counterfactual row (docs/data-format.md, counterfactuals.csv), 0 for an executed one.
   std::vector<std::uint8_t> counterfactual;
   std::vector<double> x0, y0, yaw0;     ///< realized start state xhat_k, yaw0 wrapped to (-pi, pi]
-  /// Row-major (N, H): action j of sample s is v[s * H + j], omega[s * H + j] (u_{k+j}).
-  std::vector<double> v, omega;
+  /// (C) the rows s with counterfactual[s] == 1, increasing.
+  std::vector<std::size_t> counterfactual_rows;
+  /// Row-major (C, H): action j of the counterfactual row counterfactual_rows[c] is
+  /// counterfactual_v[c * H + j], counterfactual_omega[c * H + j]. Executed samples' actions are on
+  /// the grid (see above).
+  std::vector<double> counterfactual_v, counterfactual_omega;
   /// Row-major (N, frames): image f of sample s is images[s * frames + f], an index into
   /// RunLog::images; f = 0 is the current image (grid time k), f = i is grid time k - i n.
   std::vector<int> images;
   std::size_t size() const { return t.size(); }
-  /// Reserves every array for n samples (horizon and frames must be set).
-  void reserve(std::size_t n);
+  /// Reserves every array for n samples of which `counterfactual` are counterfactual rows (horizon
+  /// and frames must be set).
+  void reserve(std::size_t n, std::size_t counterfactual = 0);
   /// Rows with counterfactual[s] == 1; size() - counterfactual_count() are executed samples.
   std::size_t counterfactual_count() const;
+};
+
+/// Strings packed into one character buffer: string i is chars[ends[i - 1], ends[i]), with
+/// ends[-1] taken as 0. Two allocations instead of one per string (an hour's 36,000 image file
+/// names copied one by one were about a sixth of the labeling time once the actions were no longer
+/// copied: docs/performance.md, "Session 14: labeler").
+struct PackedStrings {
+  std::string chars;
+  std::vector<std::size_t> ends;
+  std::size_t size() const { return ends.size(); }
+  std::string_view operator[](std::size_t i) const {
+    const std::size_t begin = i == 0 ? 0 : ends[i - 1];
+    return std::string_view(chars).substr(begin, ends[i] - begin);
+  }
+  /// Replaces the contents by `strings`.
+  void assign(const std::vector<std::string>& strings);
 };
 
 /// One labeled run.
 struct LabeledRun {
   std::string name;                      ///< the run as the user named it (labels.csv column `run`)
   std::filesystem::path dir;             ///< RunLog::dir, image files are relative to it
-  std::vector<std::string> image_files;  ///< RunLog::images.file
+  PackedStrings image_files;             ///< RunLog::images.file, image i is image_files[i]
   ResampledRun grid;
   LabeledSamples samples;
   DropCounts dropped;      ///< grid times without a sample, by reason
   RunLogDrops log_drops;   ///< rows the run-log reader dropped (duplicates), copied from RunLog
   RunLogTime time;         ///< the files' time unit and the offset subtracted, copied from RunLog
+
+  /// Sample s's H actions u_k .. u_{k+H-1} (labels.csv v_0 .. v_{H-1}): a pointer to H consecutive
+  /// values, into grid.v from the sample's grid index k for an executed sample, into
+  /// samples.counterfactual_v for a counterfactual row (found by a binary search over
+  /// samples.counterfactual_rows). Valid while the run is not modified.
+  const double* v_window(std::size_t s) const;
+  /// Likewise for omega (labels.csv omega_0 .. omega_{H-1}).
+  const double* omega_window(std::size_t s) const;
 };
 
 /// At most this many grid times per run (checked before allocating; 1e5 s at dt = 0.01 s).
