@@ -7,7 +7,10 @@
 #include <map>
 #include <random>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <stdexcept>
 
 #include "mepnav/error.hpp"
 #include "mepnav/nn/loss.hpp"
@@ -674,6 +677,208 @@ TEST(Trainer, RankingLossResumesExactly) {
   resume.resume = true;
   Trainer(c).train(data, resume);
   EXPECT_EQ(load_params(c, part.out), load_params(c, full.out));
+}
+
+// --- The per-epoch files are written on a background thread (TrainRequest::background_writes) ---
+
+std::string file_bytes(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  EXPECT_TRUE(in) << p;
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+/// The checkpoint's trainer state (__metadata__.trainer_state).
+nlohmann::json checkpoint_state(const std::string& path) {
+  return nlohmann::json::parse(nn::read_safetensors(path).metadata.at("trainer_state"));
+}
+
+/// The checkpoint's serialised bytes with each epoch's wall time (log[*][3], the one field that differs
+/// between two runs of the same training) set to 0: equal strings mean every tensor bit, every other
+/// metadata entry and every other logged figure are equal.
+std::string checkpoint_without_times(const std::string& path) {
+  nn::SafetensorsFile f = nn::read_safetensors(path);
+  nlohmann::json state = nlohmann::json::parse(f.metadata.at("trainer_state"));
+  for (auto& r : state.at("log")) r.at(3) = 0;
+  f.metadata["trainer_state"] = state.dump();
+  return nn::serialize_safetensors(f);
+}
+
+/// train_log.csv without its seconds column (the epochs' wall times).
+std::string log_without_times(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::string out;
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> fields;
+    std::stringstream ss(line);
+    for (std::string f; std::getline(ss, f, ',');) fields.push_back(f);
+    EXPECT_EQ(fields.size(), 6u) << line;
+    fields.erase(fields.begin() + 3);
+    for (const auto& f : fields) out += f + ",";
+    out += "\n";
+  }
+  return out;
+}
+
+/// Expects the files of two runs in directories a and b (weights w.safetensors beside them, if
+/// `weights`) to be the same: bytes, except the epochs' wall times.
+void expect_same_files(const std::filesystem::path& a, const std::filesystem::path& b, bool weights = true) {
+  const std::string ca = Trainer::checkpoint_path((a / "w.safetensors").string());
+  const std::string cb = Trainer::checkpoint_path((b / "w.safetensors").string());
+  EXPECT_TRUE(checkpoint_without_times(ca) == checkpoint_without_times(cb));
+  const std::string la = log_without_times(a / "train_log.csv");
+  EXPECT_FALSE(la.empty());
+  EXPECT_EQ(la, log_without_times(b / "train_log.csv"));
+  // The plot draws the losses only (no times): the same PNG bytes.
+  EXPECT_TRUE(file_bytes(a / "loss_curve.png") == file_bytes(b / "loss_curve.png"));
+  if (weights) EXPECT_TRUE(file_bytes(a / "w.safetensors") == file_bytes(b / "w.safetensors"));
+}
+
+TEST(Trainer, BackgroundWritesGiveTheFilesOfSynchronousWrites) {
+  // The synchronous writes (background_writes false: the trainer before issue 15's session 14) are the
+  // reference; the background writer with 1 and 2 threads must give the same files, and an
+  // interrupted run the same files as the synchronous interrupted run.
+  SmallRun s;
+  TrainRequest req;
+  req.background_writes = false;
+  req.out = (s.dir / "sync" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, req);
+  for (int threads : {1, 2}) {
+    s.config.train.threads = threads;
+    req.background_writes = true;
+    const std::string name = "bg" + std::to_string(threads);
+    req.out = (s.dir / name / "w.safetensors").string();
+    Trainer(s.config).train(s.data, req);
+    SCOPED_TRACE(name);
+    expect_same_files(s.dir / "sync", s.dir / name);
+  }
+  // Stopped after epoch 2: the files of epoch 2, no weights file.
+  TrainRequest part;
+  part.after_epoch = [](const EpochRecord& r) { return r.epoch < 2; };
+  part.background_writes = false;
+  part.out = (s.dir / "sync-part" / "w.safetensors").string();
+  EXPECT_TRUE(Trainer(s.config).train(s.data, part).interrupted);
+  part.background_writes = true;
+  part.out = (s.dir / "bg-part" / "w.safetensors").string();
+  EXPECT_TRUE(Trainer(s.config).train(s.data, part).interrupted);
+  expect_same_files(s.dir / "sync-part", s.dir / "bg-part", false);
+  EXPECT_EQ(checkpoint_state(Trainer::checkpoint_path(part.out)).at("epochs_done"), 2);
+  EXPECT_FALSE(std::filesystem::exists(part.out));
+}
+
+TEST(Trainer, AfterEpochFindsTheEarlierEpochsFilesAndTrainReturnsWithItsOwn) {
+  // The contract in trainer.hpp: when after_epoch(r) runs, epoch r.epoch's files may still be being
+  // written but every earlier epoch's are complete; when train() returns, the last epoch's are.
+  SmallRun s;
+  s.config.train.epochs = 4;
+  s.config.train.threads = 2;
+  TrainRequest req;
+  req.out = (s.dir / "a" / "w.safetensors").string();
+  const std::string checkpoint = Trainer::checkpoint_path(req.out);
+  std::vector<int> seen;  // epochs_done of the checkpoint on disk when after_epoch ran (0: none yet)
+  req.after_epoch = [&](const EpochRecord& r) {
+    int done = 0;
+    if (std::filesystem::exists(checkpoint)) done = checkpoint_state(checkpoint).at("epochs_done").get<int>();
+    seen.push_back(done);
+    EXPECT_GE(done, r.epoch - 1) << "epoch " << r.epoch << ": an earlier epoch's checkpoint is missing";
+    EXPECT_LE(done, r.epoch);
+    return r.epoch < 3;
+  };
+  const TrainResult r = Trainer(s.config).train(s.data, req);
+  EXPECT_TRUE(r.interrupted);
+  EXPECT_EQ(seen.size(), 3u);
+  // On return: epoch 3's files, complete.
+  EXPECT_EQ(checkpoint_state(checkpoint).at("epochs_done"), 3);
+  std::ifstream log(s.dir / "a" / "train_log.csv");
+  int lines = 0;
+  for (std::string line; std::getline(log, line);) ++lines;
+  EXPECT_EQ(lines, 1 + 3);
+  EXPECT_EQ(cv::imread((s.dir / "a" / "loss_curve.png").string()).cols, 640);
+
+  // An exception out of after_epoch leaves train() only after the write in flight: the checkpoint of
+  // that epoch is complete on disk, and resuming from it gives the uninterrupted run's weights.
+  TrainRequest thrower;
+  thrower.out = (s.dir / "t" / "w.safetensors").string();
+  thrower.after_epoch = [](const EpochRecord& e) -> bool {
+    if (e.epoch == 2) throw std::runtime_error("stop");
+    return true;
+  };
+  EXPECT_THROW(Trainer(s.config).train(s.data, thrower), std::runtime_error);
+  EXPECT_EQ(checkpoint_state(Trainer::checkpoint_path(thrower.out)).at("epochs_done"), 2);
+  TrainRequest resume;
+  resume.out = thrower.out;
+  resume.resume = true;
+  const TrainResult rr = Trainer(s.config).train(s.data, resume);
+  EXPECT_EQ(rr.log.size(), 4u);
+  TrainRequest full;
+  full.out = (s.dir / "full" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, full);
+  EXPECT_EQ(load_params(s.config, resume.out), load_params(s.config, full.out));
+}
+
+TEST(Trainer, AnUnwritableOutputFailsWithTheSynchronousError) {
+  // The output directory cannot be created (a regular file stands where it should be): the
+  // background writer's mepnav::Error reaches the caller, the same message as the synchronous write's,
+  // whether the failing write is the last epoch's (thrown when train() returns) or an earlier one
+  // (thrown while the next epoch trains).
+  SmallRun s;
+  s.config.train.threads = 2;
+  std::ofstream(s.dir / "file") << "not a directory\n";
+  TrainRequest req;
+  req.out = (s.dir / "file" / "w.safetensors").string();
+  for (int epochs : {1, 3}) {
+    s.config.train.epochs = epochs;
+    req.background_writes = false;
+    const std::string sync = test::error_of([&] { Trainer(s.config).train(s.data, req); });
+    req.background_writes = true;
+    const std::string background = test::error_of([&] { Trainer(s.config).train(s.data, req); });
+    EXPECT_CONTAINS(sync, (s.dir / "file").string());
+    EXPECT_CONTAINS(sync, "cannot create directory");
+    EXPECT_EQ(background, sync) << epochs << " epochs";
+  }
+}
+
+TEST(Trainer, AWriteThatFailsMidRunStopsItAndTheRunResumes) {
+  // Epoch 2's after_epoch puts a directory where train_log.csv goes (the rename onto it fails, as on a
+  // full disk the write does): epoch 2's or epoch 3's write fails, depending on whether epoch 2's was
+  // still in flight. Either way train() throws that Error, writes no weights file, and leaves a
+  // complete checkpoint (written before the log) from which the run resumes to the uninterrupted
+  // run's weights once the obstacle is gone.
+  SmallRun s;
+  s.config.train.threads = 2;
+  const std::filesystem::path dir = s.dir / "m";
+  TrainRequest req;
+  req.out = (dir / "w.safetensors").string();
+  req.after_epoch = [&](const EpochRecord& r) {
+    if (r.epoch != 2) return true;
+    // The writer may rename epoch 2's train_log.csv into place meanwhile: retry until the directory
+    // (not empty, so that a rename cannot replace it) stands.
+    std::error_code ec;
+    for (int tries = 0; tries < 100 && !std::filesystem::exists(dir / "train_log.csv" / "x"); ++tries) {
+      std::filesystem::remove(dir / "train_log.csv", ec);
+      std::filesystem::create_directories(dir / "train_log.csv" / "x", ec);
+    }
+    EXPECT_TRUE(std::filesystem::is_directory(dir / "train_log.csv" / "x"));
+    return true;
+  };
+  const std::string error = test::error_of([&] { Trainer(s.config).train(s.data, req); });
+  EXPECT_CONTAINS(error, "train_log.csv");
+  EXPECT_CONTAINS(error, "cannot rename temporary file into place");
+  EXPECT_FALSE(std::filesystem::exists(req.out));
+  const int done = checkpoint_state(Trainer::checkpoint_path(req.out)).at("epochs_done").get<int>();
+  EXPECT_GE(done, 2);
+  EXPECT_LE(done, 3);
+  // No temporary file left behind.
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  std::filesystem::remove_all(dir / "train_log.csv");
+  TrainRequest resume;
+  resume.out = req.out;
+  resume.resume = true;
+  Trainer(s.config).train(s.data, resume);
+  TrainRequest full;
+  full.out = (s.dir / "full" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, full);
+  EXPECT_EQ(load_params(s.config, resume.out), load_params(s.config, full.out));
 }
 
 }  // namespace
