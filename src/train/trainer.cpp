@@ -456,6 +456,13 @@ class EpochWriter {
     if (pending_.valid()) pending_.wait();
   }
 
+  /// Allocates the snapshot's buffer for `floats` values on the background thread, touching every page,
+  /// so that the first snapshot's copy does not page-fault 40 MB in on the training thread (a probe on
+  /// the loaded 2-vCPU VM: copying 40 MB into a fresh vector took 360-500 ms, into touched pages 3-11 ms).
+  void prefault(std::size_t floats) {
+    if (!background_) return;
+    pending_ = std::async(std::launch::async, [this, floats] { files_.checkpoint.data.assign(floats, 0.0f); });
+  }
   /// The buffer to fill for the next write, once the previous write has finished (rethrows its error).
   EpochFiles& next() {
     finish();
@@ -634,6 +641,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   // Declared before the loop and after everything its writes read (they read only its own buffer):
   // its destructor waits for a write in flight on every path out of train().
   EpochWriter writer(checkpoint, out_dir, request.background_writes);
+  writer.prefault(4 * P);  // weights, best weights, Adam's two moments
   std::ostream* log = request.progress;
   if (log)
     *log << "mepnav-train: " << data.size() << " samples (" << split.train.size() << " train, " << split.validation.size()
