@@ -11,6 +11,7 @@
 
 #include "mepnav/experiment/experiment.hpp"
 #include "mepnav/label/counterfactuals.hpp"
+#include "mepnav/sim/simulation.hpp"
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
@@ -231,6 +232,21 @@ TEST(Experiment, CollectionRunsSampleWithTheCollectionNoise) {
     for (const auto& [time, mm] : range) widest = std::max(widest, mm.second - mm.first);
     EXPECT_LT(widest, 0.05) << run;  // 0.5 x 0.01 x a few sigma; about 0.25 per sigma at 0.5
   }
+}
+
+// configs/low-contact.yaml promises fewer contacts with the very networks the defaults train: over the
+// simulator defaults it changes the course's planner noise and nothing a data-collection run plans
+// with (sim::collection_config of it is the defaults, up to the key that says so).
+TEST(Experiment, LowContactConfigCollectsExactlyLikeTheDefaults) {
+  const std::string path = (mepnav::test::source_dir() / "configs/low-contact.yaml").string();
+  const mepnav::Config defaults = mepnav::experiment::simulator_defaults();
+  const mepnav::Config low = mepnav::load_config(path, defaults);
+  EXPECT_EQ(low.planner.noise_std[0], 0.3);
+  EXPECT_EQ(low.planner.noise_std[1], 0.3);
+  EXPECT_NE(mepnav::to_yaml(low), mepnav::to_yaml(defaults));
+  mepnav::Config collecting = mepnav::sim::collection_config(low);
+  collecting.sim.collection_noise_std = defaults.sim.collection_noise_std;
+  EXPECT_EQ(mepnav::to_yaml(collecting), mepnav::to_yaml(defaults));
 }
 
 // configs/paper.yaml promises the paper's settings for the simulator commands: over
