@@ -14,7 +14,6 @@
 #include <exception>
 #include <filesystem>
 #include <functional>
-#include <future>
 #include <iomanip>
 #include <limits>
 #include <map>
@@ -356,49 +355,20 @@ void write_safetensors_streamed(const std::string& path, const std::map<std::str
   }, true);
 }
 
-/// A checkpoint's whole contents, copied out of the trainer's arrays (weights, best weights, Adam
-/// moments: about 40 MB for the default network, a few milliseconds of memcpy) so that the file can be
-/// written on the background writer while the next epoch changes the originals. The copies live in
-/// one flat buffer reused from epoch to epoch (no 40 MB allocation per epoch once it has grown).
-struct CheckpointSnapshot {
-  std::map<std::string, std::string> metadata;
-  std::vector<float> data;                    ///< every tensor's values, back to back
-  std::map<std::string, TensorView> tensors;  ///< views into data, by name (the file's order)
-};
-
-void snapshot_checkpoint(CheckpointSnapshot& snap, const Net& net, const std::vector<float>& best,
-                         const nn::Adam& adam, const std::mt19937_64& rng, const RunState& st,
-                         const nlohmann::json& identity) {
-  snap.metadata = nn::weights_metadata(net.shape());
-  snap.metadata["format"] = kCheckpointFormat;
-  // The sources, then one pass to size the buffer, one to copy: the views must point into the buffer
-  // after its last resize.
-  struct Source {
-    std::string name;
-    std::vector<std::int64_t> shape;
-    const float* data;
-    std::size_t size;
-  };
-  std::vector<Source> sources;
+void write_checkpoint(const std::string& path, const Net& net, const std::vector<float>& best, const nn::Adam& adam,
+                      const std::mt19937_64& rng, const RunState& st, const nlohmann::json& identity) {
+  std::map<std::string, std::string> metadata = nn::weights_metadata(net.shape());
+  metadata["format"] = kCheckpointFormat;
+  std::map<std::string, TensorView> tensors;
   nlohmann::json steps = nlohmann::json::object();
   for (const auto& p : net.layout().entries()) {
-    sources.push_back({"weights." + p.name, p.shape, net.parameters().data() + p.offset, p.size});
-    sources.push_back({"best." + p.name, p.shape, best.data() + p.offset, p.size});
+    tensors["weights." + p.name] = {p.shape, net.parameters().data() + p.offset, p.size};
+    tensors["best." + p.name] = {p.shape, best.data() + p.offset, p.size};
     auto it = adam.state().find(p.name);
     if (it == adam.state().end()) continue;
-    sources.push_back({"adam.m." + p.name, p.shape, it->second.m.data(), it->second.m.size()});
-    sources.push_back({"adam.v." + p.name, p.shape, it->second.v.data(), it->second.v.size()});
+    tensors["adam.m." + p.name] = {p.shape, it->second.m.data(), it->second.m.size()};
+    tensors["adam.v." + p.name] = {p.shape, it->second.v.data(), it->second.v.size()};
     steps[p.name] = it->second.step;
-  }
-  std::size_t total = 0;
-  for (const auto& s : sources) total += s.size;
-  snap.data.resize(total);
-  snap.tensors.clear();
-  std::size_t at = 0;
-  for (const auto& s : sources) {
-    std::copy_n(s.data, s.size, snap.data.data() + at);
-    snap.tensors[s.name] = {s.shape, snap.data.data() + at, s.size};
-    at += s.size;
   }
   std::ostringstream rng_text;
   rng_text << rng;
@@ -416,85 +386,9 @@ void snapshot_checkpoint(CheckpointSnapshot& snap, const Net& net, const std::ve
                        {"adam_steps", steps},
                        {"rng", rng_text.str()},
                        {"run", identity}};
-  snap.metadata["trainer_state"] = state.dump();
+  metadata["trainer_state"] = state.dump();
+  write_safetensors_streamed(path, metadata, tensors);
 }
-
-/// Everything one epoch's writes need, owned by the writer: the checkpoint's contents, and the log and
-/// best epoch that train_log.csv and loss_curve.png are drawn from.
-struct EpochFiles {
-  CheckpointSnapshot checkpoint;
-  std::vector<EpochRecord> log;
-  int best_epoch = 0;
-};
-
-/// The three per-epoch files, in the order the trainer always wrote them, each atomically (temp file +
-/// rename): a failure leaves the previous complete file and stops before the next one.
-void write_epoch_files(const std::string& checkpoint, const std::filesystem::path& out_dir, const EpochFiles& f) {
-  write_safetensors_streamed(checkpoint, f.checkpoint.metadata, f.checkpoint.tensors);
-  write_log_csv(out_dir / "train_log.csv", f.log);
-  write_loss_curve(out_dir / "loss_curve.png", f.log, f.best_epoch);
-}
-
-/// Writes the per-epoch files on one background thread while the next epoch trains (issue 15: on two
-/// cores the serial writes were about a tenth of a short epoch, the other core idle). At most one
-/// write is in flight: next() waits for the previous one before its buffer is refilled, so the files
-/// on disk are always those of the last epoch or the one before, and a write never sees a buffer
-/// being filled. A writer's exception (disk full, unwritable directory) is kept and rethrown, the
-/// same mepnav::Error as the synchronous write threw, by the next call of next(), poll() or finish().
-/// The destructor waits for the write in flight (std::async's future blocks in its destructor too;
-/// the explicit wait says so), so no path out of train() leaves a thread writing; an error still
-/// unreported there is dropped, because the destructor only runs without finish() when train() is
-/// already leaving by another exception. With background false every write runs inline in start()
-/// (the synchronous reference, TrainRequest::background_writes).
-class EpochWriter {
- public:
-  EpochWriter(std::string checkpoint, std::filesystem::path out_dir, bool background)
-      : checkpoint_(std::move(checkpoint)), out_dir_(std::move(out_dir)), background_(background) {}
-  EpochWriter(const EpochWriter&) = delete;
-  EpochWriter& operator=(const EpochWriter&) = delete;
-  ~EpochWriter() {
-    if (pending_.valid()) pending_.wait();
-  }
-
-  /// Allocates the snapshot's buffer for `floats` values on the background thread, touching every page,
-  /// so that the first snapshot's copy does not page-fault 40 MB in on the training thread (a probe on
-  /// the loaded 2-vCPU VM: copying 40 MB into a fresh vector took 360-500 ms, into touched pages 3-11 ms).
-  void prefault(std::size_t floats) {
-    if (!background_) return;
-    pending_ = std::async(std::launch::async, [this, floats] { files_.checkpoint.data.assign(floats, 0.0f); });
-  }
-  /// The buffer to fill for the next write, once the previous write has finished (rethrows its error).
-  EpochFiles& next() {
-    finish();
-    return files_;
-  }
-  /// Writes the buffer filled since next(): on the background thread, or here if not background.
-  void start() {
-    if (!background_) {
-      write_epoch_files(checkpoint_, out_dir_, files_);
-      return;
-    }
-    // std::launch::async: a thread of its own (one per epoch: its start is microseconds against an
-    // epoch's seconds), never deferred into finish() on this thread.
-    pending_ = std::async(std::launch::async, [this] { write_epoch_files(checkpoint_, out_dir_, files_); });
-  }
-  /// Rethrows the write's error if it has already finished with one; never waits. Called between
-  /// batches, so that a full disk stops the run within a batch rather than at the epoch's end.
-  void poll() {
-    if (pending_.valid() && pending_.wait_for(std::chrono::seconds(0)) == std::future_status::ready) pending_.get();
-  }
-  /// Waits for the write in flight and rethrows its error.
-  void finish() {
-    if (pending_.valid()) pending_.get();
-  }
-
- private:
-  const std::string checkpoint_;
-  const std::filesystem::path out_dir_;
-  const bool background_;
-  EpochFiles files_;
-  std::future<void> pending_;  // declared after files_: destroyed (waited for) before the buffer goes
-};
 
 void read_checkpoint(const std::string& path, Net& net, std::vector<float>& best, nn::Adam& adam,
                      std::mt19937_64& rng, RunState& st, const nlohmann::json& identity) {
@@ -638,10 +532,6 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   constexpr std::size_t kAdamRange = std::size_t{1} << 16;
   const int adam_ranges = static_cast<int>((P + kAdamRange - 1) / kAdamRange);
   const std::filesystem::path out_dir = std::filesystem::absolute(request.out).parent_path();
-  // Declared before the loop and after everything its writes read (they read only its own buffer):
-  // its destructor waits for a write in flight on every path out of train().
-  EpochWriter writer(checkpoint, out_dir, request.background_writes);
-  writer.prefault(4 * P);  // weights, best weights, Adam's two moments
   std::ostream* log = request.progress;
   if (log)
     *log << "mepnav-train: " << data.size() << " samples (" << split.train.size() << " train, " << split.validation.size()
@@ -739,7 +629,6 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
                           std::min(P, begin + kAdamRange));
       });
       loss_sum += sse / (B * K);
-      writer.poll();  // a failed write of the previous epoch's files stops the run here
       samples_seen += static_cast<std::size_t>(B);
       const auto now = Clock::now();
       if (log && (std::chrono::duration<double>(now - last_report).count() >= 1.0 || bi + 1 == batches)) {
@@ -787,13 +676,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     st.epochs_done = epoch;
     st.plateau_stop = st.plateau >= tr.patience;
     st.finished = st.plateau_stop || epoch >= tr.epochs;
-    // The epoch's files: a snapshot now, written while the next epoch trains (EpochWriter). next()
-    // first waits for the previous epoch's write, normally finished long before.
-    EpochFiles& files = writer.next();
-    snapshot_checkpoint(files.checkpoint, net, best, adam, rng, st, identity);
-    files.log = st.log;
-    files.best_epoch = st.best_epoch;
-    writer.start();
+    write_checkpoint(checkpoint, net, best, adam, rng, st, identity);
+    write_log_csv(out_dir / "train_log.csv", st.log);
+    write_loss_curve(out_dir / "loss_curve.png", st.log, st.best_epoch);
     if (log) {
       if (!per_step && loss.form == TrainLoss::kMse) {
         *log << "epoch " << epoch << " done: train MSE " << std::setprecision(5) << rec.train_loss << ", validation MSE "
@@ -815,9 +700,6 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     }
   }
 
-  // Every started write done (the last epoch's, or epoch k's when after_epoch stopped the run after
-  // it) and its error, if any, thrown here, before --out is written: as when the writes were serial.
-  writer.finish();
   result.log = st.log;
   result.best_epoch = st.best_epoch;
   result.best_validation_loss = st.best_val;

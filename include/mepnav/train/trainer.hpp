@@ -44,22 +44,9 @@ struct TrainRequest {
   std::string init;           ///< optional: start from these weights (on-policy retraining)
   bool resume = false;        ///< continue from OUT.checkpoint exactly (error if there is none)
   std::ostream* progress = nullptr;  ///< progress lines (epoch, batch, loss, samples/s, ETA), e.g. &std::cerr
-  /// Called after each epoch; return false to stop there (as if interrupted: the checkpoint allows
-  /// --resume). Tests use it.
-  /// Contract with the per-epoch files (OUT.checkpoint, train_log.csv, loss_curve.png), which are
-  /// written in the background while training goes on (background_writes): when after_epoch(r) runs,
-  /// epoch r.epoch's files may still be being written; those of every earlier epoch are complete on
-  /// disk (at most one write is in flight). When train() returns, normally or because after_epoch
-  /// returned false, the files of the last epoch run are complete on disk (or train() threw the
-  /// write's mepnav::Error). A callback that needs epoch r.epoch's files itself must wait for that
-  /// return. On an exception (from after_epoch or elsewhere) train() still waits for the write in
-  /// flight before it leaves.
+  /// Called after each epoch (after its checkpoint is written); return false to stop there (as if
+  /// interrupted: the checkpoint allows --resume). Tests use it.
   std::function<bool(const EpochRecord&)> after_epoch;
-  /// true: each epoch's files are written by one background thread from a copy of what they need
-  /// (about 40 MB for the default network, held for the whole run), overlapping the next epoch. false:
-  /// written on the calling thread before the next epoch starts (the synchronous reference the tests
-  /// compare against). The files' contents and the weights are the same either way.
-  bool background_writes = true;
 };
 
 struct TrainResult {
