@@ -205,6 +205,20 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   EXPECT_NE(md.find("## Success per training seed"), std::string::npos) << md;
   EXPECT_NE(md.find("| 1 | 0 |"), std::string::npos) << md;  // the row of training seed 1, course seed 0
 
+  // --resume: each training's results.json lists all its steps, so none runs again; the attempts
+  // run again and come out the same.
+  ex::EvaluationRequest resumed = r;
+  resumed.resume = true;
+  std::ostringstream resumed_progress;
+  resumed.progress = &resumed_progress;
+  const auto continued = ex::evaluate(world, resumed, tmp.path());
+  EXPECT_EQ(resumed_progress.str().find("training on"), std::string::npos) << resumed_progress.str();
+  EXPECT_NE(resumed_progress.str().find("[train seed 1] experiment: grassland/iter_1: kept"), std::string::npos)
+      << resumed_progress.str();
+  ASSERT_EQ(continued.attempts.size(), result.attempts.size());
+  for (std::size_t i = 0; i < result.attempts.size(); ++i)
+    EXPECT_EQ(ex::to_json(continued.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
+
   // The same weights given as a file: the same attempt, bit for bit.
   ex::EvaluationRequest given = r;
   given.train_seeds.clear();

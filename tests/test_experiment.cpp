@@ -9,9 +9,12 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "mepnav/error.hpp"
 #include "mepnav/experiment/experiment.hpp"
 #include "mepnav/label/counterfactuals.hpp"
 #include "mepnav/sim/simulation.hpp"
+#include "mepnav/train/dataset.hpp"
+#include "mepnav/train/trainer.hpp"
 #include "nn_test_config.hpp"
 #include "test_support.hpp"
 
@@ -155,6 +158,133 @@ TEST(Experiment, SameSeedSameResults) {
   std::ifstream ia(a / "results.json"), ib(b / "results.json");
   const auto ja = strip(nlohmann::json::parse(ia)), jb = strip(nlohmann::json::parse(ib));
   EXPECT_EQ(ja.dump(1), jb.dump(1));
+}
+
+nlohmann::json read_json(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+// results.json without what may differ between an experiment and its resumed twin: wall times.
+nlohmann::json without_wall_times(nlohmann::json j) {
+  j.erase("wall_s");
+  for (auto* rows : {&j["pretrain"], &j["grassland"]})
+    for (auto& r : *rows) r.erase("wall_s");
+  return j;
+}
+
+// experiment --resume after a "kill" in the middle of grassland iteration 1's training: the kept
+// steps are not run again, the interrupted training continues from its checkpoint (epoch 2 of 2),
+// and the tables, the weights and the course attempts are those of the run that was not interrupted.
+TEST(Experiment, ResumeContinuesAnInterruptedTrainingAndEndsWhereTheWholeRunEnds) {
+  namespace fs = std::filesystem;
+  mepnav::test::TempDir whole, resumed;
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 15);
+  o.course.picture_every_s = 0;
+  o.baselines = {mepnav::experiment::CourseMethod::kGeometric};
+  o.seed = 7;
+  const mepnav::Config config = tiny_config();
+  const auto reference = mepnav::experiment::run_experiment(config, o, whole.path(), nullptr);
+  ASSERT_EQ(reference.grassland.size(), 2u);
+  ASSERT_EQ(reference.grassland[1].epochs, 2);
+
+  // The state a kill during grassland iteration 1's second epoch leaves: results.json as written
+  // after grassland/explore, iteration 1's data collected, its training's checkpoint after epoch 1.
+  fs::copy(whole.path(), resumed.path(), fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  nlohmann::json state = read_json(whole / "results.json");
+  state["grassland"].erase(1);
+  state["courses"] = nlohmann::json::array();
+  {
+    std::ofstream f(resumed / "results.json");
+    f << state.dump(2);
+  }
+  fs::remove_all(resumed / "course");
+  const fs::path iter = resumed / "grassland/iter_1";
+  fs::remove(iter / "weights.safetensors");
+  fs::remove(iter / "weights.safetensors.checkpoint");
+  {
+    mepnav::Config c = config;
+    const auto data = mepnav::train::Dataset::load(
+        {(resumed / "grassland/explore/dataset").string(), (iter / "dataset").string()}, c);
+    mepnav::train::TrainRequest part;
+    part.out = (iter / "weights.safetensors").string();
+    part.init = fs::absolute(resumed / "grassland/explore/weights.safetensors").string();
+    part.after_epoch = [](const mepnav::train::EpochRecord& r) { return r.epoch < 1; };
+    ASSERT_TRUE(mepnav::train::Trainer(c).train(data, part).interrupted);
+    ASSERT_TRUE(fs::exists(iter / "weights.safetensors.checkpoint"));
+  }
+  // Kept steps must not be run again: their run logs are deleted, so a re-run would show.
+  const auto run_yaml_time = fs::last_write_time(resumed / "pretrain/iter_2/run/run.yaml");
+
+  o.resume = true;
+  std::ostringstream progress;
+  const auto r = mepnav::experiment::run_experiment(config, o, resumed.path(), &progress);
+  EXPECT_NE(progress.str().find("grassland/explore: kept"), std::string::npos) << progress.str();
+  EXPECT_NE(progress.str().find("continued the interrupted training"), std::string::npos) << progress.str();
+  EXPECT_EQ(progress.str().find("pretrain iter 1 explore"), std::string::npos) << progress.str();
+  EXPECT_EQ(fs::last_write_time(resumed / "pretrain/iter_2/run/run.yaml"), run_yaml_time);
+  ASSERT_EQ(r.grassland.size(), 2u);
+  EXPECT_EQ(r.grassland[1].epochs, 2);
+  EXPECT_EQ(without_wall_times(read_json(resumed / "results.json")).dump(1),
+            without_wall_times(read_json(whole / "results.json")).dump(1));
+  // The course attempts drove the same weights: the same paths, point by point.
+  ASSERT_EQ(r.courses.size(), reference.courses.size());
+  for (std::size_t i = 0; i < r.courses.size(); ++i) {
+    ASSERT_EQ(r.courses[i].result.path.size(), reference.courses[i].result.path.size()) << i;
+    for (std::size_t k = 0; k < r.courses[i].result.path.size(); ++k)
+      ASSERT_EQ(r.courses[i].result.path[k], reference.courses[i].result.path[k]) << i << " " << k;
+  }
+
+  // A finished experiment resumed again keeps everything (paths read back from trajectory.csv).
+  std::ostringstream again;
+  const auto all_kept = mepnav::experiment::run_experiment(config, o, resumed.path(), &again);
+  EXPECT_EQ(again.str().find("training on"), std::string::npos) << again.str();
+  ASSERT_EQ(all_kept.courses.size(), reference.courses.size());
+  EXPECT_EQ(all_kept.courses[0].result.path.size(), reference.courses[0].result.path.size());
+  EXPECT_EQ(all_kept.courses[0].result.collisions, reference.courses[0].result.collisions);
+}
+
+// --resume refuses what it cannot continue, naming the file and the field.
+TEST(Experiment, ResumeRefusesAnotherConfigurationScheduleOrNothingToResume) {
+  mepnav::test::TempDir tmp, empty;
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.2, 10);
+  o.pretrain_world.clear();
+  o.iterations = 0;
+  o.retrain_after_course = false;
+  o.baselines.clear();
+  o.course_seeds.clear();
+  const mepnav::Config config = tiny_config();
+  mepnav::experiment::run_experiment(config, o, tmp.path(), nullptr);
+  o.resume = true;
+  auto message = [&](const mepnav::Config& c, const mepnav::experiment::ExperimentOptions& opt,
+                     const std::filesystem::path& out) {
+    try {
+      mepnav::experiment::run_experiment(c, opt, out, nullptr);
+    } catch (const mepnav::Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  const std::string nothing = message(config, o, empty.path());
+  EXPECT_NE(nothing.find("results.json"), std::string::npos) << nothing;
+  EXPECT_NE(nothing.find("nothing to resume"), std::string::npos) << nothing;
+
+  mepnav::Config other = config;
+  other.train.lr *= 2;
+  const std::string config_change = message(other, o, tmp.path());
+  EXPECT_NE(config_change.find("config_yaml"), std::string::npos) << config_change;
+  EXPECT_NE(config_change.find("lr"), std::string::npos) << config_change;
+
+  mepnav::experiment::ExperimentOptions longer = o;
+  longer.explore_minutes = 0.4;
+  const std::string schedule_change = message(config, longer, tmp.path());
+  EXPECT_NE(schedule_change.find("options.explore_minutes"), std::string::npos) << schedule_change;
+
+  // A kept step whose data is gone cannot be built on.
+  std::filesystem::remove_all(tmp / "grassland/explore/dataset");
+  const std::string missing = message(config, o, tmp.path());
+  EXPECT_NE(missing.find("grassland[0]"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("is missing"), std::string::npos) << missing;
 }
 
 }  // namespace

@@ -4,7 +4,7 @@
 //   mepnav-sim render --world W --pose x,y,yaw --out FRAME.png [--seed S]
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
-//   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR]   (docs/experiment.md)
+//   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR] [--resume]   (docs/experiment.md)
 //   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
@@ -195,12 +195,14 @@ struct ExperimentArgs {
   double minutes_scale = 1.0;
   std::string out;
   std::string worlds;
+  bool resume = false;
 };
 
 void experiment_cmd(const ExperimentArgs& a) {
   const Config config = load_config_or_default(a.config, simulator_base(a.quick || a.small_network));
   experiment::ExperimentOptions options = training_schedule(a.quick, a.worlds, a.minutes_scale);
   options.seed = a.seed;
+  options.resume = a.resume;
   const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
   std::cout << "{\"out\":\"" << a.out << "\",\"report\":\"" << a.out << "/report.md\",\"wall_s\":" << result.wall_s
             << "}" << std::endl;
@@ -222,6 +224,7 @@ struct EvaluateArgs {
   int threads = 0;
   std::string worlds;
   std::string reference;
+  bool resume = false;
 };
 
 void evaluate_cmd(const EvaluateArgs& a) {
@@ -243,6 +246,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   if (!a.train_seeds.empty()) req.train_seeds = experiment::parse_seed_list(a.train_seeds, "--train-seeds");
   else if (weights_needed && req.weights.empty()) req.train_seeds = {0, 1, 2};
   req.ensemble = a.ensemble;
+  req.resume = a.resume;
   req.course = req.schedule.course;
   req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
   if (a.time_limit > 0) req.course.time_limit_s = a.time_limit;
@@ -310,6 +314,9 @@ int main(int argc, char** argv) {
   experiment_sub->add_option("--out", experiment.out, "output directory (results.json, report.md)")->required();
   experiment_sub->add_option("--seed", experiment.seed, "base seed")->default_val(0);
   experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");
+  experiment_sub->add_flag("--resume", experiment.resume,
+                           "continue an interrupted experiment in --out (same options and --config): finished steps "
+                           "are kept, the interrupted training continues from its checkpoint");
   experiment_sub->add_option("--worlds", experiment.worlds, "directory with trees.yaml and grassland.yaml; default: ./worlds (run from the repository root)");
 
   EvaluateArgs evaluate;
@@ -324,6 +331,9 @@ int main(int argc, char** argv) {
   evaluate_sub->add_option("--ensemble", evaluate.ensemble,
                            "K: the learned arms use ensembles of K networks, the training seeds in consecutive groups "
                            "of K (e.g. --train-seeds 0-8 --ensemble 3: three ensembles); reward.ensemble_kappa applies");
+  evaluate_sub->add_flag("--resume", evaluate.resume,
+                         "continue the trainings of an interrupted evaluation in --out (experiment --resume for each "
+                         "train_seed_T with a results.json); the attempts run again");
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
   evaluate_sub->add_flag("--small-network", evaluate.small_network,
                          "train with the full schedule's minutes and the quick network (like experiment --small-network)");

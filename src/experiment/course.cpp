@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <sstream>
+#include <type_traits>
 
 #include "mepnav/io/csv.hpp"
 #include "mepnav/error.hpp"
@@ -59,6 +60,36 @@ nlohmann::json to_json(const CourseResult& c) {
   if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
   if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
   return j;
+}
+
+CourseResult course_result_from_json(const nlohmann::json& j, const std::string& source) {
+  CourseResult c;
+  auto get = [&](const char* key, auto& value) {
+    try {
+      value = j.at(key).get<std::remove_reference_t<decltype(value)>>();
+    } catch (const nlohmann::json::exception&) {
+      throw Error({source, 0, 0, key}, "missing or not of the right type in a course result");
+    }
+  };
+  std::string method;
+  get("method", method);
+  const auto m = parse_course_method(method);
+  if (!m) throw Error({source, 0, 0, "method"}, "unknown course method '" + method + "'");
+  c.method = *m;
+  get("success", c.success);
+  get("waypoints_reached", c.waypoints_reached);
+  get("waypoints_total", c.waypoints_total);
+  get("collisions", c.collisions);
+  get("resets", c.resets);
+  get("time_s", c.time_s);
+  get("path_length_m", c.path_length_m);
+  get("end_reason", c.end_reason);
+  get("seed", c.seed);
+  // The oracle fields are written only when finite (to_json); absent means NaN.
+  if (j.contains("oracle_rank_correlation")) get("oracle_rank_correlation", c.oracle_rank_correlation);
+  if (j.contains("oracle_rank_correlation_end")) get("oracle_rank_correlation_end", c.oracle_rank_correlation_end);
+  if (j.contains("oracle_regret_end")) get("oracle_regret_end", c.oracle_regret_end);
+  return c;
 }
 
 std::unique_ptr<ErrorPredictor> make_course_predictor(CourseMethod method, const std::string& weights,

@@ -632,6 +632,7 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     const auto start = Clock::now();
     ExperimentOptions schedule = request.schedule;
     schedule.seed = rec.train_seed;
+    schedule.resume = request.resume && fs::exists(out / rec.dir / "results.json");
     schedule.course_seeds.clear();  // training only: the attempts are ours
     schedule.baselines.clear();
     Config config = train_config;

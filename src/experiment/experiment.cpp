@@ -126,13 +126,96 @@ cv::Scalar attempt_color(const CourseAttempt& a) {
   }
   return {200, 0, 200};
 }
+// The first line where two texts differ (1-based) and both lines; {0, "", ""} when equal.
+struct LineDifference {
+  int line = 0;
+  std::string was, now;
+};
+LineDifference first_difference(const std::string& a, const std::string& b) {
+  std::istringstream sa(a), sb(b);
+  std::string la, lb;
+  for (int n = 1;; ++n) {
+    const bool ha = static_cast<bool>(std::getline(sa, la)), hb = static_cast<bool>(std::getline(sb, lb));
+    if (!ha && !hb) return {};
+    if (!ha) la = "(end)";
+    if (!hb) lb = "(end)";
+    if (!ha || !hb || la != lb) return {n, la, lb};
+  }
+}
+
+// The directory of row i of a stage: pretrain/iter_{i+1}; grassland/explore, then grassland/iter_i.
+fs::path step_dir(const fs::path& out, const std::string& stage, std::size_t i) {
+  if (stage == "grassland") return out / stage / (i == 0 ? std::string("explore") : "iter_" + std::to_string(i));
+  return out / stage / ("iter_" + std::to_string(i + 1));
+}
+
+// --resume: what OUT/results.json says is done, checked against this configuration and schedule,
+// and every kept step's files checked to be there.
+ExperimentResult read_resume_state(const fs::path& out, const Config& config, const ExperimentOptions& o) {
+  const fs::path path = out / "results.json";
+  const std::string source = path.string();
+  std::ifstream in(path, std::ios::binary);
+  if (!in)
+    throw Error({source, 0, 0, ""},
+                "--resume: nothing to resume (an experiment writes results.json after its first step)");
+  std::stringstream text;
+  text << in.rdbuf();
+  ExperimentResult prior = experiment_result_from_json(text.str(), source);
+  const LineDifference d = first_difference(prior.config_yaml, to_yaml(config));
+  if (d.line > 0)
+    throw Error({source, 0, 0, "config_yaml"},
+                "--resume with another configuration: its line " + std::to_string(d.line) + " is '" + d.was +
+                    "' in the experiment, '" + d.now + "' now (give the experiment's --config, or a new --out)");
+  // The schedule: compare the "options" and "quick" entries with what this run would write.
+  const nlohmann::json was = nlohmann::json::parse(text.str());
+  const nlohmann::json now = nlohmann::json::parse(to_json(ExperimentResult{}, o));
+  if (was.value("quick", false) != now["quick"].get<bool>())
+    throw Error({source, 0, 0, "quick"}, "--resume with another schedule: the experiment ran " +
+                                             std::string(now["quick"].get<bool>() ? "without" : "with") + " --quick");
+  for (const auto& [key, value] : now["options"].items())
+    if (!was.contains("options") || !was["options"].contains(key) || was["options"][key] != value)
+      throw Error({source, 0, 0, "options." + key},
+                  "--resume with another schedule: " +
+                      (was.contains("options") && was["options"].contains(key) ? was["options"][key].dump() : std::string("(none)")) +
+                      " in the experiment, " + value.dump() + " now");
+  if (prior.pretrain.size() > static_cast<std::size_t>(o.pretrain_iterations) ||
+      prior.grassland.size() > static_cast<std::size_t>(1 + o.iterations))
+    throw Error({source, 0, 0, "grassland"}, "--resume: more iterations than the schedule has");
+  if (prior.grassland.empty() && !prior.courses.empty())
+    throw Error({source, 0, 0, "courses"}, "--resume: course attempts without the grassland steps before them");
+  // Every kept iteration's data and weights, which the next steps build on.
+  auto check_rows = [&](const std::vector<IterationRow>& rows, const std::string& stage) {
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      const fs::path dir = step_dir(out, stage, i);
+      const std::string field = stage + "[" + std::to_string(i) + "]";
+      if (rows[i].samples > 0 && !fs::exists(dir / "dataset" / "labels.csv"))
+        throw Error({source, 0, 0, field}, "--resume: " + (dir / "dataset").string() + " is missing (the step's data)");
+      if (rows[i].epochs > 0 && !fs::exists(dir / "weights.safetensors"))
+        throw Error({source, 0, 0, field}, "--resume: " + (dir / "weights.safetensors").string() + " is missing");
+    }
+  };
+  check_rows(prior.pretrain, "pretrain");
+  check_rows(prior.grassland, "grassland");
+  return prior;
+}
+
+// A kept course attempt's path (trajectory.csv), for the comparison picture; empty if it is gone.
+std::vector<Eigen::Vector2d> read_trajectory(const fs::path& dir) {
+  std::vector<Eigen::Vector2d> path;
+  if (!fs::exists(dir / "trajectory.csv")) return path;
+  const io::CsvTable t = io::CsvTable::read((dir / "trajectory.csv").string());
+  const std::size_t x = t.column("x"), y = t.column("y");
+  for (std::size_t r = 0; r < t.rows(); ++r) path.emplace_back(t.number(r, x), t.number(r, y));
+  return path;
+}
+
 }  // namespace
 
 ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions& o, const fs::path& out,
                                 std::ostream* progress_out) {
   Config config = config_in;
   validate(config);
-  fs::create_directories(out);
+  if (!o.resume) fs::create_directories(out);  // a resume needs out/results.json: it exists
   const World grass = World::load(o.world);
   OnPolicyStage grassland{&grass, sim::driver_region(grass, o.train_region), "grassland"};  // checks the region first
   if (grass.waypoints().empty()) throw Error({o.world, 0, 0, "waypoints"}, "the experiment's world has no course");
@@ -141,52 +224,86 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
 
   const double course_estimate = std::min(o.course.time_limit_s, 150.0) / 60.0;
   const int attempts_per_seed = 1 + (o.retrain_after_course ? 1 : 0) + static_cast<int>(o.baselines.size());
-  const double planned = (trees ? o.pretrain_iterations * o.pretrain_minutes : 0.0) + o.explore_minutes +
-                         o.iterations * o.iteration_minutes +
-                         course_estimate * attempts_per_seed * static_cast<double>(o.course_seeds.size());
+  double planned = (trees ? o.pretrain_iterations * o.pretrain_minutes : 0.0) + o.explore_minutes +
+                   o.iterations * o.iteration_minutes +
+                   course_estimate * attempts_per_seed * static_cast<double>(o.course_seeds.size());
+  // --resume: the steps results.json lists are kept as they are (rows, directories, weights); the
+  // first one it does not list is run again with its training continued from its checkpoint.
+  ExperimentResult prior;
+  if (o.resume) {
+    prior = read_resume_state(out, config, o);
+    for (const auto* rows : {&prior.pretrain, &prior.grassland})
+      for (const auto& r : *rows) planned -= r.minutes;
+    for (const auto& c : prior.courses) planned -= std::min(c.result.time_s, o.course.time_limit_s) / 60.0;
+    planned = std::max(planned, 1e-3);
+  }
   Progress progress(progress_out, planned);
   ExperimentResult result;
   result.config_yaml = to_yaml(config);
   std::uint64_t stream = 100;  // every iteration's simulation seed is mix_seed(o.seed, stream++)
   std::string weights;         // current weights (absolute path), empty before the first training
+  bool continue_training = o.resume;  // only the first step that runs (the interrupted one)
 
   auto write_outputs = [&] {
-    result.wall_s = progress.elapsed();
+    result.wall_s = prior.wall_s + progress.elapsed();  // a resumed experiment's wall time adds up its runs
     result.final_weights = weights.empty() ? "" : rel(weights, out);
     io::write_file_atomically(out / "results.json", to_json(result, o));
     io::write_file_atomically(out / "report.md", experiment_report(result, o, out));
+  };
+  // One iteration of a stage: kept (resume) or run.
+  auto iteration = [&](OnPolicyStage& stage, std::vector<IterationRow>& rows, const std::vector<IterationRow>& kept,
+                       int k, bool explore, double minutes, const fs::path& dir) {
+    const std::uint64_t seed = mix_seed(o.seed, stream++);
+    if (rows.size() < kept.size()) {
+      const IterationRow& row = kept[rows.size()];
+      if (row.samples > 0) {
+        stage.datasets.push_back(dir / "dataset");
+        stage.total_minutes += row.minutes;
+      }
+      if (!stage.datasets.empty()) weights = fs::absolute(dir / "weights.safetensors").string();
+      rows.push_back(row);
+      progress.note(rel(dir, out) + ": kept (results.json)");
+      return;
+    }
+    rows.push_back(run_iteration(stage, k, explore, minutes, dir, out, seed, config, weights, progress, continue_training));
+    continue_training = false;
+    write_outputs();
   };
 
   // Step 1: pretraining in the tree world (iteration 1 explores, the others navigate).
   if (trees) {
     OnPolicyStage stage{&*trees, sim::driver_region(*trees, trees->regions().count(o.train_region) ? o.train_region : ""),
                         "pretrain"};
-    for (int k = 1; k <= o.pretrain_iterations; ++k) {
-      result.pretrain.push_back(run_iteration(stage, k, k == 1, o.pretrain_minutes,
-                                              out / "pretrain" / ("iter_" + std::to_string(k)), out,
-                                              mix_seed(o.seed, stream++), config, weights, progress));
-      write_outputs();
-    }
+    for (int k = 1; k <= o.pretrain_iterations; ++k)
+      iteration(stage, result.pretrain, prior.pretrain, k, k == 1, o.pretrain_minutes,
+                step_dir(out, "pretrain", static_cast<std::size_t>(k - 1)));
   }
   // Step 2: grassland explore (trained from the tree weights) and the on-policy iterations.
-  result.grassland.push_back(run_iteration(grassland, 0, true, o.explore_minutes, out / "grassland" / "explore", out,
-                                           mix_seed(o.seed, stream++), config, weights, progress));
-  write_outputs();
-  for (int k = 1; k <= o.iterations; ++k) {
-    result.grassland.push_back(run_iteration(grassland, k, false, o.iteration_minutes,
-                                             out / "grassland" / ("iter_" + std::to_string(k)), out,
-                                             mix_seed(o.seed, stream++), config, weights, progress));
-    write_outputs();
-  }
+  iteration(grassland, result.grassland, prior.grassland, 0, true, o.explore_minutes, step_dir(out, "grassland", 0));
+  for (int k = 1; k <= o.iterations; ++k)
+    iteration(grassland, result.grassland, prior.grassland, k, false, o.iteration_minutes,
+              step_dir(out, "grassland", static_cast<std::size_t>(k)));
 
   // Steps 3-4: the course, per seed: learned, optional retraining + second attempt, baselines.
   auto attempt = [&](const std::string& name, CourseMethod method, const std::string& w, std::uint64_t index) {
+    const fs::path dir = out / "course" / (name + "_seed" + std::to_string(index));
+    const std::size_t n = result.courses.size();
+    if (n < prior.courses.size()) {
+      CourseAttempt kept = prior.courses[n];
+      if (kept.attempt != name || kept.seed_index != index)
+        throw Error({(out / "results.json").string(), 0, 0, "courses[" + std::to_string(n) + "]"},
+                    "--resume: the experiment's attempt " + std::to_string(n) + " is " + kept.attempt + " seed " +
+                        std::to_string(kept.seed_index) + ", the schedule's " + name + " seed " + std::to_string(index));
+      kept.result.path = read_trajectory(dir);
+      result.courses.push_back(std::move(kept));
+      progress.note(rel(dir, out) + ": kept (results.json)");
+      return dir;
+    }
     CourseRequest req;
     req.method = method;
     req.weights = w;
     req.seed = mix_seed(o.seed, 1000 + index);
     req.options = o.course;
-    const fs::path dir = out / "course" / (name + "_seed" + std::to_string(index));
     if (fs::exists(dir)) fs::remove_all(dir);
     req.out = dir;
     const std::string step = "course " + name + " seed " + std::to_string(index);
@@ -194,6 +311,7 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
       progress.line(step, t / 60.0, o.course.time_limit_s / 60.0, c.waypoints_reached, c.collisions);
     };
     const CourseResult c = run_course(grass, config, req);
+    continue_training = false;
     progress.finish_step(c.time_s / 60.0);
     progress.note(step + ": " + (c.success ? "success" : "failure (" + c.end_reason + ")") + ", waypoints " +
                   std::to_string(c.waypoints_reached) + "/" + std::to_string(c.waypoints_total) + ", collisions " +
@@ -208,13 +326,18 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
     if (!learned_weights.empty()) {
       const fs::path first = attempt("learned", CourseMethod::kLearned, learned_weights, course_seed);
       if (o.retrain_after_course) {
-        // The paper's second trial: add the first attempt's data, retrain from the current weights.
-        const fs::path ds = first / "dataset";
-        std::vector<fs::path> data = grassland.datasets;
-        if (label_run(first / "run", ds, rel(first, out), config) > 0) data.push_back(ds);
         const fs::path w = first / "retrained.safetensors";
-        progress.note("retraining with the first course attempt's data");
-        train_on(data, learned_weights, w, config);
+        // Kept by --resume with its second attempt: the retrained weights are there already.
+        if (result.courses.size() >= prior.courses.size()) {
+          // The paper's second trial: add the first attempt's data, retrain from the current weights.
+          const fs::path ds = first / "dataset";
+          std::vector<fs::path> data = grassland.datasets;
+          if (fs::exists(ds)) fs::remove_all(ds);
+          if (label_run(first / "run", ds, rel(first, out), config) > 0) data.push_back(ds);
+          progress.note("retraining with the first course attempt's data");
+          train_on(data, learned_weights, w, config, continue_training, &progress);
+          continue_training = false;
+        }
         attempt("learned-retrained", CourseMethod::kLearned, fs::absolute(w).string(), course_seed);
       }
     }

@@ -8,6 +8,7 @@
 #include <sstream>
 #include <system_error>
 
+#include "mepnav/error.hpp"
 #include "mepnav/io/csv.hpp"
 #include "mepnav/label/labeler.hpp"
 #include "mepnav/log/run_log.hpp"
@@ -104,7 +105,7 @@ std::size_t label_run(const fs::path& run_dir, const fs::path& dataset_dir, cons
 }
 
 train::TrainResult train_on(const std::vector<fs::path>& datasets, const std::string& init, const fs::path& out,
-                            const Config& config) {
+                            const Config& config, bool continue_checkpoint, Progress* progress) {
   std::vector<std::string> dirs;
   for (const auto& d : datasets) dirs.push_back(d.string());
   const train::Dataset data = train::Dataset::load(dirs, config);
@@ -112,15 +113,28 @@ train::TrainResult train_on(const std::vector<fs::path>& datasets, const std::st
   train::TrainRequest request;
   request.out = out.string();
   request.init = init;
-  // A fresh training each time (not a --resume of an earlier experiment's checkpoint).
+  const std::string checkpoint = train::Trainer::checkpoint_path(request.out);
+  if (continue_checkpoint && fs::exists(checkpoint)) {
+    request.resume = true;
+    try {
+      train::TrainResult t = trainer.train(data, request);
+      if (progress) progress->note("continued the interrupted training from " + checkpoint);
+      return t;
+    } catch (const Error& e) {
+      // Another configuration or other data (the checkpoint's identity check): not this training's.
+      if (progress) progress->note("not continuing " + checkpoint + " (" + e.what() + "); training afresh");
+      request.resume = false;
+    }
+  }
+  // A fresh training (not a continuation of an earlier experiment's checkpoint).
   std::error_code ec;
-  fs::remove(train::Trainer::checkpoint_path(request.out), ec);
+  fs::remove(checkpoint, ec);
   return trainer.train(data, request);
 }
 
 IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, double minutes, const fs::path& dir,
                            const fs::path& out, std::uint64_t seed, const Config& config, std::string& weights,
-                           Progress& progress) {
+                           Progress& progress, bool continue_training) {
   const double t0 = now_s();
   IterationRow row;
   row.stage = stage.name;
@@ -140,9 +154,17 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
   const std::string step = stage.name + (iteration == 0 ? std::string(" explore") : " iter " + std::to_string(iteration)) +
                            " " + row.driver;
   // A step directory is rebuilt from nothing: a dataset's image cache or a checkpoint left by an
-  // earlier experiment in the same OUT must not leak into this one.
+  // earlier experiment in the same OUT must not leak into this one. Only a resumed step keeps its
+  // training checkpoint (train_on checks that it belongs to these data before continuing it).
+  const fs::path w = dir / "weights.safetensors";
+  const fs::path checkpoint = train::Trainer::checkpoint_path(w.string());
+  const fs::path kept = out / ".resume.checkpoint";
+  std::error_code ec;
+  fs::remove(kept, ec);
+  if (continue_training && fs::exists(checkpoint)) fs::rename(checkpoint, kept);
   if (fs::exists(dir)) fs::remove_all(dir);
   fs::create_directories(dir);
+  if (fs::exists(kept)) fs::rename(kept, checkpoint);
   const sim::RunSummary s =
       collect(*stage.world, collecting, *driver, minutes, seed, dir / "run", "experiment_step: \"" + step + "\"\n", step, progress);
   progress.finish_step(minutes);
@@ -164,8 +186,7 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
   if (!stage.datasets.empty()) {
     progress.note(step + ": training on " + std::to_string(stage.datasets.size()) + " dataset(s)" +
                   (weights.empty() ? std::string(" from scratch") : " from " + rel(weights, out)));
-    const fs::path w = dir / "weights.safetensors";
-    const train::TrainResult t = train_on(stage.datasets, weights, w, config);
+    const train::TrainResult t = train_on(stage.datasets, weights, w, config, continue_training, &progress);
     fill_training(row, t);
     weights = fs::absolute(w).string();
     progress.note(step + ": validation loss " + fixed(t.best_validation_loss, 5) + " (constant mean " +

@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "mepnav/error.hpp"
 #include "mepnav/experiment/experiment.hpp"
 #include "mepnav/io/csv.hpp"
 
@@ -31,6 +32,40 @@ nlohmann::json course_json(const CourseAttempt& a) {
   j["dir"] = a.dir;
   j["seed_index"] = a.seed_index;
   return j;
+}
+
+// Reads j[key] into value; a missing or mistyped field names `field` in the error.
+template <class T>
+void read_field(const nlohmann::json& j, const char* key, T& value, const std::string& source, const std::string& field) {
+  try {
+    value = j.at(key).get<T>();
+  } catch (const nlohmann::json::exception&) {
+    throw Error({source, 0, 0, field + key}, "missing or not of the right type");
+  }
+}
+
+IterationRow row_from_json(const nlohmann::json& j, const std::string& source, const std::string& field) {
+  IterationRow r;
+  read_field(j, "stage", r.stage, source, field);
+  read_field(j, "iteration", r.iteration, source, field);
+  read_field(j, "driver", r.driver, source, field);
+  read_field(j, "weights_used", r.weights_used, source, field);
+  read_field(j, "goals_reached", r.goals_reached, source, field);
+  read_field(j, "goals_given", r.goals_given, source, field);
+  read_field(j, "goals_timed_out", r.goals_timed_out, source, field);
+  read_field(j, "collisions", r.collisions, source, field);
+  read_field(j, "resets", r.resets, source, field);
+  read_field(j, "minutes", r.minutes, source, field);
+  read_field(j, "total_minutes", r.total_minutes, source, field);
+  read_field(j, "samples", r.samples, source, field);
+  read_field(j, "train_samples", r.train_samples, source, field);
+  read_field(j, "validation_samples", r.validation_samples, source, field);
+  read_field(j, "validation_loss", r.validation_loss, source, field);
+  read_field(j, "constant_mean_mse", r.constant_mean_mse, source, field);
+  read_field(j, "epochs", r.epochs, source, field);
+  read_field(j, "best_epoch", r.best_epoch, source, field);
+  read_field(j, "wall_s", r.wall_s, source, field);
+  return r;
 }
 
 std::vector<std::string> baseline_names(const std::vector<CourseMethod>& methods) {
@@ -75,6 +110,38 @@ std::string to_json(const ExperimentResult& r_, const ExperimentOptions& o) {
                   {"course_time_limit_s", o.course.time_limit_s}, {"reach_radius", o.course.reach_radius},
                   {"seed", o.seed}};
   return j.dump(2) + "\n";
+}
+
+ExperimentResult experiment_result_from_json(const std::string& text, const std::string& source) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw Error({source, 0, 0, ""}, std::string("not valid JSON: ") + e.what());
+  }
+  if (!j.is_object()) throw Error({source, 0, 0, ""}, "not an experiment's results.json (not a JSON object)");
+  ExperimentResult r;
+  read_field(j, "wall_s", r.wall_s, source, "");
+  read_field(j, "final_weights", r.final_weights, source, "");
+  read_field(j, "config_yaml", r.config_yaml, source, "");
+  for (const char* stage : {"pretrain", "grassland"}) {
+    auto& rows = std::string(stage) == "pretrain" ? r.pretrain : r.grassland;
+    if (!j.contains(stage) || !j[stage].is_array()) throw Error({source, 0, 0, stage}, "missing or not an array");
+    for (std::size_t i = 0; i < j[stage].size(); ++i)
+      rows.push_back(row_from_json(j[stage][i], source, std::string(stage) + "[" + std::to_string(i) + "]."));
+  }
+  if (!j.contains("courses") || !j["courses"].is_array()) throw Error({source, 0, 0, "courses"}, "missing or not an array");
+  for (std::size_t i = 0; i < j["courses"].size(); ++i) {
+    const auto& c = j["courses"][i];
+    const std::string field = "courses[" + std::to_string(i) + "].";
+    CourseAttempt a;
+    read_field(c, "attempt", a.attempt, source, field);
+    read_field(c, "dir", a.dir, source, field);
+    read_field(c, "seed_index", a.seed_index, source, field);
+    a.result = course_result_from_json(c, source);
+    r.courses.push_back(std::move(a));
+  }
+  return r;
 }
 
 std::string experiment_report(const ExperimentResult& r, const ExperimentOptions& o, const fs::path& out) {

@@ -78,6 +78,9 @@ struct CourseResult {
 /// The one serialisation of a CourseResult (course.json, results.json, evaluation.json): every field
 /// above but the path, values unrounded, the oracle fields only when finite.
 nlohmann::json to_json(const CourseResult& r);
+/// Its inverse (experiment --resume reads results.json back): the path stays empty. Throws
+/// mepnav::Error naming `source` and the field for a missing or mistyped field or an unknown method.
+CourseResult course_result_from_json(const nlohmann::json& j, const std::string& source);
 
 struct CourseOptions {
   double reach_radius = 1.0;    ///< m, a waypoint is reached within this distance (true position)

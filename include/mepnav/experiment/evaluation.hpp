@@ -83,6 +83,10 @@ struct EvaluationRequest {
   /// the group's first seed as train_seed); the size of train_seeds must be a multiple of K.
   int ensemble = 1;
   ExperimentOptions schedule;  ///< quick_schedule or full_schedule (training only)
+  /// evaluate --resume: each training whose OUT/train_seed_T/results.json exists continues that
+  /// experiment (ExperimentOptions::resume: finished steps kept, the interrupted training continued
+  /// from its checkpoint); every attempt runs again (they are cheap beside the trainings).
+  bool resume = false;
   CourseOptions course;        ///< scoring and time limit of every attempt
   std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
   int threads = 0;                  ///< worker threads; 0 = std::thread::hardware_concurrency()

@@ -46,6 +46,13 @@ struct ExperimentOptions {
   CourseOptions course;                 ///< scoring and time limit
   std::uint64_t seed = 0;               ///< base seed of every simulation (mixed with the step)
   bool quick = false;                   ///< recorded in results.json
+  /// experiment --resume (not recorded): continue the experiment in out. The steps its results.json
+  /// lists are kept (rows, data, weights; their files must be there), the first one it does not list
+  /// is run again (its collection and labeling are deterministic) with its training continued from
+  /// the checkpoint the trainer left after its last finished epoch, and the rest run as usual. The
+  /// configuration and these options must be the ones results.json records (else mepnav::Error
+  /// naming the first difference). wall_s then adds up the runs.
+  bool resume = false;
 };
 
 /// The configuration the simulator commands (mepnav-sim experiment, evaluate, course) start from;
@@ -73,7 +80,8 @@ ExperimentOptions quick_schedule(const std::filesystem::path& worlds_dir);
 void apply_quick_config(Config& config);
 
 /// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
-/// grassland/..., course/...) is deleted and rebuilt; nothing else in out is touched.
+/// grassland/..., course/...) is deleted and rebuilt (with options.resume: each step results.json
+/// does not list yet); nothing else in out is touched.
 /// progress: progress lines (step, simulated minutes, goals, collisions, ETA), e.g. &std::cerr.
 /// Throws mepnav::Error for bad worlds, a missing region, an invalid config.
 ExperimentResult run_experiment(const Config& config, const ExperimentOptions& options,

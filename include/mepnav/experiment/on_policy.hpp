@@ -62,9 +62,13 @@ sim::RunSummary collect(const sim::World& world, const Config& config, sim::Driv
 std::size_t label_run(const std::filesystem::path& run_dir, const std::filesystem::path& dataset_dir,
                       const std::string& name, const Config& config);
 
-/// A fresh training (no resume) on datasets, from init (may be empty), into out.
+/// A training on datasets, from init (may be empty), into out. Fresh by default: a checkpoint left
+/// beside out is deleted first. With `continue_checkpoint` an out.checkpoint that belongs to this
+/// configuration and these data (the trainer checks both) is continued exactly, as mepnav-train
+/// --resume does; any other checkpoint is reported on `progress` and the training starts afresh.
 train::TrainResult train_on(const std::vector<std::filesystem::path>& datasets, const std::string& init,
-                            const std::filesystem::path& out, const Config& config);
+                            const std::filesystem::path& out, const Config& config,
+                            bool continue_checkpoint = false, Progress* progress = nullptr);
 
 /// One stage of the loop (pretraining in one world, or the grassland): the datasets and minutes
 /// collected so far and the current weights, which each iteration extends.
@@ -79,8 +83,12 @@ struct OnPolicyStage {
 /// One iteration: collect (explore, or navigate with `weights` when not empty), label, train from
 /// `weights` on the stage's datasets; `weights` becomes the new weights' absolute path. dir is rebuilt
 /// from nothing; out is the experiment's root (paths in the row are relative to it).
+/// continue_training (experiment --resume, for the step that was interrupted): the training's
+/// checkpoint in dir survives the rebuild and the training continues from it when it matches the
+/// re-collected data (collection and labeling are deterministic, so it does unless the code changed).
 IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, double minutes,
                            const std::filesystem::path& dir, const std::filesystem::path& out,
-                           std::uint64_t seed, const Config& config, std::string& weights, Progress& progress);
+                           std::uint64_t seed, const Config& config, std::string& weights, Progress& progress,
+                           bool continue_training = false);
 
 }  // namespace mepnav::experiment

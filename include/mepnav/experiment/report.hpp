@@ -30,6 +30,10 @@ struct ExperimentResult {
 struct ExperimentOptions;
 /// results.json: {"quick":..,"wall_s":..,"pretrain":[rows],"grassland":[rows],"courses":[...],"options":{..}}
 std::string to_json(const ExperimentResult& result, const ExperimentOptions& options);
+/// Its inverse for the result (experiment --resume): rows, course attempts (paths empty), wall_s,
+/// final_weights, config_yaml. Throws mepnav::Error naming `source` and the field (e.g.
+/// "grassland[2].samples") for text that is not such a file.
+ExperimentResult experiment_result_from_json(const std::string& text, const std::string& source);
 
 
 /// report.md for a finished experiment (written by run_experiment too). With `out` (the experiment's
