@@ -10,6 +10,9 @@ label:
   history_spacing: 10  # grid steps between the two frames: 1 s at dt = 0.1 s
 sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
+  collection_noise_std: [0, 0]  # data collected with the planner's own noise (the simulator default collects with 0.5)
+planner:
+  noise_std: [0.5, 0.5]         # the paper's MPPI noise for the course too; the simulator default plans the course with 0.3
 network:
   path_layers: []               # the paper's network; the simulator default reads the conv maps along each candidate's footprint
   output: paper                 # the paper's single head (Fig. 3); the simulator default predicts every e_t (per_step)

@@ -3,9 +3,9 @@
 # (docs/experiment.md): pretraining in the tree world, grassland exploring and on-policy iterations
 # (a Table-I-like table per iteration), the five-waypoint course with a retraining and a second
 # attempt, and the goal-only and geometric baselines. Writes out/experiment/report.md.
-# Then the evaluation protocol in small: the learned planner as an ensemble of five quick trainings
-# (training seeds 0-4; docs/results.md, "Session 14") against the baselines and the oracle on
-# course seeds 0-2. Writes out/evaluation/evaluation.md.
+# Then the evaluation protocol in small: the learned planner as an ensemble of nine quick trainings
+# (training seeds 0-8, the protocol's ensemble size; docs/results.md, "Session 15") against the
+# baselines and the oracle on course seeds 0-2. Writes out/evaluation/evaluation.md.
 # It also labels the example run the repo ships (examples/data/example_run) into out/example-dataset.
 #   bash scripts/main-job.sh BUILD_DIR
 set -euo pipefail
@@ -25,10 +25,10 @@ end=$(date +%s)
 echo "main-job: quick experiment finished in $((end - start)) s" >&2
 echo "main-job: report: $repo/out/experiment/report.md (results: out/experiment/results.json)" >&2
 start=$(date +%s)
-"$build_dir/mepnav-sim" evaluate --world worlds/grassland.yaml --quick --train-seeds 0-4 --ensemble 5 --seeds 0-2 \
+"$build_dir/mepnav-sim" evaluate --world worlds/grassland.yaml --quick --train-seeds 0-8 --ensemble 9 --seeds 0-2 \
   --out out/evaluation --worlds worlds > /dev/null
 end=$(date +%s)
-echo "main-job: evaluation (ensemble of 5 quick trainings, course seeds 0-2) finished in $((end - start)) s" >&2
+echo "main-job: evaluation (ensemble of 9 quick trainings, course seeds 0-2) finished in $((end - start)) s" >&2
 # One line per arm: successes of attempts (docs/experiment.md, "The figures").
 sed -n 's/^| \([a-z-]*\) | \([0-9]*\) | \([0-9]*\/[0-9]*\) \(\[[^]]*\]\) | \([0-9.]*\).*/main-job: \1: \3 courses completed \4, \5 collisions per attempt/p' \
   out/evaluation/evaluation.md | head -4 >&2

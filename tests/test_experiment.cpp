@@ -364,19 +364,22 @@ TEST(Experiment, CollectionRunsSampleWithTheCollectionNoise) {
   }
 }
 
-// configs/low-contact.yaml promises fewer contacts with the very networks the defaults train: over the
-// simulator defaults it changes the course's planner noise and nothing a data-collection run plans
-// with (sim::collection_config of it is the defaults, up to the key that says so).
-TEST(Experiment, LowContactConfigCollectsExactlyLikeTheDefaults) {
-  const std::string path = (mepnav::test::source_dir() / "configs/low-contact.yaml").string();
+// The simulator defaults plan the course with noise 0.3 and collect the training data with the
+// paper's 0.5 (session 15): every data-collection run plans exactly as with session 14's defaults
+// (planner noise 0.5, no collection key), so the networks trained before the change are the ones the
+// defaults train, and only the course's sampling differs.
+TEST(Experiment, SimulatorDefaultsCollectWithThePapersNoiseAndPlanTheCourseNarrowly) {
   const mepnav::Config defaults = mepnav::experiment::simulator_defaults();
-  const mepnav::Config low = mepnav::load_config(path, defaults);
-  EXPECT_EQ(low.planner.noise_std[0], 0.3);
-  EXPECT_EQ(low.planner.noise_std[1], 0.3);
-  EXPECT_NE(mepnav::to_yaml(low), mepnav::to_yaml(defaults));
-  mepnav::Config collecting = mepnav::sim::collection_config(low);
-  collecting.sim.collection_noise_std = defaults.sim.collection_noise_std;
-  EXPECT_EQ(mepnav::to_yaml(collecting), mepnav::to_yaml(defaults));
+  mepnav::Config before = defaults;
+  before.planner.noise_std = {0.5, 0.5};
+  before.sim.collection_noise_std = {0.0, 0.0};
+  EXPECT_EQ(defaults.planner.noise_std[0], 0.3);
+  EXPECT_EQ(defaults.planner.noise_std[1], 0.3);
+  mepnav::Config collecting = mepnav::sim::collection_config(defaults);
+  const mepnav::Config collecting_before = mepnav::sim::collection_config(before);
+  EXPECT_EQ(collecting.planner.noise_std, collecting_before.planner.noise_std);
+  collecting.sim.collection_noise_std = collecting_before.sim.collection_noise_std;  // the key that says so
+  EXPECT_EQ(mepnav::to_yaml(collecting), mepnav::to_yaml(collecting_before));
 }
 
 // configs/paper.yaml promises the paper's settings for the simulator commands: over

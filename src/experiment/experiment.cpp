@@ -60,6 +60,15 @@ Config simulator_defaults() {
   // "Session 9"); these settings were chosen on the validation seeds in session 10.
   c.navigator.stuck_time = 1.0;
   c.navigator.recovery_time = 3.0;
+  // The course samples narrowly (MPPI noise std 0.3 for v and omega), the training data is still
+  // collected with the paper's 0.5 (sim.collection_noise_std), so the networks are the ones the
+  // paper's noise trains, bit for bit. With the protocol's ensembles of nine (evaluate --ensemble 9),
+  // on the main course seeds: 0.78 contacts per attempt against 1.75 at 0.5 (paired -0.97
+  // [-1.55, -0.45]) at 52/60 against 55/60 successes (5 / 8, p = 0.58); on the validation seeds 0.30
+  // against 1.15 at 18/20 each (docs/results.md, "Session 15"). With ensembles of five the same
+  // change lost successes (146/180 against 159/180, session 14), which kept it out of the defaults then.
+  c.planner.noise_std = {0.3, 0.3};
+  c.sim.collection_noise_std = {0.5, 0.5};
   return c;
 }
 

@@ -68,7 +68,9 @@ struct ExperimentOptions {
 ///     path features; docs/results.md, "Session 8");
 ///   reward.ensemble_kappa = 1 (ensembles only; docs/results.md, "Session 10");
 ///   navigator.stuck_time = 1, recovery_time = 3 (stuck recovery: held 1 s, back up 3 s;
-///     docs/results.md, "Sessions 9 and 10").
+///     docs/results.md, "Sessions 9 and 10");
+///   planner.noise_std = [0.3, 0.3] with sim.collection_noise_std = [0.5, 0.5] (the course samples
+///     narrowly, the data is collected with the paper's noise; docs/results.md, "Session 15").
 Config simulator_defaults();
 
 /// The paper's schedule with the worlds under worlds_dir (trees.yaml, grassland.yaml).
