@@ -213,8 +213,13 @@ TEST(Experiment, ResumeContinuesAnInterruptedTrainingAndEndsWhereTheWholeRunEnds
     ASSERT_TRUE(mepnav::train::Trainer(c).train(data, part).interrupted);
     ASSERT_TRUE(fs::exists(iter / "weights.safetensors.checkpoint"));
   }
-  // Kept steps must not be run again: their run logs are deleted, so a re-run would show.
+  // Kept steps must not be run again: a re-run would rebuild their directories (a new run.yaml).
   const auto run_yaml_time = fs::last_write_time(resumed / "pretrain/iter_2/run/run.yaml");
+  // The same state as a resume killed while it rebuilt the step leaves it: the checkpoint waiting in
+  // OUT/.resume.checkpoint.
+  mepnav::test::TempDir moved;
+  fs::copy(resumed.path(), moved.path(), fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  fs::rename(moved / "grassland/iter_1/weights.safetensors.checkpoint", moved / ".resume.checkpoint");
 
   o.resume = true;
   std::ostringstream progress;
@@ -234,6 +239,13 @@ TEST(Experiment, ResumeContinuesAnInterruptedTrainingAndEndsWhereTheWholeRunEnds
     for (std::size_t k = 0; k < r.courses[i].result.path.size(); ++k)
       ASSERT_EQ(r.courses[i].result.path[k], reference.courses[i].result.path[k]) << i << " " << k;
   }
+
+  std::ostringstream moved_progress;
+  mepnav::experiment::run_experiment(config, o, moved.path(), &moved_progress);
+  EXPECT_NE(moved_progress.str().find("continued the interrupted training"), std::string::npos) << moved_progress.str();
+  EXPECT_FALSE(fs::exists(moved / ".resume.checkpoint"));
+  EXPECT_EQ(without_wall_times(read_json(moved / "results.json")).dump(1),
+            without_wall_times(read_json(whole / "results.json")).dump(1));
 
   // A finished experiment resumed again keeps everything (paths read back from trajectory.csv).
   std::ostringstream again;

@@ -158,10 +158,12 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
   // training checkpoint (train_on checks that it belongs to these data before continuing it).
   const fs::path w = dir / "weights.safetensors";
   const fs::path checkpoint = train::Trainer::checkpoint_path(w.string());
+  // While dir is rebuilt the checkpoint waits in out/.resume.checkpoint; a resume killed in between
+  // finds it there (and not in dir) and takes it back, so the epochs it holds are never lost.
   const fs::path kept = out / ".resume.checkpoint";
   std::error_code ec;
-  fs::remove(kept, ec);
   if (continue_training && fs::exists(checkpoint)) fs::rename(checkpoint, kept);
+  else if (!continue_training) fs::remove(kept, ec);
   if (fs::exists(dir)) fs::remove_all(dir);
   fs::create_directories(dir);
   if (fs::exists(kept)) fs::rename(kept, checkpoint);
