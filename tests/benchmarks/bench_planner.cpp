@@ -8,6 +8,8 @@
 #include <memory>
 #include <opencv2/core.hpp>
 
+#include "mepnav/experiment/experiment.hpp"
+#include "mepnav/nn/ensemble.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/mppi.hpp"
 #include "mepnav/plan/navigator.hpp"
@@ -86,6 +88,34 @@ void BM_DefaultNetworkPlanningEvaluation(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
+
+// The evaluation protocol's planning evaluation (issue 11): the simulator defaults with the quick
+// network (apply_quick_config: what `evaluate --quick` trains; path features, per-step outputs) as an
+// ensemble of K members, the image branch of each once and N = 128 sequences of H = 20: what one 0.2 s
+// control step of the learned course arm asks of the networks. K = 9 is the protocol's (session 15).
+void BM_ProtocolEnsemblePlanningEvaluation(benchmark::State& state) {
+  Config c = experiment::simulator_defaults();
+  experiment::apply_quick_config(c);
+  std::vector<std::unique_ptr<ErrorPredictor>> members;
+  for (int k = 0; k < state.range(0); ++k) {
+    auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
+    net->initialize(7 + static_cast<std::uint64_t>(k));
+    members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
+  }
+  nn::EnsemblePredictor ensemble(std::move(members), c.reward.ensemble_kappa);
+  const cv::Mat image(c.camera.image_height, c.camera.image_width, CV_8UC3, cv::Scalar(90, 120, 60));
+  const std::vector<cv::Mat> frames(static_cast<std::size_t>(ensemble.history_frames()), image);
+  const int n = c.planner.samples, h = c.label.horizon;
+  Eigen::ArrayXXf v = Eigen::ArrayXXf::Constant(n, h, 0.5f), w = Eigen::ArrayXXf::Constant(n, h, 0.1f);
+  Eigen::ArrayXf tau;
+  for (auto _ : state) {
+    ensemble.set_image_history(frames);
+    ensemble.predict(v, w, tau);
+    benchmark::DoNotOptimize(tau.data());
+  }
+}
+BENCHMARK(BM_ProtocolEnsemblePlanningEvaluation)->Arg(1)->Arg(5)->Arg(9)->Unit(benchmark::kMicrosecond)
+    ->ComputeStatistics("min", min_of);
 
 // The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
 void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
