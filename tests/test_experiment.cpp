@@ -46,6 +46,18 @@ mepnav::experiment::ExperimentOptions tiny_schedule(double minutes, double time_
   return o;
 }
 
+/// The grassland stage alone in worlds/tiny.yaml: explore and `iterations` on-policy iterations of
+/// `minutes` each, no pretraining, no course (training only).
+mepnav::experiment::ExperimentOptions grassland_only_schedule(double minutes, int iterations) {
+  mepnav::experiment::ExperimentOptions o = tiny_schedule(minutes, 10);
+  o.pretrain_world.clear();
+  o.iterations = iterations;
+  o.retrain_after_course = false;
+  o.baselines.clear();
+  o.course_seeds.clear();
+  return o;
+}
+
 TEST(Experiment, TinyLoopWritesResultsAndReport) {
   mepnav::test::TempDir tmp;
   const mepnav::Config config = tiny_config();
@@ -259,23 +271,13 @@ TEST(Experiment, ResumeContinuesAnInterruptedTrainingAndEndsWhereTheWholeRunEnds
 // --resume refuses what it cannot continue, naming the file and the field.
 TEST(Experiment, ResumeRefusesAnotherConfigurationScheduleOrNothingToResume) {
   mepnav::test::TempDir tmp, empty;
-  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.2, 10);
-  o.pretrain_world.clear();
-  o.iterations = 0;
-  o.retrain_after_course = false;
-  o.baselines.clear();
-  o.course_seeds.clear();
+  mepnav::experiment::ExperimentOptions o = grassland_only_schedule(0.2, 0);
   const mepnav::Config config = tiny_config();
   mepnav::experiment::run_experiment(config, o, tmp.path(), nullptr);
   o.resume = true;
-  auto message = [&](const mepnav::Config& c, const mepnav::experiment::ExperimentOptions& opt,
-                     const std::filesystem::path& out) {
-    try {
-      mepnav::experiment::run_experiment(c, opt, out, nullptr);
-    } catch (const mepnav::Error& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
+  auto message = [](const mepnav::Config& c, const mepnav::experiment::ExperimentOptions& opt,
+                    const std::filesystem::path& out) {
+    return mepnav::test::error_of([&] { mepnav::experiment::run_experiment(c, opt, out, nullptr); });
   };
   const std::string nothing = message(config, o, empty.path());
   EXPECT_NE(nothing.find("results.json"), std::string::npos) << nothing;
@@ -306,12 +308,7 @@ TEST(Experiment, ResumeRefusesAnotherConfigurationScheduleOrNothingToResume) {
 TEST(Experiment, CounterfactualLabelsReachTheDatasets) {
   mepnav::test::TempDir with, without;
   mepnav::Config config = tiny_config();
-  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 10);
-  o.pretrain_world.clear();
-  o.iterations = 0;
-  o.retrain_after_course = false;
-  o.baselines.clear();
-  o.course_seeds.clear();
+  const mepnav::experiment::ExperimentOptions o = grassland_only_schedule(0.3, 0);
   const auto plain = mepnav::experiment::run_experiment(config, o, without.path(), nullptr);
   config.sim.counterfactual_sequences = 4;
   config.sim.counterfactual_every = 5;
@@ -351,11 +348,7 @@ TEST(Experiment, CollectionRunsSampleWithTheCollectionNoise) {
   config.sim.counterfactual_sequences = 4;
   config.sim.counterfactual_favourites = 4;
   config.sim.counterfactual_every = 5;
-  mepnav::experiment::ExperimentOptions o = tiny_schedule(0.3, 10);
-  o.pretrain_world.clear();
-  o.retrain_after_course = false;
-  o.baselines.clear();
-  o.course_seeds.clear();
+  const mepnav::experiment::ExperimentOptions o = grassland_only_schedule(0.3, 1);
   const auto r = mepnav::experiment::run_experiment(config, o, tmp.path(), nullptr);
   ASSERT_EQ(r.grassland.size(), 2u);
   ASSERT_EQ(r.grassland[1].driver, "navigate");
