@@ -21,6 +21,10 @@ namespace mepnav::nn {
 
 namespace {
 
+/// Columns per block of the per-step head in planning (sequence_branch): wide_product's own column
+/// step for the head's 64-deep first layer (24576 / 64), so both cut the columns alike.
+constexpr int kPlanningHeadBlock = 384;
+
 void check_shape(const NetworkShape& s) {
   auto problems = check(s.network);
   if (s.horizon < 1) problems.push_back({"label.horizon", "must be >= 1"});
@@ -148,7 +152,13 @@ void ModelErrorNet<Scalar>::reserve(int B, Workspace& ws, bool training) const {
   if (per_step_) ws.step_out.resize(T, B);
   else ws.head_in.resize(T * Hd, B);
   ws.head.resize(head_.size());
-  for (std::size_t i = 0; i < head_.size(); ++i) ws.head[i].resize(head_[i].out, head_cols);
+  // Planning with per-step outputs: the hidden head layers hold one column block (sequence_branch),
+  // the last one all H*B outputs.
+  const bool blocked = per_step_ && !training;
+  for (std::size_t i = 0; i < head_.size(); ++i) {
+    const bool last = i + 1 == head_.size();
+    ws.head[i].resize(head_[i].out, blocked && !last ? std::min<int>(kPlanningHeadBlock, head_cols) : head_cols);
+  }
   if (!training) return;
   ws.d_head.resize(head_.size());
   for (std::size_t i = 0; i < head_.size(); ++i) ws.d_head[i].resize(head_[i].out, head_cols);
@@ -308,13 +318,35 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
   if (per_step_) {
     // The head on every LSTM output: columns N..(T+1)N-1 of hs are h_1..h_T of all sequences, already
     // time-major and contiguous, so head1 reads them in place. e~_{t+1} of sequence n is column t*N + n.
-    const auto lstm_out = ws.hs.middleCols(N, static_cast<Eigen::Index>(T) * N);
-    for (std::size_t i = 0; i < head_.size(); ++i) {
-      if (i == 0) head_[i].forward(p, lstm_out, ws.head[i]);
-      else head_[i].forward(p, ws.head[i - 1], ws.head[i]);
-      // LeakyReLU as max(x, slope x), which equals it for 0 <= slope <= 1 (network.leaky_slope's range)
-      // and vectorises: these are H times the paper head's activations.
-      if (i + 1 < head_.size()) ws.head[i].array() = ws.head[i].array().max(slope * ws.head[i].array());
+    const Eigen::Index columns = static_cast<Eigen::Index>(T) * N;
+    const auto lstm_out = ws.hs.middleCols(N, columns);
+    // LeakyReLU as max(x, slope x), which equals it for 0 <= slope <= 1 (network.leaky_slope's range)
+    // and vectorises: these are H times the paper head's activations.
+    auto leaky = [slope](auto&& m) { m.array() = m.array().max(slope * m.array()); };
+    if (ws.training) {
+      // Training keeps every layer's H*B outputs for the backward pass.
+      for (std::size_t i = 0; i < head_.size(); ++i) {
+        if (i == 0) head_[i].forward(p, lstm_out, ws.head[i]);
+        else head_[i].forward(p, ws.head[i - 1], ws.head[i]);
+        if (i + 1 < head_.size()) leaky(ws.head[i]);
+      }
+    } else {
+      // Planning keeps nothing for a backward pass, so the whole head runs over one block of
+      // kPlanningHeadBlock columns at a time: the hidden layers' blocks (64 x 384 floats = 96 KB for
+      // the default head) stay in cache from one layer to the next, where the full (64, H*N) output
+      // (1.3 MB at H = 40, N = 128) went out to memory and back for the activation and again for the
+      // next layer. A column's arithmetic does not depend on the others' (wide_product blocks the
+      // columns itself), so the outputs are the same bits as unblocked.
+      for (Eigen::Index c0 = 0; c0 < columns; c0 += kPlanningHeadBlock) {
+        const Eigen::Index cb = std::min<Eigen::Index>(kPlanningHeadBlock, columns - c0);
+        for (std::size_t i = 0; i < head_.size(); ++i) {
+          const bool last = i + 1 == head_.size();
+          auto out = last ? ws.head[i].middleCols(c0, cb) : ws.head[i].leftCols(cb);
+          if (i == 0) head_[i].forward(p, lstm_out.middleCols(c0, cb), out);
+          else head_[i].forward(p, ws.head[i - 1].leftCols(cb), out);
+          if (!last) leaky(out);
+        }
+      }
     }
     // tau~ = max_t e~_t (Eq. 1: tau is the largest per-step deviation).
     const Scalar* e = ws.head.back().data();
