@@ -44,6 +44,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
   v("min_delta", o.min_delta); v("val_fraction", o.val_fraction);
   v("val_block", o.val_block); v("image_cache", o.image_cache); v("seed", o.seed); v("threads", o.threads);
+  v("checkpoint_seconds", o.checkpoint_seconds);
   v("loss", o.loss); v("loss_scale", o.loss_scale); v("quantile", o.quantile); v("mirror", o.mirror);
   v("rank_weight", o.rank_weight); v("rank_margin", o.rank_margin); v("rank_temperature", o.rank_temperature);
 }
@@ -264,6 +265,7 @@ std::vector<ConfigProblem> check(const TrainOptions& o) {
   c.in_range("val_fraction", o.val_fraction, 0.0, 0.9);
   c.in_range("val_block", o.val_block, 1e-3, 1e9);
   c.in_range("threads", o.threads, 0, 1024);
+  c.in_range("checkpoint_seconds", o.checkpoint_seconds, 0.0, 1e9);
   c.in_range("loss_scale", o.loss_scale, 1e-9, 1e9);
   if (!(o.quantile > 0.0 && o.quantile < 1.0)) c.add("quantile", "must be in (0, 1), got " + Checker::num(o.quantile));
   c.in_range("rank_weight", o.rank_weight, 0.0, 1e6);

@@ -294,6 +294,27 @@ TEST(Experiment, ResumeRefusesAnotherConfigurationScheduleOrNothingToResume) {
   const std::string schedule_change = message(config, longer, tmp.path());
   EXPECT_NE(schedule_change.find("options.explore_minutes"), std::string::npos) << schedule_change;
 
+  // What changes no result does not count: other train.threads and train.checkpoint_seconds, and a
+  // results.json from a version without the checkpoint_seconds key (its line removed), resume.
+  mepnav::Config neutral = config;
+  neutral.train.threads = config.train.threads == 1 ? 2 : 1;
+  neutral.train.checkpoint_seconds = config.train.checkpoint_seconds + 5;
+  EXPECT_NO_THROW(mepnav::experiment::run_experiment(neutral, o, tmp.path(), nullptr));
+  {
+    nlohmann::json j = read_json(tmp / "results.json");
+    std::string yaml = j["config_yaml"].get<std::string>();
+    const auto at = yaml.find("checkpoint_seconds:");
+    ASSERT_NE(at, std::string::npos) << yaml;
+    yaml.erase(yaml.rfind('\n', at) + 1, yaml.find('\n', at) - yaml.rfind('\n', at));
+    ASSERT_EQ(yaml.find("checkpoint_seconds"), std::string::npos);
+    j["config_yaml"] = yaml;
+    std::ofstream f(tmp / "results.json");
+    f << j.dump(2);
+  }
+  EXPECT_NO_THROW(mepnav::experiment::run_experiment(config, o, tmp.path(), nullptr));
+  const std::string still = message(other, o, tmp.path());
+  EXPECT_NE(still.find("lr"), std::string::npos) << still;
+
   // A kept step whose data is gone cannot be built on.
   std::filesystem::remove_all(tmp / "grassland/explore/dataset");
   const std::string missing = message(config, o, tmp.path());

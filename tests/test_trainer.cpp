@@ -211,6 +211,46 @@ TEST(Trainer, ResumeEqualsAnUninterruptedRun) {
   }
 }
 
+// train.checkpoint_seconds: the checkpoint and the loss curve are written on a clock (here never
+// before the last epoch), always after the last epoch, and always when the run is stopped, so the
+// stopped run still resumes to the uninterrupted run's weights; 0 writes them after every epoch.
+TEST(Trainer, CheckpointFollowsItsClockAndAStoppedRunIsAlwaysSaved) {
+  SmallRun s;
+  auto written_after_each_epoch = [&](double seconds, const std::string& name) {
+    s.config.train.checkpoint_seconds = seconds;
+    TrainRequest req;
+    req.out = (s.dir / name / "w.safetensors").string();
+    std::vector<bool> seen;
+    req.after_epoch = [&](const EpochRecord&) {
+      const bool ckpt = std::filesystem::exists(Trainer::checkpoint_path(req.out));
+      EXPECT_EQ(ckpt, std::filesystem::exists(s.dir / name / "loss_curve.png"));
+      seen.push_back(ckpt);
+      return true;
+    };
+    const auto r = Trainer(s.config).train(s.data, req);
+    EXPECT_EQ(r.log.size(), 3u);
+    return seen;
+  };
+  EXPECT_EQ(written_after_each_epoch(1e6, "clock"), (std::vector<bool>{false, false, true}));
+  EXPECT_EQ(written_after_each_epoch(0, "every"), (std::vector<bool>{true, true, true}));
+
+  s.config.train.checkpoint_seconds = 1e6;
+  TrainRequest full;
+  full.out = (s.dir / "full" / "w.safetensors").string();
+  Trainer(s.config).train(s.data, full);
+  TrainRequest part;
+  part.out = (s.dir / "part" / "w.safetensors").string();
+  part.after_epoch = [](const EpochRecord& r) { return r.epoch < 2; };  // stopped after epoch 2
+  EXPECT_TRUE(Trainer(s.config).train(s.data, part).interrupted);
+  ASSERT_TRUE(std::filesystem::exists(Trainer::checkpoint_path(part.out)));
+  TrainRequest resume;
+  resume.out = part.out;
+  resume.resume = true;
+  const auto rr = Trainer(s.config).train(s.data, resume);
+  EXPECT_EQ(rr.log.size(), 3u);
+  EXPECT_EQ(load_params(s.config, part.out), load_params(s.config, full.out));
+}
+
 TEST(Trainer, PlateauStopsEarlyAndKeepsBest) {
   SmallRun s;
   s.config.train.epochs = 20;

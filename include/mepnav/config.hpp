@@ -94,6 +94,12 @@ struct TrainOptions {
   bool image_cache = true;  ///< keep decoded images in <dataset>/image_cache_RxC.bin between runs
   std::uint64_t seed = 0;
   int threads = 0;          ///< 0 = all cores
+  /// s: the trainer writes its checkpoint (OUT.checkpoint, 40 MB for the paper's network) and
+  /// loss_curve.png after an epoch only when this long has passed since the last checkpoint, and
+  /// always after the run's last epoch and when the run is stopped (TrainRequest::after_epoch), so
+  /// that a killed process loses at most this much training plus the running epoch. 0 = after every
+  /// epoch. Changes no result (docs/training.md, "What one run does").
+  double checkpoint_seconds = 60.0;
   TrainLoss loss = TrainLoss::kMse;  ///< mse (paper) | weighted | quantile
   double loss_scale = 0.1;  ///< m, weighted: a target of loss_scale metres weighs twice a zero target
   double quantile = 0.8;    ///< quantile: the level q of the pinball loss, in (0, 1)

@@ -158,6 +158,21 @@ fs::path step_dir(const fs::path& out, const std::string& stage, std::size_t i) 
   return out / stage / ("iter_" + std::to_string(i + 1));
 }
 
+// The experiment's configuration as --resume compares it with this run's: the keys that change no
+// result (train.threads: the same weights with any thread count; train.checkpoint_seconds) are taken
+// from this run, and keys the experiment's version did not write get their defaults. A text that no
+// longer parses is compared as it stands (and so differs).
+std::string comparable_config_yaml(const std::string& experiment_yaml, const Config& now) {
+  try {
+    Config was = parse_config(experiment_yaml, "results.json config_yaml");
+    was.train.threads = now.train.threads;
+    was.train.checkpoint_seconds = now.train.checkpoint_seconds;
+    return to_yaml(was);
+  } catch (const std::exception&) {
+    return experiment_yaml;
+  }
+}
+
 // --resume: what OUT/results.json says is done, checked against this configuration and schedule,
 // and every kept step's files checked to be there.
 ExperimentResult read_resume_state(const fs::path& out, const Config& config, const ExperimentOptions& o) {
@@ -170,7 +185,7 @@ ExperimentResult read_resume_state(const fs::path& out, const Config& config, co
   std::stringstream text;
   text << in.rdbuf();
   ExperimentResult prior = experiment_result_from_json(text.str(), source);
-  const LineDifference d = first_difference(prior.config_yaml, to_yaml(config));
+  const LineDifference d = first_difference(comparable_config_yaml(prior.config_yaml, config), to_yaml(config));
   if (d.line > 0)
     throw Error({source, 0, 0, "config_yaml"},
                 "--resume with another configuration: its line " + std::to_string(d.line) + " is '" + d.was +

@@ -560,6 +560,15 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   }
   auto epoch_rate_start = Clock::now();
   std::size_t samples_seen = 0;
+  // train.checkpoint_seconds: the 40 MB checkpoint and the PNG are written on a clock, not every
+  // epoch; where no checkpoint is written the run's state lives on in memory and the next one (or
+  // the last epoch's, or the stop's) carries all of it, so a resume continues exactly either way.
+  auto last_checkpoint = Clock::now();
+  auto save_state = [&] {
+    write_checkpoint(checkpoint, net, best, adam, rng, st, identity);
+    write_loss_curve(out_dir / "loss_curve.png", st.log, st.best_epoch);
+    last_checkpoint = Clock::now();
+  };
   while (!st.finished) {
     const int epoch = st.epochs_done + 1;
     const auto t0 = Clock::now();
@@ -676,9 +685,10 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     st.epochs_done = epoch;
     st.plateau_stop = st.plateau >= tr.patience;
     st.finished = st.plateau_stop || epoch >= tr.epochs;
-    write_checkpoint(checkpoint, net, best, adam, rng, st, identity);
+    const bool saved = st.finished || !(tr.checkpoint_seconds > 0) ||
+                       std::chrono::duration<double>(Clock::now() - last_checkpoint).count() >= tr.checkpoint_seconds;
+    if (saved) save_state();
     write_log_csv(out_dir / "train_log.csv", st.log);
-    write_loss_curve(out_dir / "loss_curve.png", st.log, st.best_epoch);
     if (log) {
       if (!per_step && loss.form == TrainLoss::kMse) {
         *log << "epoch " << epoch << " done: train MSE " << std::setprecision(5) << rec.train_loss << ", validation MSE "
@@ -695,6 +705,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       *log << ", " << std::setprecision(3) << rec.seconds << " s" << (st.plateau_stop ? ", plateau: stopping" : "") << "\n";
     }
     if (request.after_epoch && !request.after_epoch(rec)) {
+      if (!saved) save_state();  // a stopped run can always be resumed from where it stopped
       result.interrupted = true;
       break;
     }

@@ -1,8 +1,9 @@
 // Issue 3 section 7 (b): training throughput of the default network, batch 32, in samples/s
 // (items_per_second), with 1 thread and with all threads. One iteration = a Trainer run of 3 epochs over a
 // synthetic 96 x 128, H = 20 dataset held in memory (fill_batch, forward, backward, fixed-order
-// reduction, Adam, and the per-epoch checkpoint / log / plot writes; train.val_fraction 0, so there is
-// no validation pass: the epoch's validation figures are its running ones). Target >= 500 samples/s on
+// reduction, Adam, the per-epoch log and, with the default train.checkpoint_seconds (60 s; an epoch
+// here is about a second), the checkpoint and plot once, after the last epoch; train.val_fraction 0,
+// so there is no validation pass: the epoch's validation figures are its running ones). Target >= 500 samples/s on
 // one thread. Run: bench_training --benchmark_format=json --benchmark_repetitions=5
 //   --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
