@@ -7,6 +7,7 @@
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR] [--resume]   (docs/experiment.md)
 //   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
+//   mepnav-sim compare DIR[,DIR...] DIR[,DIR...] [--arm NAME | --arm-a NAME --arm-b NAME] [--out FILE.md]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
 #include <CLI/CLI.hpp>
 
@@ -23,6 +24,7 @@
 #include "cli_common.hpp"
 #include "mepnav/config.hpp"
 #include "mepnav/error.hpp"
+#include "mepnav/experiment/compare.hpp"
 #include "mepnav/experiment/evaluation.hpp"
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/nn/model_error_net.hpp"
@@ -259,6 +261,27 @@ void evaluate_cmd(const EvaluateArgs& a) {
             << r.attempts.size() << ",\"wall_s\":" << r.wall_s << "}" << std::endl;
 }
 
+struct CompareArgs {
+  std::string a, b, arm = "learned", arm_a, arm_b, out;
+};
+
+std::vector<std::string> split_list(const std::string& list) {
+  std::vector<std::string> items;
+  std::stringstream in(list);
+  for (std::string item; std::getline(in, item, ',');)
+    if (!item.empty()) items.push_back(item);
+  return items;
+}
+
+void compare_cmd(const CompareArgs& c) {
+  experiment::CompareSide a{split_list(c.a), c.arm_a.empty() ? c.arm : c.arm_a};
+  experiment::CompareSide b{split_list(c.b), c.arm_b.empty() ? c.arm : c.arm_b};
+  const auto r = experiment::compare_attempts(experiment::read_compare_side(a), experiment::read_compare_side(b));
+  const std::string md = experiment::compare_markdown(r, a, b);
+  if (!c.out.empty()) io::write_file_atomically(c.out, md);
+  std::cout << md;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -350,6 +373,16 @@ int main(int argc, char** argv) {
   evaluate_sub->add_option("--worlds", evaluate.worlds, "training: directory with trees.yaml and grassland.yaml; default ./worlds");
   evaluate_sub->add_option("--reference", evaluate.reference, "arm the others are compared with; default learned, else the first");
 
+  CompareArgs compare;
+  auto* compare_sub = app.add_subcommand(
+      "compare", "pair the attempts of two evaluations (same course seeds, trainings in order): McNemar, collision differences");
+  compare_sub->add_option("a", compare.a, "A: evaluate --out directories, comma-separated (their training groups in order)")->required();
+  compare_sub->add_option("b", compare.b, "B: the same for the other side")->required();
+  compare_sub->add_option("--arm", compare.arm, "the arm to read on both sides")->default_val("learned");
+  compare_sub->add_option("--arm-a", compare.arm_a, "A's arm (default --arm)");
+  compare_sub->add_option("--arm-b", compare.arm_b, "B's arm (default --arm)");
+  compare_sub->add_option("--out", compare.out, "also write the Markdown here (atomically)");
+
   return mepnav::cli::run(app, argc, argv, [&] {
     if (run_sub->parsed()) run_cmd(run);
     else if (render_sub->parsed()) render_cmd(render);
@@ -357,5 +390,6 @@ int main(int argc, char** argv) {
     else if (course_sub->parsed()) course_cmd(course);
     else if (experiment_sub->parsed()) experiment_cmd(experiment);
     else if (evaluate_sub->parsed()) evaluate_cmd(evaluate);
+    else if (compare_sub->parsed()) compare_cmd(compare);
   });
 }
