@@ -133,6 +133,7 @@ TEST(CourseScorer, ResetMeansFailureAndCollisionsAreCounted) {
   s.update(0.3, {0.06, 0}, false, true, 0.01);  // a second contact
   EXPECT_FALSE(s.finished());
   EXPECT_EQ(s.result().collisions, 2);
+  EXPECT_EQ(s.result().collision_times_s, (std::vector<double>{0.1, 0.3}));
   EXPECT_TRUE(s.update(0.4, {2.0, 1.0}, true, false, 0.0));
   EXPECT_FALSE(s.result().success);
   EXPECT_EQ(s.result().end_reason, "stuck");
@@ -155,6 +156,16 @@ TEST(CourseScorer, JsonHasEveryField) {
   EXPECT_EQ(j["method"], "goal-only");
   EXPECT_EQ(j["success"], true);
   EXPECT_EQ(j["waypoints_total"], 1);
+  EXPECT_TRUE(j["collision_times_s"].is_array());
+  // Contact times survive the round trip; a result written before they existed reads as none.
+  s.result().collision_times_s = {1.5, 42.25};
+  const auto back = mepnav::experiment::course_result_from_json(to_json(s.result()), "course.json");
+  EXPECT_EQ(back.collision_times_s, (std::vector<double>{1.5, 42.25}));
+  auto old = to_json(s.result());
+  old.erase("collision_times_s");
+  EXPECT_TRUE(mepnav::experiment::course_result_from_json(old, "course.json").collision_times_s.empty());
+  old["collision_times_s"] = "soon";
+  EXPECT_THROW(mepnav::experiment::course_result_from_json(old, "course.json"), mepnav::Error);
 }
 
 TEST(CourseScorer, EmptyCourseIsAnError) { EXPECT_THROW(CourseScorer({}, CourseOptions{}), mepnav::Error); }

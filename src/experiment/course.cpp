@@ -55,7 +55,8 @@ nlohmann::json to_json(const CourseResult& c) {
   nlohmann::json j = {{"method", to_string(c.method)}, {"success", c.success},
                       {"waypoints_reached", c.waypoints_reached}, {"waypoints_total", c.waypoints_total},
                       {"collisions", c.collisions}, {"resets", c.resets}, {"time_s", c.time_s},
-                      {"path_length_m", c.path_length_m}, {"end_reason", c.end_reason}, {"seed", c.seed}};
+                      {"path_length_m", c.path_length_m}, {"end_reason", c.end_reason}, {"seed", c.seed},
+                      {"collision_times_s", c.collision_times_s}};
   if (std::isfinite(c.oracle_rank_correlation)) j["oracle_rank_correlation"] = c.oracle_rank_correlation;
   if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
   if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
@@ -85,6 +86,8 @@ CourseResult course_result_from_json(const nlohmann::json& j, const std::string&
   get("path_length_m", c.path_length_m);
   get("end_reason", c.end_reason);
   get("seed", c.seed);
+  // Written since session 16; older course results have none (the count above still holds).
+  if (j.contains("collision_times_s")) get("collision_times_s", c.collision_times_s);
   // The oracle fields are written only when finite (to_json); absent means NaN.
   if (j.contains("oracle_rank_correlation")) get("oracle_rank_correlation", c.oracle_rank_correlation);
   if (j.contains("oracle_rank_correlation_end")) get("oracle_rank_correlation_end", c.oracle_rank_correlation_end);
@@ -125,7 +128,10 @@ bool CourseScorer::update(double t, const Eigen::Vector2d& p, bool reset, bool n
   }
   result_.time_s = t - t0_;
   if (std::isfinite(step_distance) && step_distance > 0) result_.path_length_m += step_distance;
-  if (new_collision) ++result_.collisions;
+  if (new_collision) {
+    ++result_.collisions;
+    result_.collision_times_s.push_back(t - t0_);
+  }
   // Order matters: only the current waypoint can be reached (a later one passed early does not count).
   if ((p - waypoints_[static_cast<std::size_t>(next_)]).norm() <= options_.reach_radius) {
     ++next_;

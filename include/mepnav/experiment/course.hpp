@@ -60,6 +60,10 @@ struct CourseResult {
   int waypoints_reached = 0;   ///< in order
   int waypoints_total = 0;
   int collisions = 0;          ///< new contacts with rigid obstacles
+  /// s from the start, one per counted contact (the step that began it), so that a contact can be
+  /// matched with the shadow oracle's log (oracle_agreement.csv, whose t is simulation time: the
+  /// same clock plus the start's time, 0 in the simulator). Empty in files written before session 16.
+  std::vector<double> collision_times_s;
   int resets = 0;              ///< stuck resets (the first one ends the course)
   double time_s = 0;           ///< from the start to the end of the attempt (success, failure or limit)
   double path_length_m = 0;    ///< realized path length
