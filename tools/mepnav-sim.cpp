@@ -229,6 +229,15 @@ struct EvaluateArgs {
   bool resume = false;
 };
 
+/// The non-empty items of a comma-separated list (--arms, compare's directory lists).
+std::vector<std::string> split_list(const std::string& list) {
+  std::vector<std::string> items;
+  std::stringstream in(list);
+  for (std::string item; std::getline(in, item, ',');)
+    if (!item.empty()) items.push_back(item);
+  return items;
+}
+
 void evaluate_cmd(const EvaluateArgs& a) {
   if (a.quick && a.small_network) throw Error({"", 0, 0, "--small-network"}, "give --quick or --small-network, not both");
   const Config config = load_config_or_default(a.common.config, simulator_base(a.quick || a.small_network));
@@ -236,9 +245,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   experiment::EvaluationRequest req;
   req.schedule = training_schedule(a.quick, a.worlds, a.minutes_scale);
   req.config = config;
-  std::stringstream list(a.arms);
-  for (std::string m; std::getline(list, m, ',');)
-    if (!m.empty()) req.arms.push_back(experiment::standard_arm(m));
+  for (const auto& m : split_list(a.arms)) req.arms.push_back(experiment::standard_arm(m));
   for (const auto& spec : a.named_arms) req.arms.push_back(experiment::parse_arm(spec, config));
   req.course_seeds = experiment::parse_seed_list(a.seeds, "--seeds");
   bool weights_needed = false;
@@ -264,14 +271,6 @@ void evaluate_cmd(const EvaluateArgs& a) {
 struct CompareArgs {
   std::string a, b, arm = "learned", arm_a, arm_b, out;
 };
-
-std::vector<std::string> split_list(const std::string& list) {
-  std::vector<std::string> items;
-  std::stringstream in(list);
-  for (std::string item; std::getline(in, item, ',');)
-    if (!item.empty()) items.push_back(item);
-  return items;
-}
 
 void compare_cmd(const CompareArgs& c) {
   experiment::CompareSide a{split_list(c.a), c.arm_a.empty() ? c.arm : c.arm_a};

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mepnav/error.hpp"
+#include "json_field.hpp"
 
 namespace mepnav::experiment {
 
@@ -20,11 +21,9 @@ namespace {
 
 template <class T>
 T field_of(const nlohmann::json& j, const char* key, const std::string& source, const std::string& field) {
-  try {
-    return j.at(key).get<T>();
-  } catch (const nlohmann::json::exception&) {
-    throw Error({source, 0, 0, field + key}, "missing or not of the right type");
-  }
+  T value{};
+  detail::read_field(j, key, value, source, field);
+  return value;
 }
 
 CompareSummary summarise_side(const std::vector<CompareAttempt>& attempts, std::uint64_t seed, int resamples) {

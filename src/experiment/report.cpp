@@ -10,6 +10,7 @@
 #include "mepnav/error.hpp"
 #include "mepnav/experiment/experiment.hpp"
 #include "mepnav/io/csv.hpp"
+#include "json_field.hpp"
 
 namespace mepnav::experiment {
 
@@ -34,15 +35,7 @@ nlohmann::json course_json(const CourseAttempt& a) {
   return j;
 }
 
-// Reads j[key] into value; a missing or mistyped field names `field` in the error.
-template <class T>
-void read_field(const nlohmann::json& j, const char* key, T& value, const std::string& source, const std::string& field) {
-  try {
-    value = j.at(key).get<T>();
-  } catch (const nlohmann::json::exception&) {
-    throw Error({source, 0, 0, field + key}, "missing or not of the right type");
-  }
-}
+using detail::read_field;
 
 IterationRow row_from_json(const nlohmann::json& j, const std::string& source, const std::string& field) {
   IterationRow r;
