@@ -51,6 +51,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
   v("gamma", o.gamma); v("gamma_reference_samples", o.gamma_reference_samples); v("iterations", o.iterations); v("seed", o.seed); v("allow_reverse", o.allow_reverse);
+  v("escape_samples", o.escape_samples);
 }
 template <class V> void visit(RewardOptions& o, V& v) {
   v("alpha", o.alpha); v("beta", o.beta); v("sigma", o.sigma); v("form", o.form);
@@ -288,6 +289,11 @@ std::vector<ConfigProblem> check(const PlannerOptions& o) {
   c.in_range("gamma", o.gamma, 0.0, 1e6);
   c.in_range("gamma_reference_samples", o.gamma_reference_samples, 0, 1 << 20);
   c.in_range("iterations", o.iterations, 1, 1000);
+  // Escape samples replace drawn ones: at least one sample must stay random, or the planner only
+  // ever bends its own mean and never explores speed.
+  if (o.escape_samples < 0 || o.escape_samples >= o.samples)
+    c.add("escape_samples", "must be in [0, " + std::to_string(o.samples - 1) +
+                                "] (samples - 1: at least one sample stays random), got " + std::to_string(o.escape_samples));
   return c.take();
 }
 std::vector<ConfigProblem> check(const RewardOptions& o) {

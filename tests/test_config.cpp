@@ -20,6 +20,7 @@ TEST(Config, DefaultsAreThePapers) {
   EXPECT_EQ(c.planner.samples, 128);
   EXPECT_DOUBLE_EQ(c.planner.noise_std[0], 0.5);
   EXPECT_DOUBLE_EQ(c.planner.gamma, 50.0);
+  EXPECT_EQ(c.planner.escape_samples, 0);  // all N drawn, as in the paper
   EXPECT_DOUBLE_EQ(c.reward.beta, 0.1);
   EXPECT_DOUBLE_EQ(c.reward.sigma, 10.0);
   EXPECT_TRUE(check(c).empty());
@@ -81,6 +82,9 @@ TEST(Config, OutOfRange) {
   EXPECT_EQ(error_of("sim:\n  collection_noise_std: [0, -0.5]\n"),
             "mepnav.yaml:2:25: field 'sim.collection_noise_std': entries must both be 0 (the planner's noise_std) or "
             "both in (0, 1000] (got [0, -0.5])");
+  EXPECT_EQ(error_of("planner:\n  escape_samples: 128\n"),
+            "mepnav.yaml:2:19: field 'planner.escape_samples': must be in [0, 127] (samples - 1: at least one sample "
+            "stays random), got 128");
   // One horizon key (label.horizon); the planner key of earlier versions is refused with a pointer.
   EXPECT_EQ(error_of("label: {horizon: 10}\nplanner: {horizon: 20}\n"),
             "mepnav.yaml:2:11: field 'planner.horizon': unknown key: the horizon is label.horizon, one key for the "
@@ -109,6 +113,7 @@ TEST(Config, YamlRoundTrip) {
   c.train.seed = 12345;
   c.reward.form = TraversabilityForm::kPaper;
   c.planner.allow_reverse = true;
+  c.planner.escape_samples = 9;
   c.network.path_layers = {3, 1};
   c.network.path_heights = {0.0, 0.6, 0.1 + 0.2};  // 0.30000000000000004 survives the text
   c.network.path_offsets = {-0.35, 0.0, 0.35};
@@ -119,6 +124,7 @@ TEST(Config, YamlRoundTrip) {
   EXPECT_EQ(back.network.head_hidden, (std::vector<int>{8, 4, 2}));
   EXPECT_EQ(back.train.seed, 12345u);
   EXPECT_TRUE(back.planner.allow_reverse);
+  EXPECT_EQ(back.planner.escape_samples, 9);
   EXPECT_EQ(back.network.path_layers, (std::vector<int>{3, 1}));
   EXPECT_EQ(back.network.path_heights, (std::vector<double>{0.0, 0.6, 0.1 + 0.2}));
   EXPECT_EQ(back.network.path_offsets, (std::vector<double>{-0.35, 0.0, 0.35}));

@@ -361,5 +361,61 @@ TEST(Mppi, GammaFollowsN) {
   EXPECT_NEAR(fixed_1024 / at_128, 8.0, 2.0);         // without it the count grows like N
 }
 
+
+TEST(Mppi, EscapeSamplesBendTheMeanAndLeaveTheDrawsAlone) {
+  PlannerOptions o;
+  o.samples = 16;
+  o.noise_std = {0.3, 0.3};
+  o.seed = 11;
+  FixedReward reward;
+  reward.values = Eigen::ArrayXf::Zero(16);
+  const int horizon = 6;
+  FixedPlanner drawn(o, horizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  o.escape_samples = 5;
+  FixedPlanner escape(o, horizon, paper_limits(), DubinsModelf(ModelOptions{}), reward);
+  drawn.plan({0, 0, 0}, {3, 0});
+  escape.plan({0, 0, 0}, {3, 0});
+  // The first 11 samples are the same draws, bit for bit.
+  EXPECT_TRUE((drawn.samples_v().topRows(11) == escape.samples_v().topRows(11)).all());
+  EXPECT_TRUE((drawn.samples_omega().topRows(11) == escape.samples_omega().topRows(11)).all());
+  // The last five: mu = 0, u_{-1} = 0, beta = 0.5, so omega_t = offset (1 - 0.5^(t+1)) with the
+  // offsets -1, -0.5, 0, 0.5, 1 (omega_max = 1) and v_t = 0.
+  const float offsets[5] = {-1.0f, -0.5f, 0.0f, 0.5f, 1.0f};
+  for (int j = 0; j < 5; ++j)
+    for (int t = 0; t < horizon; ++t) {
+      EXPECT_FLOAT_EQ(escape.samples_omega()(11 + j, t), offsets[j] * (1.0f - std::pow(0.5f, float(t + 1))))
+          << "sample " << 11 + j << ", step " << t;
+      EXPECT_EQ(escape.samples_v()(11 + j, t), 0.0f);
+    }
+}
+
+TEST(Mppi, EscapeSamplesTurnAwayFromADangerSeenLate) {
+  // The planner has settled on driving straight at full speed; then an obstacle appears 1.2 m ahead.
+  // With narrow noise every drawn sample runs into it; an escape sample turns away.
+  auto best_reward_after_the_obstacle_appears = [](int escape_samples) {
+    PlannerOptions o;
+    o.samples = 32;
+    o.noise_std = {0.05, 0.05};
+    o.escape_samples = escape_samples;
+    const ModelOptions m;
+    const int horizon = 20;
+    CompositeReward reward;
+    reward.emplace<GoalReward>(1.0f, float(reward_eta(m.v_max, horizon, m.dt)));
+    auto* obstacles = reward.emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, 0.2);
+    MppiPlanner<DubinsModelf, CompositeReward> planner(o, horizon, ControlLimits::from(m, false), DubinsModelf(m),
+                                                       std::move(reward));
+    for (int k = 0; k < 300; ++k) planner.plan({0, 0, 0}, {10, 0});
+    // Settled: straight ahead at 0.4-0.6 m/s (the narrow noise moves the mean slowly), so the
+    // straight rollouts reach 0.8-1.2 m, into the disc's reach (0.3 + 0.2 m around x = 1.2 m).
+    EXPECT_GT(planner.mean()(0, 0), 0.35f);
+    EXPECT_LT(std::fabs(planner.mean()(0, 1)), 0.05f);
+    obstacles->set_circles({Circle{1.2, 0.0, 0.3}});
+    planner.plan({0, 0, 0}, {10, 0});
+    return planner.stats().best_reward;
+  };
+  EXPECT_LT(best_reward_after_the_obstacle_appears(0), 0.0f);  // every sample hits (-10 + progress)
+  EXPECT_GT(best_reward_after_the_obstacle_appears(7), 0.0f);  // a bent sample misses it
+}
+
 }  // namespace
 }  // namespace mepnav

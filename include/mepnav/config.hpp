@@ -133,6 +133,13 @@ struct PlannerOptions {
   int iterations = 1;
   std::uint64_t seed = 0;
   bool allow_reverse = false;            ///< v in [-v_max, v_max] instead of [0, v_max]
+  /// Escape samples (mepnav's, not the paper's; docs/planner.md, "Escape samples"): the last
+  /// escape_samples of the N samples are not drawn but are the mean sequence mu bent by a constant
+  /// turn-rate offset, spread evenly over [-omega_max, omega_max] (one sample: the mean itself), then
+  /// filtered and clipped like the others. Gaussian noise around mu keeps every sample near the
+  /// current plan, so a danger seen late leaves no candidate that turns away (issue 11's shadow
+  /// oracle: half the dangerous steps had none). 0 = the paper (all N drawn).
+  int escape_samples = 0;
 };
 
 enum class TraversabilityForm { kContinuous, kPaper };

@@ -201,6 +201,17 @@ class MppiPlanner {
     }
     const float beta = float(options_.smoothing), keep = 1.0f - beta;
     const float sv = float(options_.noise_std[0]), sw = float(options_.noise_std[1]);
+    // Escape samples (PlannerOptions::escape_samples): the last M rows get eps_v = 0 and a constant
+    // eps_omega = offset_j / s_omega, so that after the filter they follow mu_t + (0, offset_j); the
+    // offsets are spread evenly over [-omega_max, omega_max] (M = 1: 0, the mean itself). They are
+    // written over the draws (or the override), so the random stream is the same for every M.
+    const int escape = std::min(std::max(options_.escape_samples, 0), n_ - 1);
+    for (int j = 0; j < escape; ++j) {
+      const float offset = escape == 1 ? 0.0f : limits_.omega_max * (2.0f * float(j) / float(escape - 1) - 1.0f);
+      const int row = n_ - escape + j;
+      eps_v_.row(row).setZero();
+      eps_w_.row(row).setConstant(offset / sw);
+    }
     // PDDM filters the unclipped samples (u_{i,t-1} before clipping) and clips afterwards; the first
     // step is anchored to the action actually executed last.
     v_.col(0) = beta * (mu_(0, 0) + sv * eps_v_.col(0)) + keep * executed_.x();
