@@ -10,6 +10,7 @@ label:
   history_spacing: 10  # grid steps between the two frames: 1 s at dt = 0.1 s
 sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
+  counterfactual_favourites: 0  # (paper: none); the simulator default also labels the planner's 4 favourites
   collection_noise_std: [0, 0]  # data collected with the planner's own noise (the simulator default collects with 0.5)
 planner:
   noise_std: [0.5, 0.5]         # the paper's MPPI noise for the course too; the simulator default plans the course with 0.3

@@ -35,6 +35,14 @@ Config simulator_defaults() {
   // with per-step outputs, 56/60 against 44/60 at every third step on the validation course seeds
   // (16 / 4, p = 0.012), 52/60 against 50/60 on the main ones (docs/results.md, "Session 12").
   c.sim.counterfactual_every = 1;
+  // The planner's four favourites of each recorded step as counterfactuals too (hard examples: the
+  // candidates the planner picks because the network rates them lowest, labelled with their exact
+  // tau). With the protocol's nine-member ensembles (27 trainings, planner as shipped) the contacts fell
+  // from 0.78 to 0.52 per attempt on the main course seeds and from 0.87 to 0.52 on the validation ones,
+  // pooled paired difference -0.31 [-0.57, -0.03], at 52/60 against 52/60 and 50/60 against 54/60
+  // successes (pooled 11 / 15, p = 0.56) (docs/results.md, "Session 17"). Session 8, with its far
+  // weaker planner, had found no effect.
+  c.sim.counterfactual_favourites = 4;
   // Footprint path features (docs/network.md, "Path features"; docs/results.md, "Session 8"): the
   // last conv layer read at 0.6 m above the path's centre line and 0.35 m to either side (about
   // half the simulated robot's 0.67 m width), where a contact happens.
