@@ -5,7 +5,9 @@
 # attempt, and the goal-only and geometric baselines. Writes out/experiment/report.md.
 # Then the evaluation protocol in small: the learned planner as an ensemble of nine quick trainings
 # (training seeds 0-8, the protocol's ensemble size; docs/results.md, "Session 15") against the
-# baselines and the oracle on course seeds 0-2. Writes out/evaluation/evaluation.md.
+# baselines and the oracle on course seeds 0-2. Writes out/evaluation/evaluation.md. Training seed 0
+# is the quick experiment's own training (--trained: the same weights, bit for bit), so eight run,
+# four on each core.
 # It also labels the example run the repo ships (examples/data/example_run) into out/example-dataset.
 #   bash scripts/main-job.sh BUILD_DIR
 set -euo pipefail
@@ -26,9 +28,9 @@ echo "main-job: quick experiment finished in $((end - start)) s" >&2
 echo "main-job: report: $repo/out/experiment/report.md (results: out/experiment/results.json)" >&2
 start=$(date +%s)
 "$build_dir/mepnav-sim" evaluate --world worlds/grassland.yaml --quick --train-seeds 0-8 --ensemble 9 --seeds 0-2 \
-  --out out/evaluation --worlds worlds > /dev/null
+  --trained out/experiment --out out/evaluation --worlds worlds > /dev/null
 end=$(date +%s)
-echo "main-job: evaluation (ensemble of 9 quick trainings, course seeds 0-2) finished in $((end - start)) s" >&2
+echo "main-job: evaluation (ensemble of 9 quick trainings, 8 of them new, course seeds 0-2) finished in $((end - start)) s" >&2
 # One line per arm: successes of attempts (docs/experiment.md, "The figures").
 sed -n 's/^| \([a-z-]*\) | \([0-9]*\) | \([0-9]*\/[0-9]*\) \(\[[^]]*\]\) | \([0-9.]*\).*/main-job: \1: \3 courses completed \4, \5 collisions per attempt/p' \
   out/evaluation/evaluation.md | head -4 >&2

@@ -219,6 +219,75 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   for (std::size_t i = 0; i < result.attempts.size(); ++i)
     EXPECT_EQ(ex::to_json(continued.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
 
+  // --trained: an experiment of the same schedule with its course step (course seed, time limit and
+  // retraining of its own) stands in for training seed 1. Its grassland weights are the ones evaluate
+  // trains, bit for bit, so its attempts come out the same, and only training seed 0 is trained.
+  {
+    ex::ExperimentOptions with_course = r.schedule;
+    with_course.seed = 1;
+    with_course.course_seeds = {5};
+    with_course.baselines = {};
+    with_course.course.time_limit_s = 8;
+    mepnav::Config seeded = r.config;
+    seeded.train.seed = 1;
+    seeded.train.threads = 2;  // the weights do not depend on it
+    mepnav::test::TempDir experiment_dir;
+    ex::run_experiment(seeded, with_course, experiment_dir.path(), nullptr);
+    ASSERT_TRUE(std::filesystem::exists(experiment_dir / "course"));
+    ex::EvaluationRequest reused = r;
+    reused.trained = {experiment_dir.path()};
+    std::ostringstream reused_progress;
+    reused.progress = &reused_progress;
+    mepnav::test::TempDir tmp6;
+    const auto taken = ex::evaluate(world, reused, tmp6.path());
+    ASSERT_EQ(taken.trainings.size(), 2u);
+    EXPECT_TRUE(taken.trainings[0].reused_from.empty());
+    EXPECT_TRUE(std::filesystem::equivalent(taken.trainings[1].reused_from,
+                                            experiment_dir / "grassland/iter_1/weights.safetensors"));
+    EXPECT_EQ(read(tmp6 / taken.trainings[1].weights), read(experiment_dir / "grassland/iter_1/weights.safetensors"));
+    EXPECT_NE(reused_progress.str().find("[train seed 0] experiment:"), std::string::npos) << reused_progress.str();
+    EXPECT_EQ(reused_progress.str().find("[train seed 1] experiment:"), std::string::npos) << reused_progress.str();
+    ASSERT_EQ(taken.attempts.size(), result.attempts.size());
+    for (std::size_t i = 0; i < result.attempts.size(); ++i)
+      EXPECT_EQ(ex::to_json(taken.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
+    const auto json = nlohmann::json::parse(read(tmp6 / "evaluation.json"));
+    EXPECT_EQ(json["trainings"][1]["reused_from"], taken.trainings[1].reused_from);
+    EXPECT_FALSE(json["trainings"][0].contains("reused_from"));
+    EXPECT_CONTAINS(read(tmp6 / "evaluation.md"), "training seed 1's weights taken from the experiment");
+    // Checked before anything runs: a seed the evaluation does not train, the same directory twice,
+    // another configuration, an unfinished experiment.
+    mepnav::test::TempDir tmp7;
+    ex::EvaluationRequest bad = reused;
+    bad.progress = nullptr;
+    bad.train_seeds = {0, 2};
+    EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, tmp7.path()); }),
+                    "training seed 1 is not one of --train-seeds");
+    bad = reused;
+    bad.progress = nullptr;
+    bad.trained = {experiment_dir.path(), experiment_dir.path()};
+    EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, tmp7.path()); }), "given twice");
+    bad = reused;
+    bad.progress = nullptr;
+    bad.config.train.lr *= 2;
+    EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, tmp7.path()); }),
+                    "--trained with another configuration");
+    bad = reused;
+    bad.progress = nullptr;
+    bad.schedule.iterations = 2;
+    EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, tmp7.path()); }),
+                    "--trained with another schedule");
+    mepnav::test::TempDir unfinished;
+    auto recorded = nlohmann::json::parse(read(experiment_dir / "results.json"));
+    recorded["grassland"].erase(recorded["grassland"].size() - 1);
+    std::ofstream(unfinished / "results.json") << recorded.dump();
+    bad = reused;
+    bad.progress = nullptr;
+    bad.trained = {unfinished.path()};
+    EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, tmp7.path()); }),
+                    "the experiment's training is not finished (0 of 0 pretraining and 1 of 2 grassland steps");
+    EXPECT_FALSE(std::filesystem::exists(tmp7 / "train_seed_0"));
+  }
+
   // The same weights given as a file: the same attempt, bit for bit.
   ex::EvaluationRequest given = r;
   given.train_seeds.clear();

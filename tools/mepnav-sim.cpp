@@ -5,7 +5,7 @@
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR] [--resume]   (docs/experiment.md)
-//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick]] [--arms ...]
+//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick] [--trained DIR]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 //   mepnav-sim compare DIR[,DIR...] DIR[,DIR...] [--arm NAME | --arm-a NAME --arm-b NAME] [--out FILE.md]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
@@ -227,6 +227,7 @@ struct EvaluateArgs {
   std::string worlds;
   std::string reference;
   bool resume = false;
+  std::vector<std::string> trained;
 };
 
 /// The non-empty items of a comma-separated list (--arms, compare's directory lists).
@@ -256,6 +257,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   else if (weights_needed && req.weights.empty()) req.train_seeds = {0, 1, 2};
   req.ensemble = a.ensemble;
   req.resume = a.resume;
+  for (const auto& dir : a.trained) req.trained.emplace_back(dir);
   req.course = req.schedule.course;
   req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
   if (a.time_limit > 0) req.course.time_limit_s = a.time_limit;
@@ -356,6 +358,10 @@ int main(int argc, char** argv) {
   evaluate_sub->add_flag("--resume", evaluate.resume,
                          "continue the trainings of an interrupted evaluation in --out (experiment --resume for each "
                          "train_seed_T with a results.json); the attempts run again");
+  evaluate_sub->add_option("--trained", evaluate.trained,
+                           "a finished experiment directory (e.g. experiment --quick's --out) whose training stands in "
+                           "for its training seed's: its configuration and schedule must be this evaluation's (the same "
+                           "weights, bit for bit); repeatable");
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
   evaluate_sub->add_flag("--small-network", evaluate.small_network,
                          "train with the full schedule's minutes and the quick network (like experiment --small-network)");

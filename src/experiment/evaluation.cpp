@@ -370,8 +370,11 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
   for (const auto& a : r.arms)
     if (a.config) j["options"]["arm_config_yaml"][a.name] = to_yaml(*a.config);
   j["trainings"] = nlohmann::json::array();
-  for (const auto& t : trainings)
-    j["trainings"].push_back({{"train_seed", t.train_seed}, {"dir", t.dir}, {"weights", t.weights}, {"wall_s", t.wall_s}});
+  for (const auto& t : trainings) {
+    nlohmann::json e = {{"train_seed", t.train_seed}, {"dir", t.dir}, {"weights", t.weights}, {"wall_s", t.wall_s}};
+    if (!t.reused_from.empty()) e["reused_from"] = t.reused_from;
+    j["trainings"].push_back(e);
+  }
   j["arms"] = nlohmann::json::array();
   for (const auto& s : arms) {
     j["arms"].push_back({{"arm", s.arm}, {"method", s.method}, {"attempts", s.attempts}, {"successes", s.successes},
@@ -407,6 +410,10 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
     m << " x " << trainings.size() << " training seed(s) (" << (r.schedule.quick ? "quick" : "full") << " schedule:";
     for (const auto& t : trainings) m << " " << t.train_seed;
     m << ")";
+    for (const auto& t : trainings)
+      if (!t.reused_from.empty())
+        m << " (training seed " << t.train_seed << "'s weights taken from the experiment that trained them, `"
+          << t.reused_from << "`)";
     if (r.ensemble > 1)
       m << ", the learned arms as " << trainings.size() / static_cast<std::size_t>(r.ensemble) << " ensemble(s) of "
         << r.ensemble << " consecutive training seeds (kappa " << fmt(r.config.reward.ensemble_kappa, 2)
@@ -565,6 +572,34 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     rec.dir = "train_seed_" + std::to_string(rec.train_seed);
     result.trainings.push_back(rec);
   }
+  // --trained: each directory's training seed, checked against the training this evaluation would run
+  // for it, before anything runs.
+  if (!request.trained.empty() && !trained)
+    throw Error({"", 0, 0, "--trained"}, "needs --train-seeds (the trainings it stands in for)");
+  for (const auto& dir : request.trained) {
+    const std::string source = (dir / "results.json").string();
+    std::uint64_t seed = 0;
+    try {
+      std::ifstream in(dir / "results.json", std::ios::binary);
+      if (!in) throw Error({source, 0, 0, "--trained"}, "--trained: no results.json (not an experiment's output directory?)");
+      const nlohmann::json j = nlohmann::json::parse(in);
+      seed = j.at("options").at("seed").get<std::uint64_t>();
+    } catch (const nlohmann::json::exception& e) {
+      throw Error({source, 0, 0, "options.seed"}, std::string("--trained: unreadable: ") + e.what());
+    }
+    const auto it = std::find(request.train_seeds.begin(), request.train_seeds.end(), seed);
+    if (it == request.train_seeds.end())
+      throw Error({source, 0, 0, "options.seed"}, "--trained: the experiment's training seed " + std::to_string(seed) +
+                                                      " is not one of --train-seeds");
+    TrainingRecord& rec = result.trainings[static_cast<std::size_t>(it - request.train_seeds.begin())];
+    if (!rec.reused_from.empty())
+      throw Error({source, 0, 0, "--trained"}, "--trained: training seed " + std::to_string(seed) + " given twice");
+    ExperimentOptions schedule = request.schedule;
+    schedule.seed = seed;
+    Config config = request.config;
+    config.train.seed = seed;
+    rec.reused_from = fs::absolute(finished_training_weights(dir, config, schedule)).lexically_normal().string();
+  }
   struct AttemptJob {
     const Arm* arm;
     int training;  // index into result.trainings, -1 = none
@@ -630,6 +665,19 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   auto run_training = [&](std::size_t t) {
     TrainingRecord& rec = result.trainings[t];
     const auto start = Clock::now();
+    if (!rec.reused_from.empty()) {
+      // The experiment's weights, copied so that OUT stands on its own (the metadata's "init" still
+      // names the experiment's files, as the weights were trained there).
+      std::ifstream in(rec.reused_from, std::ios::binary);
+      if (!in) throw Error({rec.reused_from, 0, 0, "--trained"}, "cannot read the weights");
+      std::stringstream bytes;
+      bytes << in.rdbuf();
+      rec.weights = rec.dir + "/weights.safetensors";
+      io::write_file_atomically(out / rec.weights, bytes.str(), /*binary=*/true);
+      rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
+      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " taken from " + rec.reused_from);
+      return;
+    }
     ExperimentOptions schedule = request.schedule;
     schedule.seed = rec.train_seed;
     schedule.resume = request.resume && fs::exists(out / rec.dir / "results.json");

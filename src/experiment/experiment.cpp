@@ -11,6 +11,7 @@
 #include <ostream>
 #include <fstream>
 #include <optional>
+#include <set>
 #include <sstream>
 
 #include "mepnav/error.hpp"
@@ -181,35 +182,50 @@ std::string comparable_config_yaml(const std::string& experiment_yaml, const Con
   }
 }
 
+// The checks --resume and evaluate --trained share: OUT/results.json's configuration against
+// `config` (comparable_config_yaml) and its "quick" and "options" entries against what `o` writes,
+// except the option keys in `ignored`. `what` begins each message ("--resume", "--trained"); `hint`
+// ends the configuration's.
+void check_recorded_setup(const std::string& text, const ExperimentResult& prior, const Config& config,
+                          const ExperimentOptions& o, const std::string& source, const std::string& what,
+                          const std::string& hint, const std::set<std::string>& ignored) {
+  const LineDifference d = first_difference(comparable_config_yaml(prior.config_yaml, config), to_yaml(config));
+  if (d.line > 0)
+    throw Error({source, 0, 0, "config_yaml"},
+                what + " with another configuration: its line " + std::to_string(d.line) + " is '" + d.was +
+                    "' in the experiment, '" + d.now + "' now (" + hint + ")");
+  const nlohmann::json was = nlohmann::json::parse(text);
+  const nlohmann::json now = nlohmann::json::parse(to_json(ExperimentResult{}, o));
+  if (was.value("quick", false) != now["quick"].get<bool>())
+    throw Error({source, 0, 0, "quick"}, what + " with another schedule: the experiment ran " +
+                                             std::string(now["quick"].get<bool>() ? "without" : "with") + " --quick");
+  for (const auto& [key, value] : now["options"].items()) {
+    if (ignored.count(key)) continue;
+    if (!was.contains("options") || !was["options"].contains(key) || was["options"][key] != value)
+      throw Error({source, 0, 0, "options." + key},
+                  what + " with another schedule: " +
+                      (was.contains("options") && was["options"].contains(key) ? was["options"][key].dump() : std::string("(none)")) +
+                      " in the experiment, " + value.dump() + " now");
+  }
+}
+
+std::string read_text(const fs::path& path, const std::string& missing) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error({path.string(), 0, 0, ""}, missing);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
 // --resume: what OUT/results.json says is done, checked against this configuration and schedule,
 // and every kept step's files checked to be there.
 ExperimentResult read_resume_state(const fs::path& out, const Config& config, const ExperimentOptions& o) {
   const fs::path path = out / "results.json";
   const std::string source = path.string();
-  std::ifstream in(path, std::ios::binary);
-  if (!in)
-    throw Error({source, 0, 0, ""},
-                "--resume: nothing to resume (an experiment writes results.json after its first step)");
-  std::stringstream text;
-  text << in.rdbuf();
-  ExperimentResult prior = experiment_result_from_json(text.str(), source);
-  const LineDifference d = first_difference(comparable_config_yaml(prior.config_yaml, config), to_yaml(config));
-  if (d.line > 0)
-    throw Error({source, 0, 0, "config_yaml"},
-                "--resume with another configuration: its line " + std::to_string(d.line) + " is '" + d.was +
-                    "' in the experiment, '" + d.now + "' now (give the experiment's --config, or a new --out)");
-  // The schedule: compare the "options" and "quick" entries with what this run would write.
-  const nlohmann::json was = nlohmann::json::parse(text.str());
-  const nlohmann::json now = nlohmann::json::parse(to_json(ExperimentResult{}, o));
-  if (was.value("quick", false) != now["quick"].get<bool>())
-    throw Error({source, 0, 0, "quick"}, "--resume with another schedule: the experiment ran " +
-                                             std::string(now["quick"].get<bool>() ? "without" : "with") + " --quick");
-  for (const auto& [key, value] : now["options"].items())
-    if (!was.contains("options") || !was["options"].contains(key) || was["options"][key] != value)
-      throw Error({source, 0, 0, "options." + key},
-                  "--resume with another schedule: " +
-                      (was.contains("options") && was["options"].contains(key) ? was["options"][key].dump() : std::string("(none)")) +
-                      " in the experiment, " + value.dump() + " now");
+  const std::string text =
+      read_text(path, "--resume: nothing to resume (an experiment writes results.json after its first step)");
+  ExperimentResult prior = experiment_result_from_json(text, source);
+  check_recorded_setup(text, prior, config, o, source, "--resume", "give the experiment's --config, or a new --out", {});
   if (prior.pretrain.size() > static_cast<std::size_t>(o.pretrain_iterations) ||
       prior.grassland.size() > static_cast<std::size_t>(1 + o.iterations))
     throw Error({source, 0, 0, "grassland"}, "--resume: more iterations than the schedule has");
@@ -242,6 +258,39 @@ std::vector<Eigen::Vector2d> read_trajectory(const fs::path& dir) {
 }
 
 }  // namespace
+
+fs::path finished_training_weights(const fs::path& dir, const Config& config, const ExperimentOptions& o) {
+  const fs::path path = dir / "results.json";
+  const std::string source = path.string();
+  const std::string text = read_text(path, "--trained: no results.json (not an experiment's output directory?)");
+  const ExperimentResult prior = experiment_result_from_json(text, source);
+  // The keys of the course step: the grassland steps' weights do not depend on them.
+  check_recorded_setup(text, prior, config, o, source, "--trained",
+                       "the experiment's --config must be the evaluation's",
+                       {"baselines", "course_seeds", "course_time_limit_s", "reach_radius", "retrain_after_course"});
+  const std::size_t pretrain_steps = o.pretrain_world.empty() ? 0 : static_cast<std::size_t>(std::max(0, o.pretrain_iterations));
+  const std::size_t grassland_steps = 1 + static_cast<std::size_t>(std::max(0, o.iterations));
+  if (prior.pretrain.size() != pretrain_steps || prior.grassland.size() != grassland_steps)
+    throw Error({source, 0, 0, "grassland"},
+                "--trained: the experiment's training is not finished (" + std::to_string(prior.pretrain.size()) + " of " +
+                    std::to_string(pretrain_steps) + " pretraining and " + std::to_string(prior.grassland.size()) + " of " +
+                    std::to_string(grassland_steps) + " grassland steps; experiment --resume finishes it)");
+  // The weights the course step starts from, found as a kept run finds them: the last step's of a
+  // stage that has data (run_experiment's `iteration`).
+  fs::path weights;
+  auto walk = [&](const std::vector<IterationRow>& rows, const std::string& stage) {
+    bool data = false;
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      data = data || rows[i].samples > 0;
+      if (data) weights = step_dir(dir, stage, i) / "weights.safetensors";
+    }
+  };
+  walk(prior.pretrain, "pretrain");
+  walk(prior.grassland, "grassland");
+  if (weights.empty()) throw Error({source, 0, 0, "grassland"}, "--trained: the experiment trained no weights");
+  if (!fs::exists(weights)) throw Error({source, 0, 0, "grassland"}, "--trained: " + weights.string() + " is missing");
+  return weights;
+}
 
 ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions& o, const fs::path& out,
                                 std::ostream* progress_out) {

@@ -87,6 +87,11 @@ struct EvaluationRequest {
   /// experiment (ExperimentOptions::resume: finished steps kept, the interrupted training continued
   /// from its checkpoint); every attempt runs again (they are cheap beside the trainings).
   bool resume = false;
+  /// evaluate --trained DIR: finished experiments (e.g. the main job's quick experiment) whose
+  /// training is taken for its training seed instead of being run again: DIR's configuration and
+  /// schedule must be this evaluation's for that seed (finished_training_weights; the same weights,
+  /// bit for bit), and its seed one of train_seeds. Its weights are copied to OUT/train_seed_T/.
+  std::vector<std::filesystem::path> trained;
   CourseOptions course;        ///< scoring and time limit of every attempt
   std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
   int threads = 0;                  ///< worker threads; 0 = std::thread::hardware_concurrency()
@@ -146,6 +151,8 @@ struct TrainingRecord {
   std::uint64_t train_seed = 0;
   std::string dir;       ///< relative to OUT
   std::string weights;   ///< relative to OUT
+  /// Empty, or the weights file of the experiment it was taken from (EvaluationRequest::trained).
+  std::string reused_from;
   double wall_s = 0;
 };
 

@@ -63,7 +63,9 @@ struct ExperimentOptions {
 ///     cannot turn away from a shrub on its line in time, even with exact tau), the frames still 1 s
 ///     apart;
 ///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 3 (simulator pretraining with
-///     counterfactual labels, issue 11 item 5; a real robot has none);
+///     counterfactual labels, issue 11 item 5; a real robot has none), sim.counterfactual_favourites
+///     = 4 (the planner's four favourites of each recorded on-policy step labelled too; docs/results.md,
+///     "Session 17");
 ///   network.path_layers = [3], path_heights = [0.6], path_offsets = [-0.35, 0, 0.35] (footprint
 ///     path features; docs/results.md, "Session 8");
 ///   reward.ensemble_kappa = 1 (ensembles only; docs/results.md, "Session 10");
@@ -80,6 +82,16 @@ ExperimentOptions quick_schedule(const std::filesystem::path& worlds_dir);
 /// The quick run's smaller network and images: 64 x 48 camera, 48 x 64 network input, narrower
 /// layers, fewer epochs. Applied on top of the user's config.
 void apply_quick_config(Config& config);
+
+/// The weights a finished experiment in `dir` trained before its course step (the grassland stage's
+/// last), if that training is the one run_experiment(config, o, ...) would do: the same configuration
+/// (train.threads and train.checkpoint_seconds aside, as --resume compares; the weights do not
+/// depend on them), the same schedule up to the course step (its course seeds, baselines, time
+/// limit, reach radius and retraining aside) and every pretraining and grassland step finished.
+/// evaluate --trained uses it to take the quick experiment's training instead of running it again.
+/// Throws mepnav::Error naming DIR/results.json and the first difference otherwise.
+std::filesystem::path finished_training_weights(const std::filesystem::path& dir, const Config& config,
+                                                const ExperimentOptions& options);
 
 /// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
 /// grassland/..., course/...) is deleted and rebuilt (with options.resume: each step results.json
