@@ -289,11 +289,24 @@ void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace&
   ws.fc2.resize(fc2_.out, B);
   ws.init1.resize(init1_.out, B);
   ws.init2.resize(init2_.out, B);
+  // The direct convolutions' packed weights, once for the B samples (the same values as the per-call
+  // packing of Conv2d::forward, so the same bits).
+  ws.conv_packed.resize(convs_.size());
+  for (std::size_t l = 0; l < convs_.size(); ++l) {
+    if constexpr (std::is_same<Scalar, float>::value) {
+      if (convs_[l].direct()) {
+        ws.conv_packed[l].resize(static_cast<Eigen::Index>(convs_[l].packed_weights_size()), 1);
+        convs_[l].pack_direct_weights(p, ws.conv_packed[l].data());
+        continue;
+      }
+    }
+    ws.conv_packed[l].resize(0, 1);
+  }
   for (int b = 0; b < B; ++b) {
     const Scalar* x = images + static_cast<std::size_t>(b) * image_size_;
     for (std::size_t l = 0; l < convs_.size(); ++l) {
       Scalar* y = ws.conv_out[l].col(b).data();
-      convs_[l].forward(p, x, y, ws.cols.data());
+      convs_[l].forward(p, x, y, ws.cols.data(), ws.conv_packed[l].size() ? ws.conv_packed[l].data() : nullptr);
       relu_inplace(y, convs_[l].output_size());
       x = y;
     }

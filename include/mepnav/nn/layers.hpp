@@ -195,6 +195,18 @@ namespace detail {
 /// The SIMD packet of float Eigen was compiled for (16 lanes with AVX-512, 8 with AVX, 4 with SSE).
 using FloatPacket = Eigen::internal::packet_traits<float>::type;
 constexpr int kFloatLanes = Eigen::internal::packet_traits<float>::size;
+/// An empty asm that says it changes p: the compiler must hold p in a vector register from here on,
+/// so it cannot fold the load of p into each of the instructions that use it (GCC, short of registers
+/// in a 24-accumulator tile, re-loaded the same packet once per use: 27 loads for 24 FMAs, more
+/// than the load ports sustain). Changes no arithmetic.
+template <class P>
+inline void keep_in_register(P& p) {
+#if (defined(__GNUC__) || defined(__clang__)) && (defined(__x86_64__) || defined(__i386__))
+  __asm__("" : "+v"(p));
+#else
+  (void)p;
+#endif
+}
 }  // namespace detail
 
 // ---------------------------------------------------------------------------------------------------
@@ -269,11 +281,12 @@ struct Conv2d {
   }
 
   /// x: one sample (in, in_rows, in_cols); y: (out, out_rows, out_cols), both contiguous channels-first.
-  /// cols: workspace of columns_size().
-  void forward(const Scalar* params, const Scalar* x, Scalar* y, Scalar* cols) const {
+  /// cols: workspace of workspace_size(). packed: null, or (direct() only) the weights as
+  /// pack_direct_weights() left them for these params, so that a batch packs them once, not per sample.
+  void forward(const Scalar* params, const Scalar* x, Scalar* y, Scalar* cols, const Scalar* packed = nullptr) const {
     if constexpr (std::is_same<Scalar, float>::value) {
       if (direct()) {
-        forward_direct(params, x, y, cols);
+        forward_direct(params, x, y, cols, packed);
         return;
       }
     }
@@ -292,20 +305,30 @@ struct Conv2d {
   /// is accumulated in 24 registers over the (c, ki, kj) taps, starting from the bias, and stored
   /// straight into the (out, out_rows, out_cols) output. No column matrix, no GEMM packing: the
   /// im2col matrix of conv1 is 1.7 MB per sample, written and packed again on every forward.
-  void forward_direct(const float* params, const float* x, float* y, float* scratch) const {
+  /// packed: null (the weights are packed into scratch here) or pack_direct_weights()'s output.
+  void forward_direct(const float* params, const float* x, float* y, float* scratch,
+                      const float* packed = nullptr) const {
     split_input(x, scratch);
-    // Weights per block of 8 output channels, tap-major: packed[(o0 / 8 * K + k) * 8 + j] = W[o0 + j, k],
-    // so a tap's 8 broadcasts come from one pointer at constant offsets.
+    if (!packed) {
+      float* own = scratch + split_input_size();
+      pack_direct_weights(params, own);
+      packed = own;
+    }
+    if (kernel == 5) forward_tiles<5>(params, scratch, packed, y);
+    else if (kernel == 3) forward_tiles<3>(params, scratch, packed, y);
+    else forward_tiles<0>(params, scratch, packed, y);
+  }
+  /// Scalars of pack_direct_weights()'s output.
+  std::size_t packed_weights_size() const { return static_cast<std::size_t>(out_channels) * patch(); }
+  /// forward_direct's weights per block of 8 output channels, tap-major: packed[(o0 / 8 * K + k) * 8 + j]
+  /// = W[o0 + j, k] (K = patch()), so a tap's 8 broadcasts come from one pointer at constant offsets.
+  void pack_direct_weights(const float* params, float* packed) const {
     const int K = patch();
-    float* packed = scratch + split_input_size();
     const float* W = params + weight;
     for (int o0 = 0; o0 < out_channels; o0 += 8)
       for (int k = 0; k < K; ++k)
         for (int j = 0; j < 8; ++j)
           packed[(static_cast<std::size_t>(o0 / 8) * K + k) * 8 + j] = W[static_cast<std::size_t>(o0 + j) * K + k];
-    if (kernel == 5) forward_tiles<5>(params, scratch, y);
-    else if (kernel == 3) forward_tiles<3>(params, scratch, y);
-    else forward_tiles<0>(params, scratch, y);
   }
 
   /// The de-interleaved input of forward_direct / backward_direct: row r of channel c at scratch +
@@ -395,13 +418,13 @@ struct Conv2d {
 
  private:
   template <int KS>
-  void forward_tiles(const float* params, const float* scratch, float* y) const {
+  void forward_tiles(const float* params, const float* scratch, const float* packed, float* y) const {
     const int nv = row_packets(), vectors = out_rows * nv;
     for (int o0 = 0; o0 < out_channels; o0 += 8) {
       int v = 0;
-      for (; v + 3 <= vectors; v += 3) direct_tile<3, KS>(params, scratch, y, o0, v, nv);
-      if (v + 2 <= vectors) direct_tile<2, KS>(params, scratch, y, o0, v, nv), v += 2;
-      if (v < vectors) direct_tile<1, KS>(params, scratch, y, o0, v, nv);
+      for (; v + 3 <= vectors; v += 3) direct_tile<3, KS>(params, scratch, packed, y, o0, v, nv);
+      if (v + 2 <= vectors) direct_tile<2, KS>(params, scratch, packed, y, o0, v, nv), v += 2;
+      if (v < vectors) direct_tile<1, KS>(params, scratch, packed, y, o0, v, nv);
     }
   }
 
@@ -409,7 +432,8 @@ struct Conv2d {
   // packet index v0 (packet v = output row v / nv, columns (v % nv) * L ...). KS: the kernel size
   // at compile time (the tap loop unrolls), 0 = at run time.
   template <int NV, int KS>
-  void direct_tile(const float* params, const float* scratch, float* y, int o0, int v0, int nv) const {
+  void direct_tile(const float* params, const float* scratch, const float* packed, float* y, int o0, int v0,
+                   int nv) const {
     using namespace Eigen::internal;
     using Packet = detail::FloatPacket;
     constexpr int L = detail::kFloatLanes;
@@ -422,7 +446,7 @@ struct Conv2d {
       ox[i] = (v % nv) * L;
       off[i] = static_cast<std::ptrdiff_t>(2 * oy[i]) * ld + ox[i];
     }
-    const float* wp = scratch + split_input_size() + static_cast<std::size_t>(o0 / 8) * K * 8;
+    const float* wp = packed + static_cast<std::size_t>(o0 / 8) * K * 8;
     const float* b = params + bias + o0;
 #define MEPNAV_CONV_ACC(j) Packet a##j##0 = pset1<Packet>(b[j]), a##j##1 = a##j##0, a##j##2 = a##j##0;
     MEPNAV_CONV_ACC(0) MEPNAV_CONV_ACC(1) MEPNAV_CONV_ACC(2) MEPNAV_CONV_ACC(3)
@@ -494,7 +518,8 @@ struct Conv2d {
 #undef MEPNAV_CONV_ACC
 #define MEPNAV_CONV_FMA(j)                                   \
   {                                                          \
-    const Packet g = ploadu<Packet>(dj + j * ldo);           \
+    Packet g = ploadu<Packet>(dj + j * ldo);                 \
+    detail::keep_in_register(g);                             \
     a##j##0 = pmadd(g, x0, a##j##0);                         \
     if constexpr (NK > 1) a##j##1 = pmadd(g, x1, a##j##1);   \
     if constexpr (NK > 2) a##j##2 = pmadd(g, x2, a##j##2);   \

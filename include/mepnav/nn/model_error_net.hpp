@@ -77,6 +77,9 @@ class ModelErrorNet {
     bool training = false;               ///< last forward was forward() (gates kept for backward)
     std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
     Mat cols, dcols;                     ///< im2col workspaces (largest layer)
+    /// per conv layer with Conv2d::direct(): its weights as pack_direct_weights() packs them, once per
+    /// image_branch call (empty for the others)
+    std::vector<Mat> conv_packed;
     Mat fc1, fc2, init1, init2;          ///< (width, B)
     /// act_in: (action_inputs(), H*B), column t*B + b (time-major): rows 0-1 the normalised u_t, then
     /// the path features (path_features()); act1, act2: (act widths, H*B), the same columns
