@@ -1,7 +1,7 @@
 // The paper's controller ("Controller"): the gradient-free MPPI of Nagabandi et al. 2020 (PDDM).
 // One control step (plan()) does, in this order (PDDM's own code does the same):
 //   1. shift the mean sequence mu one step, repeating its last entry;
-//   2. sample eps_{i,t} ~ N(0, diag(s_v^2, s_omega^2)) for N sequences x H steps;
+//   2. sample eps_{i,t} ~ N(0, diag(s_v^2, s_omega^2)) for N x H (escape_samples M > 0: the last M rows set instead);
 //   3. filter  u_{i,t} = beta (mu_t + eps_{i,t}) + (1 - beta) u_{i,t-1},  u_{i,-1} = the action
 //      executed at the previous step (PDDM filters the unclipped values, then clips);
 //   4. clip every u_{i,t} to [v_min, v_max] x [-omega_max, omega_max];
