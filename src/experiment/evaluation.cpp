@@ -572,32 +572,34 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     rec.dir = "train_seed_" + std::to_string(rec.train_seed);
     result.trainings.push_back(rec);
   }
+  // Training seed T's run: the schedule without its course step (the attempts are ours), with
+  // ExperimentOptions::seed = T and train.seed = T. Several trainings in parallel each get one trainer
+  // thread (the trainer's result does not depend on its thread count, test_experiment's
+  // SameSeedSameResults), a lone one the configuration's.
+  auto training_for = [&](std::uint64_t seed) {
+    std::pair<Config, ExperimentOptions> t{request.config, request.schedule};
+    if (n_train > 1 && threads > 1) t.first.train.threads = 1;
+    t.first.train.seed = seed;
+    t.second.seed = seed;
+    t.second.course_seeds.clear();
+    t.second.baselines.clear();
+    return t;
+  };
   // --trained: each directory's training seed, checked against the training this evaluation would run
   // for it, before anything runs.
   if (!request.trained.empty() && !trained)
     throw Error({"", 0, 0, "--trained"}, "needs --train-seeds (the trainings it stands in for)");
   for (const auto& dir : request.trained) {
-    const std::string source = (dir / "results.json").string();
-    std::uint64_t seed = 0;
-    try {
-      std::ifstream in(dir / "results.json", std::ios::binary);
-      if (!in) throw Error({source, 0, 0, "--trained"}, "--trained: no results.json (not an experiment's output directory?)");
-      const nlohmann::json j = nlohmann::json::parse(in);
-      seed = j.at("options").at("seed").get<std::uint64_t>();
-    } catch (const nlohmann::json::exception& e) {
-      throw Error({source, 0, 0, "options.seed"}, std::string("--trained: unreadable: ") + e.what());
-    }
+    const std::uint64_t seed = recorded_training_seed(dir);
     const auto it = std::find(request.train_seeds.begin(), request.train_seeds.end(), seed);
+    const std::string source = (dir / "results.json").string();
     if (it == request.train_seeds.end())
       throw Error({source, 0, 0, "options.seed"}, "--trained: the experiment's training seed " + std::to_string(seed) +
                                                       " is not one of --train-seeds");
     TrainingRecord& rec = result.trainings[static_cast<std::size_t>(it - request.train_seeds.begin())];
     if (!rec.reused_from.empty())
       throw Error({source, 0, 0, "--trained"}, "--trained: training seed " + std::to_string(seed) + " given twice");
-    ExperimentOptions schedule = request.schedule;
-    schedule.seed = seed;
-    Config config = request.config;
-    config.train.seed = seed;
+    const auto [config, schedule] = training_for(seed);
     rec.reused_from = fs::absolute(finished_training_weights(dir, config, schedule)).lexically_normal().string();
   }
   struct AttemptJob {
@@ -647,12 +649,6 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   // The shared parents (attempts/ARM) exist before the workers start: no two threads race to make one.
   for (const auto& arm : request.arms) fs::create_directories(out / "attempts" / arm.name);
 
-  // Training: several trainings in parallel each get one trainer thread (the trainer's result does
-  // not depend on its thread count, test_experiment's SameSeedSameResults), a lone one the
-  // configuration's.
-  Config train_config = request.config;
-  if (n_train > 1 && threads > 1) train_config.train.threads = 1;
-
   std::mutex mutex;
   std::condition_variable trained_cv;
   std::vector<int> training_state(n_train, 0);  // 0 running/pending, 1 done, -1 failed
@@ -678,13 +674,8 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
       log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " taken from " + rec.reused_from);
       return;
     }
-    ExperimentOptions schedule = request.schedule;
-    schedule.seed = rec.train_seed;
+    auto [config, schedule] = training_for(rec.train_seed);
     schedule.resume = request.resume && fs::exists(out / rec.dir / "results.json");
-    schedule.course_seeds.clear();  // training only: the attempts are ours
-    schedule.baselines.clear();
-    Config config = train_config;
-    config.train.seed = rec.train_seed;
     PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
     std::ostream stream(&buffer);
     const ExperimentResult r =

@@ -259,6 +259,16 @@ std::vector<Eigen::Vector2d> read_trajectory(const fs::path& dir) {
 
 }  // namespace
 
+std::uint64_t recorded_training_seed(const fs::path& dir) {
+  const fs::path path = dir / "results.json";
+  const std::string text = read_text(path, "--trained: no results.json (not an experiment's output directory?)");
+  try {
+    return nlohmann::json::parse(text).at("options").at("seed").get<std::uint64_t>();
+  } catch (const nlohmann::json::exception& e) {
+    throw Error({path.string(), 0, 0, "options.seed"}, std::string("--trained: unreadable: ") + e.what());
+  }
+}
+
 fs::path finished_training_weights(const fs::path& dir, const Config& config, const ExperimentOptions& o) {
   const fs::path path = dir / "results.json";
   const std::string source = path.string();

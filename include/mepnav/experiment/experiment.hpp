@@ -92,6 +92,9 @@ void apply_quick_config(Config& config);
 /// Throws mepnav::Error naming DIR/results.json and the first difference otherwise.
 std::filesystem::path finished_training_weights(const std::filesystem::path& dir, const Config& config,
                                                 const ExperimentOptions& options);
+/// The training seed (options.seed) DIR/results.json records; mepnav::Error naming the file and the
+/// field if it is missing or unreadable.
+std::uint64_t recorded_training_seed(const std::filesystem::path& dir);
 
 /// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
 /// grassland/..., course/...) is deleted and rebuilt (with options.resume: each step results.json
