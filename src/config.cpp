@@ -38,7 +38,7 @@ template <class V> void visit(NetworkOptions& o, V& v) {
   v("action_hidden", o.action_hidden); v("action_embedding", o.action_embedding);
   v("lstm_hidden", o.lstm_hidden); v("head_hidden", o.head_hidden); v("leaky_slope", o.leaky_slope);
   v("output", o.output); v("path_layers", o.path_layers); v("path_heights", o.path_heights);
-  v("path_offsets", o.path_offsets);
+  v("path_offsets", o.path_offsets); v("fc1_weights", o.fc1_weights);
 }
 template <class V> void visit(TrainOptions& o, V& v) {
   v("lr", o.lr); v("batch", o.batch); v("epochs", o.epochs); v("patience", o.patience);
@@ -122,6 +122,8 @@ const std::map<std::string, TrainLoss> kTrainLosses{
     {"mse", TrainLoss::kMse}, {"weighted", TrainLoss::kWeighted}, {"quantile", TrainLoss::kQuantile}};
 
 const std::map<std::string, NetworkOutput>& words(NetworkOutput*) { return kOutputs; }
+const std::map<std::string, Fc1Weights> kFc1Weights{{"float", Fc1Weights::kFloat}, {"bf16", Fc1Weights::kBf16}};
+const std::map<std::string, Fc1Weights>& words(Fc1Weights*) { return kFc1Weights; }
 const std::map<std::string, TrainLoss>& words(TrainLoss*) { return kTrainLosses; }
 const std::map<std::string, TimeSource> kTimeSources{{"header", TimeSource::kHeader}, {"log", TimeSource::kLog}};
 const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
@@ -439,6 +441,7 @@ std::string to_string(CommandInterpolation v) { return word(v); }
 std::string to_string(TraversabilityForm v) { return word(v); }
 std::string to_string(RobustLoss v) { return word(v); }
 std::string to_string(NetworkOutput v) { return word(v); }
+std::string to_string(Fc1Weights v) { return word(v); }
 std::string to_string(TrainLoss v) { return word(v); }
 std::string to_string(TimeSource v) { return word(v); }
 
@@ -683,6 +686,7 @@ std::string to_json(const NetworkOptions& o) {
     void operator()(const char* key, const std::vector<int>& v) { out[key] = v; }
     void operator()(const char* key, const std::vector<double>& v) { out[key] = v; }
     void operator()(const char* key, NetworkOutput v) { out[key] = word(v); }
+    void operator()(const char* key, Fc1Weights v) { out[key] = word(v); }
   } writer;
   NetworkOptions copy = o;
   visit(copy, writer);
@@ -695,6 +699,9 @@ std::string to_json(const NetworkOptions& o) {
   // The centre line alone is how path features were before path_offsets existed: such weights
   // files have no key, and still load.
   if (o.path_layers.empty() || o.path_offsets == std::vector<double>{0.0}) writer.out.erase("path_offsets");
+  // How the planner stores fc1's weights says nothing about the trained network: never recorded,
+  // so that one weights file serves either setting (and files from before the key load unchanged).
+  writer.out.erase("fc1_weights");
   return writer.out.dump();
 }
 

@@ -48,6 +48,11 @@ struct LabelOptions {
 /// e~_t per step (the per-step deviations of Eq. 1), tau~ = max_t e~_t.
 enum class NetworkOutput { kPaper, kPerStep };
 
+/// How the planning path stores fc1's weights (docs/network.md, "fc1's weights in bf16"): `float`
+/// (default), or `bf16`, a copy rounded to bfloat16 that halves the memory the image branch reads
+/// per image. Inference only: training, gradients and weights files always use the float weights.
+enum class Fc1Weights { kFloat, kBf16 };
+
 /// `network:` the model-error network (paper Fig. 3; docs/network.md). Horizon and number of frames
 /// come from `label:` so that data and network always agree.
 struct NetworkOptions {
@@ -76,6 +81,9 @@ struct NetworkOptions {
   /// the maps at every (offset, height) pair, so that offsets of about +-half the robot's width
   /// cover its footprint, where a contact happens, not only its centre line. [0] = the centre line.
   std::vector<double> path_offsets{0.0};
+  /// float | bf16: the planning path's copy of fc1.weight (Fc1Weights). Not recorded in weights
+  /// files (the weights stay float), so any file loads with either value.
+  Fc1Weights fc1_weights = Fc1Weights::kFloat;
 };
 
 /// The training loss per element (docs/training.md, "Loss"): `mse` (paper), `weighted` (squared
@@ -362,6 +370,7 @@ std::string to_string(CommandInterpolation v);
 std::string to_string(TraversabilityForm v);
 std::string to_string(RobustLoss v);
 std::string to_string(NetworkOutput v);
+std::string to_string(Fc1Weights v);
 std::string to_string(TrainLoss v);
 std::string to_string(TimeSource v);
 
