@@ -157,6 +157,35 @@ TEST(Config, PathFeatureKeysAreChecked) {
   EXPECT_NE(to_json(with).find("\"path_offsets\":[-0.3,0.3]"), std::string::npos) << to_json(with);
 }
 
+// network.fc1_weights (the planning path's storage of fc1.weight): a word, refused with its place
+// when it is not one; never in a weights file's network JSON (the weights are float either way); and
+// a configuration recorded before the key existed (an experiment's results.json, which --resume and
+// --trained re-read with parse_config and write again with to_yaml) still reads as the same one.
+TEST(Config, Fc1WeightsKey) {
+  EXPECT_EQ(Config{}.network.fc1_weights, Fc1Weights::kFloat);
+  EXPECT_EQ(parse_config("network:\n  fc1_weights: bf16\n").network.fc1_weights, Fc1Weights::kBf16);
+  EXPECT_EQ(parse_config("network:\n  fc1_weights: float\n").network.fc1_weights, Fc1Weights::kFloat);
+  EXPECT_EQ(error_of("network:\n  fc1_weights: fp16\n"),
+            "mepnav.yaml:2:16: field 'network.fc1_weights': expected one of bf16, float, got 'fp16'");
+  EXPECT_EQ(error_of("network:\n  fc1_weights: [bf16]\n"),
+            "mepnav.yaml:2:16: field 'network.fc1_weights': expected one of bf16, float, got a list");
+  NetworkOptions bf16;
+  bf16.fc1_weights = Fc1Weights::kBf16;
+  EXPECT_EQ(to_json(bf16), to_json(NetworkOptions{}));
+  EXPECT_EQ(to_json(bf16).find("fc1"), std::string::npos) << to_json(bf16);
+
+  Config c;
+  const std::string now = to_yaml(c);
+  const std::string line = "  fc1_weights: float\n";
+  const auto at = now.find(line);
+  ASSERT_NE(at, std::string::npos) << now;
+  const std::string recorded_before_the_key = now.substr(0, at) + now.substr(at + line.size());
+  EXPECT_EQ(to_yaml(parse_config(recorded_before_the_key)), now);
+  c.network.fc1_weights = Fc1Weights::kBf16;
+  EXPECT_NE(to_yaml(c), now);  // bf16 changes predictions: a recorded float run is another configuration
+  EXPECT_EQ(to_yaml(parse_config(to_yaml(c))), to_yaml(c));
+}
+
 TEST(Config, NetworkTooSmallForConvolutions) {
   NetworkOptions o;
   o.image_rows = 8;

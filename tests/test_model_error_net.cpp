@@ -9,6 +9,7 @@
 #include "mepnav/camera.hpp"
 #include "mepnav/error.hpp"
 #include "mepnav/model/dubins.hpp"
+#include "mepnav/nn/bf16.hpp"
 #include "mepnav/nn/image_input.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "nn_test_config.hpp"
@@ -606,6 +607,163 @@ TEST(ModelErrorNet, SaveLoadRoundTripPerStepAndOutputFormCheck) {
   load_weights(old_net, old_path);
   EXPECT_EQ(old_net.parameters(), pn.parameters());
   expect_error(per_step, old_path, "network.output paper but the configuration has network.output per_step");
+}
+
+// network.fc1_weights: bf16 (inference only; docs/network.md, "fc1's weights in bf16"). Three nets with
+// the same parameters: float, bf16, and float with fc1.weight replaced by its bf16 rounding by hand.
+// The bf16 planning path must give the third one's predictions up to summation order (so it uses the
+// rounded fc1 weights, in the right layout, and nothing else), differ measurably from the first, and
+// leave the training forward exactly the float one's.
+struct Fc1Bf16Nets {
+  ModelErrorNet<float> plain, bf16, rounded_by_hand;
+  explicit Fc1Bf16Nets(Config cfg, std::uint64_t seed)
+      : plain(NetworkShape::from_config(cfg)), bf16(NetworkShape::from_config(with_bf16(cfg))),
+        rounded_by_hand(NetworkShape::from_config(cfg)) {
+    plain.initialize(seed);
+    std::mt19937_64 rng(seed + 1);
+    for (const auto& p : plain.layout().entries())
+      if (p.name.find("bias") != std::string::npos)
+        for (std::size_t i = 0; i < p.size; ++i) plain.parameters()[p.offset + i] = std::uniform_real_distribution<float>(-0.1f, 0.1f)(rng);
+    bf16.parameters() = plain.parameters();
+    bf16.update_inference_weights();
+    rounded_by_hand.parameters() = plain.parameters();
+    const auto* fc1 = plain.layout().find("fc1.weight");
+    for (std::size_t i = 0; i < fc1->size; ++i) {
+      float& w = rounded_by_hand.parameters()[fc1->offset + i];
+      w = bf16_to_float(float_to_bf16(w));
+    }
+  }
+  static Config with_bf16(Config c) {
+    c.network.fc1_weights = Fc1Weights::kBf16;
+    return c;
+  }
+};
+
+std::vector<float> plan(const ModelErrorNet<float>& net, const std::vector<float>& image, const Eigen::ArrayXXf& v,
+                        const Eigen::ArrayXXf& omega) {
+  ModelErrorNet<float>::Workspace ws;
+  net.encode_image(image.data(), ws);
+  std::vector<float> tau(static_cast<std::size_t>(v.rows()));
+  net.predict_sequences(v, omega, ws, tau.data());
+  return tau;
+}
+
+void check_fc1_bf16(const Config& cfg, double max_rounding_effect) {
+  Fc1Bf16Nets nets(cfg, 17);
+  EXPECT_FALSE(nets.plain.fc1_in_bf16());
+  ASSERT_TRUE(nets.bf16.fc1_in_bf16());
+  EXPECT_EQ(nets.bf16.fc1_bf16().rows(), cfg.network.image_fc);
+  std::mt19937_64 rng(18);
+  const int N = 64, T = nets.plain.horizon();
+  const auto image = random_values<float>(rng, nets.plain.image_size(), -1, 1);
+  Eigen::ArrayXXf v(N, T), omega(N, T);
+  for (int i = 0; i < N; ++i)
+    for (int t = 0; t < T; ++t) {
+      v(i, t) = std::uniform_real_distribution<float>(0, 0.8f)(rng);
+      omega(i, t) = std::uniform_real_distribution<float>(-1, 1)(rng);
+    }
+  const auto tau_float = plan(nets.plain, image, v, omega);
+  const auto tau_bf16 = plan(nets.bf16, image, v, omega);
+  const auto tau_rounded = plan(nets.rounded_by_hand, image, v, omega);
+  double largest = 0, to_rounded = 0, to_float = 0;
+  for (int i = 0; i < N; ++i) {
+    largest = std::max(largest, std::abs(double(tau_float[i])));
+    to_rounded = std::max(to_rounded, std::abs(double(tau_bf16[i]) - tau_rounded[i]));
+    to_float = std::max(to_float, std::abs(double(tau_bf16[i]) - tau_float[i]));
+  }
+  ASSERT_GT(largest, 1e-3);
+  // Summation order only (the kernel's 32 lanes against Eigen's product): the planning-path bound.
+  EXPECT_LT(to_rounded, 1e-5 * std::max(1.0, largest)) << to_rounded;
+  // The rounding itself: well above that, and below the measured effect with some room.
+  EXPECT_GT(to_float, 10 * to_rounded + 1e-6) << to_float;
+  EXPECT_LT(to_float, max_rounding_effect) << to_float << " (largest |tau~| " << largest << ")";
+
+  // Training never sees the bf16 copy: forward() is the float net's, bit for bit.
+  const auto actions = random_values<float>(rng, static_cast<std::size_t>(2) * T * 2, -0.8, 0.8);
+  const auto images = random_values<float>(rng, 2 * nets.plain.image_size(), -1, 1);
+  ModelErrorNet<float>::Workspace ws_plain, ws_bf16;
+  std::vector<float> out_plain(2), out_bf16(2);
+  nets.plain.forward(images.data(), actions.data(), 2, ws_plain, out_plain.data());
+  nets.bf16.forward(images.data(), actions.data(), 2, ws_bf16, out_bf16.data());
+  EXPECT_EQ(out_plain, out_bf16);
+}
+
+TEST(ModelErrorNet, Fc1Bf16PlanningUsesTheRoundedWeights) {
+  // The default (paper-size) network: fc1 is 8960 -> 256. Measured when written (64 sequences,
+  // |tau~| up to 0.33 / 0.30 / 0.88): max |delta tau~| 2.1e-4 (paper head), 5.8e-4 (per_step), 3.4e-4
+  // (tiny); the difference to the hand-rounded net 1.9e-7 / 4.2e-7 / 2.4e-7.
+  check_fc1_bf16(Config{}, 1e-3);
+  Config per_step;
+  per_step.network.output = NetworkOutput::kPerStep;
+  check_fc1_bf16(per_step, 1.5e-3);
+  // The tiny network: fc1's 96 inputs end in a partial 32-column block.
+  check_fc1_bf16(test::tiny_network_config(), 1.5e-3);
+}
+
+TEST(ModelErrorNet, Fc1Bf16CopyFollowsTheParameters) {
+  Fc1Bf16Nets nets(test::tiny_network_config(), 5);
+  std::mt19937_64 rng(6);
+  const auto image = random_values<float>(rng, nets.bf16.image_size(), -1, 1);
+  Eigen::ArrayXXf v = Eigen::ArrayXXf::Constant(3, nets.bf16.horizon(), 0.4f), omega = Eigen::ArrayXXf::Zero(3, nets.bf16.horizon());
+  const auto before = plan(nets.bf16, image, v, omega);
+  const std::size_t fc1 = nets.bf16.layout().find("fc1.weight")->offset;
+  for (std::size_t i = 0; i < 96; ++i) nets.bf16.parameters()[fc1 + i] += 0.5f;
+  // A stale copy is refused, not silently used.
+  ModelErrorNet<float>::Workspace ws;
+  EXPECT_THROW(nets.bf16.encode_image(image.data(), ws), Error);
+  nets.bf16.update_inference_weights();
+  const auto after = plan(nets.bf16, image, v, omega);
+  EXPECT_NE(before, after);
+  // initialize() re-makes it too.
+  nets.bf16.initialize(5);
+  EXPECT_NO_THROW(nets.bf16.encode_image(image.data(), ws));
+  // The float net never refuses.
+  nets.plain.parameters()[fc1] += 0.5f;
+  EXPECT_NO_THROW(nets.plain.encode_image(image.data(), ws));
+}
+
+// A weights file does not record fc1_weights: one file serves both settings, and load_error_predictor
+// with bf16 gives the bf16 planning path of the file's parameters.
+TEST(ModelErrorPredictor, Fc1Bf16FromAWeightsFile) {
+  test::TempDir dir;
+  const Config cfg = test::tiny_network_config();
+  Fc1Bf16Nets nets(cfg, 8);
+  const std::string from_float = (dir / "float.safetensors").string(), from_bf16 = (dir / "bf16.safetensors").string();
+  save_weights(nets.plain, from_float);
+  save_weights(nets.bf16, from_bf16);
+  ModelErrorNet<float> loaded(NetworkShape::from_config(Fc1Bf16Nets::with_bf16(cfg)));
+  load_weights(loaded, from_float);
+  ModelErrorNet<float> loaded_float(NetworkShape::from_config(cfg));
+  load_weights(loaded_float, from_bf16);
+  EXPECT_EQ(loaded_float.parameters(), nets.plain.parameters());  // the file holds the float weights
+
+  cv::Mat current(12, 16, CV_8UC3), previous(12, 16, CV_8UC3);
+  cv::randu(current, 0, 255);
+  cv::randu(previous, 0, 255);
+  const int N = 5, T = cfg.label.horizon;
+  Eigen::ArrayXXf v = (Eigen::ArrayXXf::Random(N, T) + 1) * 0.4f, omega = Eigen::ArrayXXf::Random(N, T);
+  auto predict_with = [&](const Config& c) {
+    auto predictor = load_error_predictor(from_float, c);
+    predictor->set_image_history({current, previous});
+    Eigen::ArrayXf tau;
+    predictor->predict(v, omega, tau);
+    return tau;
+  };
+  const Eigen::ArrayXf tau_bf16 = predict_with(Fc1Bf16Nets::with_bf16(cfg));
+  const Eigen::ArrayXf tau_float = predict_with(cfg);
+  std::vector<std::uint8_t> f0(3 * 12 * 16), f1(3 * 12 * 16);
+  preprocess_frame(current, 12, 16, f0.data());
+  preprocess_frame(previous, 12, 16, f1.data());
+  const std::uint8_t* frames[] = {f0.data(), f1.data()};
+  std::vector<float> input(loaded.image_size());
+  frames_to_input(frames, 2, 12, 16, input.data());
+  const auto tau_loaded = plan(loaded, input, v, omega);
+  const auto tau_rounded = plan(nets.rounded_by_hand, input, v, omega);
+  for (int i = 0; i < N; ++i) {
+    EXPECT_EQ(tau_bf16[i], tau_loaded[static_cast<std::size_t>(i)]) << i;
+    EXPECT_NEAR(tau_bf16[i], tau_rounded[static_cast<std::size_t>(i)], 1e-5) << i;
+  }
+  EXPECT_GT((tau_bf16 - tau_float).abs().maxCoeff(), 0.0f);
 }
 
 TEST(ModelErrorPredictor, MatchesForwardOnPreprocessedImages) {

@@ -112,6 +112,7 @@ ModelErrorNet<Scalar>::ModelErrorNet(const NetworkShape& shape)
     in = out;
   }
   params_.assign(layout_.size(), Scalar(0));
+  update_inference_weights();
 }
 
 template <class Scalar>
@@ -131,6 +132,21 @@ void ModelErrorNet<Scalar>::initialize(std::uint64_t seed) {
     const double bound = he ? std::sqrt(6.0 / p.fan_in) : std::sqrt(6.0 / (p.fan_in + p.fan_out));
     for (std::size_t i = 0; i < p.size; ++i) w[i] = static_cast<Scalar>((2.0 * uniform01(rng) - 1.0) * bound);
   }
+  ++parameters_version_;
+  update_inference_weights();
+}
+
+template <class Scalar>
+bool ModelErrorNet<Scalar>::fc1_in_bf16() const {
+  return std::is_same<Scalar, float>::value && shape_.network.fc1_weights == Fc1Weights::kBf16;
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::update_inference_weights() {
+  if constexpr (std::is_same<Scalar, float>::value) {
+    if (fc1_in_bf16()) fc1_bf16_.assign(params_.data() + fc1_.weight, fc1_.out, fc1_.in);
+  }
+  fc1_bf16_version_ = parameters_version_;
 }
 
 template <class Scalar>
@@ -277,7 +293,7 @@ void ModelErrorNet<Scalar>::path_backward(int B, Workspace& ws) const {
 }
 
 template <class Scalar>
-void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace& ws) const {
+void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace& ws, bool inference) const {
   const Scalar* p = params_.data();
   std::size_t cols_size = 0;
   for (const auto& c : convs_) cols_size = std::max(cols_size, c.workspace_size());
@@ -311,7 +327,17 @@ void ModelErrorNet<Scalar>::image_branch(const Scalar* images, int B, Workspace&
       x = y;
     }
   }
-  fc1_.forward(p, ws.conv_out.back(), ws.fc1);
+  bool fc1_done = false;
+  if constexpr (std::is_same<Scalar, float>::value) {
+    if (inference && fc1_in_bf16()) {
+      // The planning path's fc1 reads half the bytes (its weights are 9.2 MB of float for the default
+      // network, read once per image: memory-bound); same bias, added after the product as forward does.
+      for (int b = 0; b < B; ++b) bf16_matvec(fc1_bf16_, ws.conv_out.back().col(b).data(), ws.fc1.col(b).data());
+      ws.fc1.colwise() += Eigen::Map<const VectorX<Scalar>>(p + fc1_.bias, fc1_.out);
+      fc1_done = true;
+    }
+  }
+  if (!fc1_done) fc1_.forward(p, ws.conv_out.back(), ws.fc1);
   relu_inplace(ws.fc1);
   fc2_.forward(p, ws.fc1, ws.fc2);
   init1_.forward(p, ws.fc2, ws.init1);
@@ -501,7 +527,10 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
 
 template <class Scalar>
 void ModelErrorNet<Scalar>::encode_image(const Scalar* image, Workspace& ws) const {
-  image_branch(image, 1, ws);
+  if (fc1_in_bf16() && fc1_bf16_version_ != parameters_version_)
+    throw Error("ModelErrorNet::encode_image: the parameters changed after fc1's bf16 copy was made "
+                "(network.fc1_weights: bf16); call update_inference_weights() first");
+  image_branch(image, 1, ws, /*inference=*/true);
   ws.h0c0 = ws.init2.col(0);
 }
 
@@ -714,6 +743,7 @@ void assign_parameters(ModelErrorNet<float>& net, const std::string& file, const
     const auto& t = contents.tensors.at(prefix + p.name);
     std::copy(t.data.begin(), t.data.end(), net.parameters().begin() + static_cast<std::ptrdiff_t>(p.offset));
   }
+  net.update_inference_weights();
 }
 
 std::map<std::string, std::string> load_weights(ModelErrorNet<float>& net, const std::string& path) {

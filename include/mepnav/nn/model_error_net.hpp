@@ -34,6 +34,7 @@
 #include <vector>
 
 #include "mepnav/config.hpp"
+#include "mepnav/nn/bf16.hpp"
 #include "mepnav/nn/error_predictor.hpp"
 #include "mepnav/nn/layers.hpp"
 #include "mepnav/nn/safetensors.hpp"
@@ -129,9 +130,25 @@ class ModelErrorNet {
   int action_inputs() const { return action_inputs_; }
 
   const ParameterLayout& layout() const { return layout_; }
-  /// All parameters, flat, in layout() order, each tensor in PyTorch's row-major layout.
-  std::vector<Scalar>& parameters() { return params_; }
+  /// All parameters, flat, in layout() order, each tensor in PyTorch's row-major layout. The
+  /// non-const access counts as a change of the parameters: with network.fc1_weights: bf16 the
+  /// planning path then refuses to run until update_inference_weights() has re-made its copy.
+  std::vector<Scalar>& parameters() {
+    ++parameters_version_;
+    return params_;
+  }
   const std::vector<Scalar>& parameters() const { return params_; }
+
+  /// Re-makes the planning path's copies of the parameters from parameters(): with
+  /// network.fc1_weights: bf16 (ModelErrorNet<float> only) fc1.weight rounded to bfloat16 (Bf16Matrix,
+  /// bf16.hpp), 4.6 MB for the default network; nothing otherwise. initialize(), assign_parameters()
+  /// and load_weights() call it; call it after changing parameters() by other means.
+  void update_inference_weights();
+  /// The planning path (encode_image) multiplies by a bf16 copy of fc1's weights
+  /// (network.fc1_weights: bf16, float networks only); forward() and backward() never do.
+  bool fc1_in_bf16() const;
+  /// That copy (empty unless fc1_in_bf16()).
+  const Bf16Matrix& fc1_bf16() const { return fc1_bf16_; }
 
   /// Seeded initialisation: He (Kaiming) uniform for layers followed by (leaky) ReLU, Xavier (Glorot)
   /// uniform for the others and the LSTM, biases zero. Same seed -> same weights on any machine (the
@@ -155,7 +172,9 @@ class ModelErrorNet {
                 bool want_input_gradients = false) const;
 
   /// Planning path, step 1: the image branch on one history (image_size() scalars, normalised CHW),
-  /// stores h0, c0 in ws.
+  /// stores h0, c0 in ws. With fc1_in_bf16(), fc1's product uses the bf16 copy (bf16_matvec: the
+  /// rounded weights times the float input, accumulated in float) and throws mepnav::Error if the
+  /// parameters changed since update_inference_weights().
   void encode_image(const Scalar* image, Workspace& ws) const;
   /// Planning path, step 2: N sequences sharing the last encoded h0, c0, as one batch.
   ///   v, omega: (N, H) column-major, element (i, t) = command t of sequence i (raw units);
@@ -166,7 +185,8 @@ class ModelErrorNet {
                          Workspace& ws, Scalar* tau) const;
 
  private:
-  void image_branch(const Scalar* images, int B, Workspace& ws) const;  // -> ws.init2
+  // -> ws.init2; inference: encode_image's call (fc1 in bf16 with fc1_in_bf16())
+  void image_branch(const Scalar* images, int B, Workspace& ws, bool inference = false) const;
   void sequence_branch(int N, Workspace& ws, Scalar* tau) const;        // ws.act_in, hs/cs block 0 set
   void reserve(int B, Workspace& ws, bool training) const;
   // Path features: fills ws.act_in rows 2.. from rows 0-1 (the N sequences' actions) and the listed
@@ -195,6 +215,9 @@ class ModelErrorNet {
   Linear<Scalar> fc1_, fc2_, init1_, init2_, act1_, act2_;
   Lstm<Scalar> lstm_;
   std::vector<Linear<Scalar>> head_;
+  Bf16Matrix fc1_bf16_;                    ///< fc1.weight in bf16 (fc1_in_bf16() only)
+  std::uint64_t parameters_version_ = 0;   ///< counts non-const parameters() calls
+  std::uint64_t fc1_bf16_version_ = 0;     ///< parameters_version_ when fc1_bf16_ was made
 };
 
 extern template class ModelErrorNet<float>;
