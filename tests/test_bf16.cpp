@@ -56,7 +56,7 @@ std::vector<float> random_matrix(std::mt19937_64& rng, std::size_t n, float scal
 }
 
 // Shapes with full blocks only, a partial last block (below and above 16 columns into it), fewer
-// columns than one block, row counts that are not a multiple of the kernel's 4, and fc1's.
+// columns than one block, row counts that are not a multiple of the kernel's 8, and fc1's.
 const Case kCases[] = {{1, 1}, {3, 7}, {5, 16}, {6, 17}, {7, 31}, {9, 33}, {4, 64}, {13, 100}, {256, 8960}};
 
 TEST(Bf16, PackedLayoutHoldsTheRoundedWeights) {

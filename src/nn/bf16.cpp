@@ -71,8 +71,15 @@ void bf16_matvec_portable(const Bf16Matrix& W, const float* x, float* y) {
 
 namespace {
 
+// Each row's words are fetched this far ahead (1 KB): with 8 rows, i.e. 8 streams 18 KB apart, the
+// hardware prefetcher alone left the kernel at 64-66 us for fc1 (8960 x 256), 55-65 GB/s; with the
+// hint 57-58 us, about the 75 GB/s the float product reaches (BM_Fc1Product, session 19). 512 B and
+// 2 KB measured 57-63 and 61 us. Prefetching past a row's or the matrix's end is harmless.
+constexpr int kPrefetchWords = 256;
+
 // R rows at once, so that each pair of input loads serves R rows and 2 R independent FMA chains hide
-// the FMA latency; each row's arithmetic is the same whatever R.
+// the FMA latency (R = 8: 64-66 us against 77 us with R = 4; R = 12 no better than 8); each row's
+// arithmetic is the same whatever R.
 template <int R>
 void bf16_rows_avx512(const std::uint32_t* w, int words_per_row, int padded_cols, int cols, const float* x, float* y) {
   __m512 lo[R], hi[R];
@@ -83,6 +90,8 @@ void bf16_rows_avx512(const std::uint32_t* w, int words_per_row, int padded_cols
   auto block = [&](int c0, __m512 x_lo, __m512 x_hi) {
     for (int j = 0; j < R; ++j) {
       const __m512i word = _mm512_loadu_si512(w + static_cast<std::size_t>(j) * words_per_row + c0 / 2);
+      _mm_prefetch(reinterpret_cast<const char*>(w + static_cast<std::size_t>(j) * words_per_row + c0 / 2 + kPrefetchWords),
+                   _MM_HINT_T0);
       // maskz with all lanes is the plain shift (GCC 12 warns of an "uninitialized" operand in the
       // unmasked intrinsic's header code).
       lo[j] = _mm512_fmadd_ps(_mm512_castsi512_ps(_mm512_maskz_slli_epi32(all_lanes, word, 16)), x_lo, lo[j]);
@@ -111,8 +120,8 @@ void bf16_rows_avx512(const std::uint32_t* w, int words_per_row, int padded_cols
 void bf16_matvec(const Bf16Matrix& W, const float* x, float* y) {
   const int words_per_row = W.padded_cols() / 2;
   int r = 0;
-  for (; r + 4 <= W.rows(); r += 4)
-    bf16_rows_avx512<4>(W.data() + static_cast<std::size_t>(r) * words_per_row, words_per_row, W.padded_cols(),
+  for (; r + 8 <= W.rows(); r += 8)
+    bf16_rows_avx512<8>(W.data() + static_cast<std::size_t>(r) * words_per_row, words_per_row, W.padded_cols(),
                         W.cols(), x, y + r);
   for (; r < W.rows(); ++r)
     bf16_rows_avx512<1>(W.data() + static_cast<std::size_t>(r) * words_per_row, words_per_row, W.padded_cols(),

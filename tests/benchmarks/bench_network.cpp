@@ -115,6 +115,55 @@ void BM_PlanningEvaluationPathFeatures(benchmark::State& state) {
 }
 BENCHMARK(BM_PlanningEvaluationPathFeatures)->Args({128, 0})->Args({128, 1})->Unit(benchmark::kMillisecond);
 
+// network.fc1_weights float (0) vs bf16 (1), default network, paper head, N = 128, H = 20: the whole
+// planning evaluation (BM_PlanningEvaluation's work) and the image branch alone (where fc1 is), so
+// both can be compared in one run. Args: N, bf16 (0 or 1); the image branch: bf16.
+mepnav::Config fc1_weights_config(bool bf16) {
+  mepnav::Config c = form_config(20, false);
+  c.network.fc1_weights = bf16 ? mepnav::Fc1Weights::kBf16 : mepnav::Fc1Weights::kFloat;
+  return c;
+}
+void BM_PlanningEvaluationFc1Weights(benchmark::State& state) {
+  planning_evaluation(state, static_cast<int>(state.range(0)), fc1_weights_config(state.range(1) != 0));
+}
+BENCHMARK(BM_PlanningEvaluationFc1Weights)->Args({128, 0})->Args({128, 1})->Unit(benchmark::kMillisecond);
+
+void BM_ImageBranchFc1Weights(benchmark::State& state) {
+  Setup s(1, fc1_weights_config(state.range(0) != 0));
+  ModelErrorNet<float>::Workspace ws;
+  s.net.encode_image(s.image.data(), ws);
+  for (auto _ : state) {
+    s.net.encode_image(s.image.data(), ws);
+    benchmark::DoNotOptimize(ws.h0c0.data());
+  }
+}
+BENCHMARK(BM_ImageBranchFc1Weights)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+// fc1's product alone (8960 -> 256, one image, the weights already in cache or not as the loop leaves
+// them): float (0, Linear::forward, Eigen's matrix-vector product) vs bf16 (1, bf16_matvec).
+void BM_Fc1Product(benchmark::State& state) {
+  Eigen::setNbThreads(1);
+  mepnav::nn::ParameterLayout layout;
+  const mepnav::Config c;
+  const int in = 64 * 10 * 14, out = c.network.image_fc;
+  const mepnav::nn::Linear<float> fc1(layout, "fc1", in, out);
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<float> u(-0.02f, 0.02f);
+  std::vector<float> params(layout.size());
+  for (auto& p : params) p = u(rng);
+  mepnav::nn::MatrixX<float> x = mepnav::nn::MatrixX<float>::Random(in, 1), y(out, 1);
+  mepnav::nn::Bf16Matrix w16;
+  w16.assign(params.data() + fc1.weight, out, in);
+  const bool bf16 = state.range(0) != 0;
+  for (auto _ : state) {
+    if (bf16) mepnav::nn::bf16_matvec(w16, x.data(), y.data());
+    else fc1.forward(params.data(), x, y);
+    benchmark::DoNotOptimize(y.data());
+  }
+  state.SetBytesProcessed(state.iterations() * static_cast<std::int64_t>(in) * out * (bf16 ? 2 : 4));
+}
+BENCHMARK(BM_Fc1Product)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
 void BM_SequenceBranchByOutput(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
   Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
