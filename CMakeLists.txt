@@ -155,6 +155,9 @@ if(MEPNAV_BUILD_TOOLS)
   # Writes the example run shipped in examples/data/example_run (not installed).
   add_executable(make_example_run ${PROJECT_SOURCE_DIR}/scripts/make_example_run.cpp)
   target_link_libraries(make_example_run PRIVATE mepnav::mepnav)
+  # network.fc1_weights: bf16 against float on a trained network and datasets (not installed).
+  add_executable(fc1_bf16_error ${PROJECT_SOURCE_DIR}/scripts/fc1_bf16_error.cpp)
+  target_link_libraries(fc1_bf16_error PRIVATE mepnav::mepnav CLI11::CLI11)
 endif()
 
 if(MEPNAV_INSTALL)

@@ -88,6 +88,11 @@ def config_from_dict(doc, name="<config>"):
     path_layers = net.pop("path_layers", [])
     heights = net.pop("path_heights", [])
     net.pop("path_offsets", None)  # read with path_layers, which must be [] here
+    # mepnav's network.fc1_weights (float | bf16) is how mepnav's planner stores fc1's weights at
+    # inference; the network, its training and its weights files are float either way, as here.
+    fc1_weights = net.pop("fc1_weights", "float")
+    if fc1_weights not in ("float", "bf16"):
+        raise MepnavError(f"expected one of bf16, float, got {fc1_weights!r}", name, field="network.fc1_weights")
     if not isinstance(heights, list) or not all(isinstance(h, (int, float)) and not isinstance(h, bool) for h in heights):
         raise MepnavError(f"expected a list of numbers, got {heights!r}", name, field="network.path_heights")
     if path_layers != []:

@@ -103,6 +103,15 @@ class BadInput(common.TempDirTest):
         # the C++ default, as to_yaml writes it
         config_from_dict({"network": {"path_layers": [], "path_heights": [0.0, 0.6]}}, "p.yaml")
 
+    def test_fc1_weights_is_read_and_checked(self):
+        # network.fc1_weights is the C++ planner's storage of fc1 (the network is float either way): a
+        # mepnav.yaml with it works here too, and a bad value is named like any other.
+        config_from_dict({"network": {"fc1_weights": "bf16"}}, "f.yaml")
+        config_from_dict({"network": {"fc1_weights": "float"}}, "f.yaml")
+        with self.assertRaises(MepnavError) as e:
+            config_from_dict({"network": {"fc1_weights": "fp16"}}, "f.yaml")
+        self.assertOneLine(e.exception, "f.yaml", "network.fc1_weights")
+
 
 if __name__ == "__main__":
     import unittest
