@@ -305,6 +305,71 @@ TEST(Counterfactual, SmoothedLabelIsTheMeanOverShiftedStartsAndRampsBesideAShrub
   }
 }
 
+// sim.counterfactual_margin: the probe is stopped by the obstacles inflated by the margin, i.e. the
+// label is the exact tau in a world whose shrubs are that much larger; a probe that starts closer
+// than the margin is not held where it stands; the recorder's labels use it.
+TEST(Counterfactual, MarginLabelIsTheExactTauWithInflatedObstacles) {
+  const auto shrub_world = [](double radius) {
+    return World::parse("bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\nobstacles:\n  - {type: shrub, center: [1.5, 0.8], radius: " +
+                            std::to_string(radius) + ", height: 1.0}\n",
+                        "margin.yaml");
+  };
+  const World world = shrub_world(0.3), inflated = shrub_world(0.4);
+  Config config = noise_free_config();
+  const DubinsModeld model(config.model);
+  const StateErrorNorm norm = StateErrorNorm::from(config.label);
+  DubinsModeld::Controls u(config.label.horizon, 2);
+  u.col(0).setConstant(0.8);
+  u.col(1).setZero();
+  // Lateral clearance of the straight path: 0.8 - 0.3 - 0.335 - 0.1 = 0.065 m.
+  SimRobot robot(world, config.model, config.sim, 3), robot_inflated(inflated, config.model, config.sim, 3);
+  robot.set_pose(Eigen::Vector3d(0, 0.1, 0));
+  robot_inflated.set_pose(Eigen::Vector3d(0, 0.1, 0));
+  DubinsModeld::States canonical, realized;
+  Eigen::VectorXd e_exact, e_margin, e_inflated;
+  const double exact = probe_deviations(robot, model, norm, u, canonical, realized, e_exact);
+  EXPECT_LT(exact, 0.02);  // passes 6.5 cm from the shrub
+  EXPECT_EQ(probe_deviations(robot, model, norm, u, canonical, realized, e_margin, 0.0, 0.05), exact);
+  const double with_margin = probe_deviations(robot, model, norm, u, canonical, realized, e_margin, 0.0, 0.1);
+  const double in_inflated = probe_deviations(robot_inflated, model, norm, u, canonical, realized, e_inflated);
+  EXPECT_GT(with_margin, 0.3);  // held as if it touched
+  EXPECT_NEAR(with_margin, in_inflated, 1e-9);
+  EXPECT_LT((e_margin - e_inflated).cwiseAbs().maxCoeff(), 1e-9);
+  // The margin is not applied to the robot itself: it still passes.
+  EXPECT_EQ(probe_deviations(robot, model, norm, u, canonical, realized, e_exact), exact);
+
+  // Starting 5 cm in front of the shrub and backing away: a 0.1 m margin does not hold the probe.
+  SimRobot close(world, config.model, config.sim, 3);
+  close.set_pose(Eigen::Vector3d(1.5 - 0.3 - 0.495 - 0.05, 0.8, 0));
+  DubinsModeld::Controls back(config.label.horizon, 2);
+  back.col(0).setConstant(-0.5);
+  back.col(1).setZero();
+  const double away = probe_deviations(close, model, norm, back, canonical, realized, e_exact);
+  EXPECT_LT(away, 0.02);
+  EXPECT_NEAR(probe_deviations(close, model, norm, back, canonical, realized, e_margin, 0.0, 0.1), away, 1e-12);
+  // Driving on into it is held either way (about 5 cm later with the margin's rest, at once with it).
+  EXPECT_GT(probe_deviations(close, model, norm, u, canonical, realized, e_margin, 0.0, 0.1), 1.0);
+
+  // The recorder labels its sequences with the margin.
+  CounterfactualRecorder::Options options;
+  options.sequences = 6;
+  options.every = 1;
+  options.margin = 0.1;
+  CounterfactualRecorder recorder(config, options, 4);
+  recorder.on_control_step(0, 0.0, robot, Eigen::Vector2d(0.8, 0.0));
+  const CounterfactualTable& t = recorder.table();
+  ASSERT_EQ(t.size(), 6u);
+  const std::size_t h = static_cast<std::size_t>(config.label.horizon);
+  int above_exact = 0;
+  for (std::size_t r = 0; r < t.size(); ++r) {
+    for (std::size_t j = 0; j < h; ++j)
+      u.row(static_cast<Eigen::Index>(j)) << t.v[r * h + j], t.omega[r * h + j];
+    EXPECT_EQ(t.tau[r], probe_deviations(robot, model, norm, u, canonical, realized, e_margin, 0.0, 0.1));
+    if (t.tau[r] > probe_deviations(robot, model, norm, u, canonical, realized, e_exact) + 1e-9) ++above_exact;
+  }
+  EXPECT_GT(above_exact, 0);  // some of the six pass within 0.1 m of the shrub
+}
+
 // sim.counterfactual_favourites: a driver's planned favourites are recorded after the K sampled
 // rows, clipped to the limits, each with the tau of a probe from the true state; sequences of the
 // wrong horizon are skipped; no driver or a driver that does not plan adds nothing.
@@ -457,6 +522,9 @@ TEST(Counterfactual, BadOptionsAreNamed) {
   options.smoothing_points = 5;
   options.favourites = -1;
   EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_favourites");
+  options.favourites = 0;
+  options.margin = -0.01;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_margin");
 }
 
 TEST(CounterfactualCli, RunWritesTheFileAndTheLabelerUsesIt) {

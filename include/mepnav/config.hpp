@@ -230,6 +230,16 @@ struct SimOptions {
   /// records the K sampled ones alone. 0 = off. Why: the planner picks the candidates whose
   /// prediction is lowest, i.e. exactly where the network errs on the low side (docs/results.md).
   int counterfactual_favourites = 0;
+  /// Safety margin of the simulator's labels (sim/counterfactual.hpp; mepnav's, not the paper's):
+  /// > 0 = m, the probe that computes a counterfactual or favourite label is stopped by the rigid
+  /// obstacles as if they were this much larger on every side (at most the clearance the robot
+  /// starts with, so that a robot already closer is not held where it stands). The label is then
+  /// the model error of a slightly wider robot: a path that passes a shrub closer than the margin is
+  /// labelled as touching it. Why: tau does not value clearance, so plans that end in a contact are
+  /// near-misses by the exact label itself, and a prediction a few centimetres wrong grazes
+  /// (docs/results.md, "Session 11" and "Session 19"). The executed sequences keep their real label;
+  /// the oracle and the shadow oracle stay exact. 0 = off.
+  double counterfactual_margin = 0.0;
   /// Std of the (v, omega) noise the K counterfactual sequences are sampled with; [0, 0] = the
   /// planner's planner.noise_std (they are sampled the way the planner samples). Why a key of its own:
   /// so that the labels can cover more than a narrowly sampling planner considers (docs/results.md,

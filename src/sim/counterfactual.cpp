@@ -8,8 +8,9 @@ namespace mepnav::sim {
 
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
-                        DubinsModeld::States& realized, Eigen::VectorXd& deviations, double lateral_offset) {
-  SimRobot probe = robot.noise_free_probe(lateral_offset);
+                        DubinsModeld::States& realized, Eigen::VectorXd& deviations, double lateral_offset,
+                        double obstacle_margin) {
+  SimRobot probe = robot.noise_free_probe(lateral_offset, obstacle_margin);
   const Eigen::Vector3d x0 = probe.pose();
   const Eigen::Index h = u.rows();
   // The canonical trajectory the planner's goal reward also uses (lags from the first command's
@@ -27,12 +28,13 @@ double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const 
 double smoothed_probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                                  const DubinsModeld::Controls& u, double half_width, int points,
                                  DubinsModeld::States& canonical, DubinsModeld::States& realized,
-                                 Eigen::VectorXd& deviations) {
-  if (!(half_width > 0.0) || points < 2) return probe_deviations(robot, model, norm, u, canonical, realized, deviations);
+                                 Eigen::VectorXd& deviations, double obstacle_margin) {
+  if (!(half_width > 0.0) || points < 2)
+    return probe_deviations(robot, model, norm, u, canonical, realized, deviations, 0.0, obstacle_margin);
   Eigen::VectorXd sum = Eigen::VectorXd::Zero(u.rows());
   for (int p = 0; p < points; ++p) {
     const double offset = -half_width + 2.0 * half_width * p / (points - 1);
-    probe_deviations(robot, model, norm, u, canonical, realized, deviations, offset);
+    probe_deviations(robot, model, norm, u, canonical, realized, deviations, offset, obstacle_margin);
     sum += deviations;
   }
   deviations = sum / points;
@@ -47,6 +49,8 @@ std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options
     p.emplace_back("counterfactual_smoothing", "must be in [0, 5] m (half-width of the smoothed label's band)");
   if (smoothing_points < 2) p.emplace_back("counterfactual_smoothing_points", "must be >= 2 (shifted start poses)");
   if (favourites < 0) p.emplace_back("counterfactual_favourites", "must be >= 0 (planned favourites per recorded step)");
+  if (!(margin >= 0.0 && margin <= 1.0))
+    p.emplace_back("counterfactual_margin", "must be in [0, 1] m (the labels' obstacle margin)");
   return p;
 }
 
@@ -109,7 +113,7 @@ void CounterfactualRecorder::on_control_step(std::size_t step, double t, const S
 
 void CounterfactualRecorder::record(double t, const SimRobot& robot, const DubinsModeld::Controls& u) {
   const double tau = smoothed_probe_deviations(robot, model_, norm_, u, options_.smoothing, options_.smoothing_points,
-                                               canonical_, realized_, deviations_);
+                                               canonical_, realized_, deviations_, options_.margin);
   const Eigen::Vector3d& pose = robot.pose();
   table_.t.push_back(t);
   table_.x0.push_back(pose(0));

@@ -32,11 +32,12 @@ namespace mepnav::sim {
 ///   deviations:          output, (H) e_1..e_H (trajectory_deviations)
 /// Returns tau = max_j e_j. The robot is not changed. lateral_offset (m, to the robot's left)
 /// starts the probe and the canonical rollout from the sideways-shifted pose instead
-/// (SimRobot::noise_free_probe).
+/// (SimRobot::noise_free_probe). obstacle_margin (m, sim.counterfactual_margin): the probe is
+/// stopped by the obstacles inflated by up to that much (SimRobot::noise_free_probe); 0 = exact.
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
                         DubinsModeld::States& realized, Eigen::VectorXd& deviations,
-                        double lateral_offset = 0.0);
+                        double lateral_offset = 0.0, double obstacle_margin = 0.0);
 
 /// The path-smoothed label of u (sim.counterfactual_smoothing): with d = half_width and
 /// P = points, offsets o_p = -d + 2 d p / (P - 1), p = 0..P-1,
@@ -50,10 +51,11 @@ double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const 
 /// counterfactuals.csv as for every label), not the mean of the shifted paths' tau, which can only
 /// be larger; after a contact the deviations grow to the horizon's end, so the two are close where
 /// it matters. half_width 0 (or points < 2) is the exact tau. deviations: output, (H).
+/// obstacle_margin: as probe_deviations, for every shifted probe.
 double smoothed_probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                                  const DubinsModeld::Controls& u, double half_width, int points,
                                  DubinsModeld::States& canonical, DubinsModeld::States& realized,
-                                 Eigen::VectorXd& deviations);
+                                 Eigen::VectorXd& deviations, double obstacle_margin = 0.0);
 
 class CounterfactualRecorder {
  public:
@@ -63,11 +65,12 @@ class CounterfactualRecorder {
     double smoothing = 0.0;   ///< m, half-width of the path-smoothed label; 0 = the exact tau
     int smoothing_points = 5; ///< shifted start poses of the smoothed label (>= 2)
     int favourites = 0;       ///< F of the driver's planned favourites per recorded step, besides the K
+    double margin = 0.0;      ///< m, the labels' obstacle margin (probe_deviations); 0 = the exact tau
     /// The config's `sim.counterfactual_sequences` / `counterfactual_every` / `counterfactual_smoothing(_points)`
-    /// / `counterfactual_favourites`.
+    /// / `counterfactual_favourites` / `counterfactual_margin`.
     static Options from(const SimOptions& sim) {
       return {sim.counterfactual_sequences, sim.counterfactual_every, sim.counterfactual_smoothing,
-              sim.counterfactual_smoothing_points, sim.counterfactual_favourites};
+              sim.counterfactual_smoothing_points, sim.counterfactual_favourites, sim.counterfactual_margin};
     }
     /// (field, message) for every out-of-range option; empty when valid.
     std::vector<std::pair<std::string, std::string>> problems() const;

@@ -60,7 +60,11 @@ class SimRobot {
   /// lateral_offset: m, the probe starts this far to the robot's left (negative: right), same yaw
   /// and internal state, with no collision check (a shifted pose inside an obstacle is blocked at
   /// its first substep); the path-smoothed counterfactual labels use it (sim/counterfactual.hpp).
-  SimRobot noise_free_probe(double lateral_offset = 0.0) const;
+  /// obstacle_margin: m, the probe is stopped by the rigid obstacles as if each were inflated by
+  /// min(obstacle_margin, c), c = the clearance the probe's box starts with (ten bisection halvings
+  /// of the margin; 0 if it starts in contact), so that a probe that starts closer than the margin can
+  /// still move away; the bounds are not inflated (sim.counterfactual_margin).
+  SimRobot noise_free_probe(double lateral_offset = 0.0, double obstacle_margin = 0.0) const;
 
  private:
   bool free(const Eigen::Vector3d& p) const;
@@ -77,6 +81,7 @@ class SimRobot {
   int collisions_ = 0, resets_ = 0, boundary_contacts_ = 0;
   bool at_boundary_ = false;
   bool noise_free_ = false;  // probe: no noise draws, no stuck resets
+  double obstacle_margin_ = 0.0;  // probe: m the obstacles are inflated by (noise_free_probe)
   double distance_ = 0;
   // Stuck detection: the last stuck_time of (position, |commanded v|), one entry per step.
   std::deque<Eigen::Vector3d> window_;
