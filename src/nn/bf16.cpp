@@ -72,8 +72,8 @@ void bf16_matvec_portable(const Bf16Matrix& W, const float* x, float* y) {
 namespace {
 
 // Each row's words are fetched this far ahead (1 KB): with 8 rows, i.e. 8 streams 18 KB apart, the
-// hardware prefetcher alone left the kernel at 64-66 us for fc1 (8960 x 256), 55-65 GB/s; with the
-// hint 57-58 us, about the 75 GB/s the float product reaches (BM_Fc1Product, session 19). 512 B and
+// hardware prefetcher alone left the kernel at 64-66 us for fc1 (8960 x 256), 65 GiB/s; with the
+// hint 57-58 us, about the 75 GiB/s the float product reaches (BM_Fc1Product, session 19). 512 B and
 // 2 KB measured 57-63 and 61 us. Prefetching past a row's or the matrix's end is harmless.
 constexpr int kPrefetchWords = 256;
 

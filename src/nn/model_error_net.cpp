@@ -132,7 +132,7 @@ void ModelErrorNet<Scalar>::initialize(std::uint64_t seed) {
     const double bound = he ? std::sqrt(6.0 / p.fan_in) : std::sqrt(6.0 / (p.fan_in + p.fan_out));
     for (std::size_t i = 0; i < p.size; ++i) w[i] = static_cast<Scalar>((2.0 * uniform01(rng) - 1.0) * bound);
   }
-  ++parameters_version_;
+  parameters_version_.value.fetch_add(1, std::memory_order_relaxed);
   update_inference_weights();
 }
 
@@ -146,7 +146,7 @@ void ModelErrorNet<Scalar>::update_inference_weights() {
   if constexpr (std::is_same<Scalar, float>::value) {
     if (fc1_in_bf16()) fc1_bf16_.assign(params_.data() + fc1_.weight, fc1_.out, fc1_.in);
   }
-  fc1_bf16_version_ = parameters_version_;
+  fc1_bf16_version_ = parameters_version_.value.load(std::memory_order_relaxed);
 }
 
 template <class Scalar>
@@ -527,7 +527,7 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
 
 template <class Scalar>
 void ModelErrorNet<Scalar>::encode_image(const Scalar* image, Workspace& ws) const {
-  if (fc1_in_bf16() && fc1_bf16_version_ != parameters_version_)
+  if (fc1_in_bf16() && fc1_bf16_version_ != parameters_version_.value.load(std::memory_order_relaxed))
     throw Error("ModelErrorNet::encode_image: the parameters changed after fc1's bf16 copy was made "
                 "(network.fc1_weights: bf16); call update_inference_weights() first");
   image_branch(image, 1, ws, /*inference=*/true);

@@ -26,6 +26,7 @@
 //    sequences as one batch sharing h0, c0 (predict_sequences). No allocation once warmed up for N.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -134,7 +135,7 @@ class ModelErrorNet {
   /// non-const access counts as a change of the parameters: with network.fc1_weights: bf16 the
   /// planning path then refuses to run until update_inference_weights() has re-made its copy.
   std::vector<Scalar>& parameters() {
-    ++parameters_version_;
+    parameters_version_.value.fetch_add(1, std::memory_order_relaxed);
     return params_;
   }
   const std::vector<Scalar>& parameters() const { return params_; }
@@ -215,9 +216,20 @@ class ModelErrorNet {
   Linear<Scalar> fc1_, fc2_, init1_, init2_, act1_, act2_;
   Lstm<Scalar> lstm_;
   std::vector<Linear<Scalar>> head_;
-  Bf16Matrix fc1_bf16_;                    ///< fc1.weight in bf16 (fc1_in_bf16() only)
-  std::uint64_t parameters_version_ = 0;   ///< counts non-const parameters() calls
-  std::uint64_t fc1_bf16_version_ = 0;     ///< parameters_version_ when fc1_bf16_ was made
+  // Counts non-const parameters() calls. Atomic because several threads take parameters() at once
+  // (the trainer's Adam threads, each for its range); copied by value with the net.
+  struct ChangeCounter {
+    std::atomic<std::uint64_t> value{0};
+    ChangeCounter() = default;
+    ChangeCounter(const ChangeCounter& other) : value(other.value.load(std::memory_order_relaxed)) {}
+    ChangeCounter& operator=(const ChangeCounter& other) {
+      value.store(other.value.load(std::memory_order_relaxed), std::memory_order_relaxed);
+      return *this;
+    }
+  };
+  Bf16Matrix fc1_bf16_;                  ///< fc1.weight in bf16 (fc1_in_bf16() only)
+  ChangeCounter parameters_version_;
+  std::uint64_t fc1_bf16_version_ = 0;   ///< parameters_version_ when fc1_bf16_ was made
 };
 
 extern template class ModelErrorNet<float>;
