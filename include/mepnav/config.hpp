@@ -238,7 +238,8 @@ struct SimOptions {
   /// labelled as touching it. Why: tau does not value clearance, so plans that end in a contact are
   /// near-misses by the exact label itself, and a prediction a few centimetres wrong grazes
   /// (docs/results.md, "Session 11" and "Session 19"). The executed sequences keep their real label;
-  /// the oracle and the shadow oracle stay exact. 0 = off.
+  /// the oracle and the shadow oracle stay exact. 0 = off; with the protocol, 0.1 and 0.05 m gave more
+  /// contacts and fewer successes than the exact labels (docs/results.md, "Session 19").
   double counterfactual_margin = 0.0;
   /// Std of the (v, omega) noise the K counterfactual sequences are sampled with; [0, 0] = the
   /// planner's planner.noise_std (they are sampled the way the planner samples). Why a key of its own:
