@@ -38,13 +38,14 @@ struct Setup {
   }
 };
 
-void BM_PlanningEvaluation(benchmark::State& state) {
-  const int N = static_cast<int>(state.range(0));
-  Setup s(N);
+// The whole planning evaluation (image branch once, then N sequences) of the network config builds;
+// the first call warms up the workspace.
+void planning_evaluation(benchmark::State& state, int N, const mepnav::Config& config) {
+  Setup s(N, config);
   ModelErrorNet<float>::Workspace ws;
   std::vector<float> tau(N);
   s.net.encode_image(s.image.data(), ws);
-  s.net.predict_sequences(s.v, s.omega, ws, tau.data());  // warm up the workspace
+  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
   for (auto _ : state) {
     s.net.encode_image(s.image.data(), ws);
     s.net.predict_sequences(s.v, s.omega, ws, tau.data());
@@ -52,10 +53,10 @@ void BM_PlanningEvaluation(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * N);
 }
-BENCHMARK(BM_PlanningEvaluation)->Arg(128)->Unit(benchmark::kMillisecond);
 
-void BM_ImageBranch(benchmark::State& state) {
-  Setup s(1);
+// The image branch alone (one history -> h0, c0) of the network config builds.
+void image_branch(benchmark::State& state, const mepnav::Config& config) {
+  Setup s(1, config);
   ModelErrorNet<float>::Workspace ws;
   s.net.encode_image(s.image.data(), ws);
   for (auto _ : state) {
@@ -63,6 +64,13 @@ void BM_ImageBranch(benchmark::State& state) {
     benchmark::DoNotOptimize(ws.h0c0.data());
   }
 }
+
+void BM_PlanningEvaluation(benchmark::State& state) {
+  planning_evaluation(state, static_cast<int>(state.range(0)), mepnav::Config{});
+}
+BENCHMARK(BM_PlanningEvaluation)->Arg(128)->Unit(benchmark::kMillisecond);
+
+void BM_ImageBranch(benchmark::State& state) { image_branch(state, mepnav::Config{}); }
 BENCHMARK(BM_ImageBranch)->Unit(benchmark::kMillisecond);
 
 void BM_SequenceBranch(benchmark::State& state) {
@@ -79,21 +87,6 @@ void BM_SequenceBranch(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * N);
 }
 BENCHMARK(BM_SequenceBranch)->Arg(128)->Unit(benchmark::kMillisecond);
-
-// The whole planning evaluation (image branch once, then N sequences) of the network config builds.
-void planning_evaluation(benchmark::State& state, int N, const mepnav::Config& config) {
-  Setup s(N, config);
-  ModelErrorNet<float>::Workspace ws;
-  std::vector<float> tau(N);
-  s.net.encode_image(s.image.data(), ws);
-  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-  for (auto _ : state) {
-    s.net.encode_image(s.image.data(), ws);
-    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-    benchmark::DoNotOptimize(tau.data());
-  }
-  state.SetItemsProcessed(state.iterations() * N);
-}
 
 // network.output paper (0) vs per_step (1) at H = 20 and 40, N = 128: the whole planning evaluation
 // and the sequence branch alone (the only part that differs). Args: N, H, per_step.
@@ -128,15 +121,7 @@ void BM_PlanningEvaluationFc1Weights(benchmark::State& state) {
 }
 BENCHMARK(BM_PlanningEvaluationFc1Weights)->Args({128, 0})->Args({128, 1})->Unit(benchmark::kMillisecond);
 
-void BM_ImageBranchFc1Weights(benchmark::State& state) {
-  Setup s(1, fc1_weights_config(state.range(0) != 0));
-  ModelErrorNet<float>::Workspace ws;
-  s.net.encode_image(s.image.data(), ws);
-  for (auto _ : state) {
-    s.net.encode_image(s.image.data(), ws);
-    benchmark::DoNotOptimize(ws.h0c0.data());
-  }
-}
+void BM_ImageBranchFc1Weights(benchmark::State& state) { image_branch(state, fc1_weights_config(state.range(0) != 0)); }
 BENCHMARK(BM_ImageBranchFc1Weights)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
 // fc1's product alone (8960 -> 256, one image, the weights already in cache or not as the loop leaves
