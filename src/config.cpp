@@ -62,7 +62,7 @@ template <class V> void visit(RewardOptions& o, V& v) {
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius); v("stuck_time", o.stuck_time);
   v("stuck_distance", o.stuck_distance); v("recovery_time", o.recovery_time); v("recovery_speed", o.recovery_speed);
-  v("contact_radius", o.contact_radius); v("contact_ahead", o.contact_ahead);
+  v("retrace_lookahead", o.retrace_lookahead); v("contact_radius", o.contact_radius); v("contact_ahead", o.contact_ahead);
 }
 template <class V> void visit(SimOptions& o, V& v) {
   v("physics_dt", o.physics_dt); v("camera_rate", o.camera_rate); v("odometry_noise", o.odometry_noise);
@@ -318,6 +318,7 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   c.in_range("stuck_distance", o.stuck_distance, 0.0, 100.0);
   c.in_range("recovery_time", o.recovery_time, 0.0, 60.0);
   c.in_range("recovery_speed", o.recovery_speed, 0.0, 100.0);
+  c.in_range("retrace_lookahead", o.retrace_lookahead, 0.0, 20.0);
   c.in_range("contact_radius", o.contact_radius, 0.0, 20.0);
   c.in_range("contact_ahead", o.contact_ahead, -20.0, 20.0);
   c.positive("max_image_age", o.max_image_age);

@@ -124,6 +124,77 @@ TEST(Navigator, StuckRobotBacksUpThenPlansAgain) {
   EXPECT_EQ(off.recoveries(), 0u);
 }
 
+// navigator.retrace_lookahead: a robot that drove a quarter circle (radius 1 m, turning left) and is
+// held at its end backs up along that arc, where straight back (the default) leaves it by a third of a
+// metre toward the inside of the turn; reset() forgets the path.
+TEST(Navigator, RetraceBacksUpAlongTheDrivenPath) {
+  const double radius = 1.0, pi = std::acos(-1.0), dt = 0.1;
+  // Distance from the arc x = R sin(phi), y = R (1 - cos(phi)), phi in [0, pi/2] (centre (0, R)).
+  auto off_arc = [&](double x, double y) {
+    const double phi = std::atan2(x, radius - y);
+    if (phi < 0) return std::hypot(x, y);
+    if (phi > pi / 2) return std::hypot(x - radius, y - radius);
+    return std::fabs(std::hypot(x, y - radius) - radius);
+  };
+  Config cfg;
+  cfg.navigator.stuck_time = 1.0;
+  cfg.navigator.recovery_time = 3.0;
+  cfg.navigator.recovery_speed = 0.3;
+  const Eigen::Vector2d goal(radius, 10);
+  double t = 0;
+  // Drives the arc from phi0 (0.5 m/s), is held at its end, and backs up; returns the largest
+  // distance from the arc while recovering and the largest |omega| commanded, and the end pose.
+  auto drive_then_recover = [&](Navigator& nav, double phi0, Eigen::Vector3d& end, double* max_omega = nullptr) {
+    for (double phi = phi0; phi < pi / 2; phi += 0.05, t += dt)
+      EXPECT_EQ(nav.command(t, {radius * std::sin(phi), radius * (1 - std::cos(phi)), phi}, goal).status,
+                NavStatus::kOk);
+    Eigen::Vector3d x(radius, radius, pi / 2);  // held here, facing the goal
+    NavCommand c;
+    for (int k = 0; k < 40 && c.status != NavStatus::kRecovering; ++k, t += dt) c = nav.command(t, x, goal);
+    EXPECT_EQ(c.status, NavStatus::kRecovering);
+    double worst = 0, omega = 0;
+    int steps = 0;
+    while (c.status == NavStatus::kRecovering && steps < 100) {
+      EXPECT_DOUBLE_EQ(c.v, -0.3);
+      omega = std::max(omega, std::fabs(c.omega));
+      for (int sub = 0; sub < 10; ++sub) {  // the unicycle, 10 substeps per control step
+        x += Eigen::Vector3d(c.v * std::cos(x(2)), c.v * std::sin(x(2)), c.omega) * (dt / 10);
+        worst = std::max(worst, off_arc(x(0), x(1)));
+      }
+      c = nav.command(t += dt, x, goal);
+      ++steps;
+    }
+    EXPECT_EQ(c.status, NavStatus::kOk);
+    EXPECT_NEAR(steps, 30, 1);  // recovery_time at dt (t accumulates rounding)
+    end = x;
+    if (max_omega) *max_omega = omega;
+    return worst;
+  };
+  Eigen::Vector3d end;
+  cfg.navigator.retrace_lookahead = 0.5;
+  Navigator retrace(cfg, nullptr);
+  double omega = 0;
+  EXPECT_LT(drive_then_recover(retrace, 0, end, &omega), 0.05);
+  EXPECT_GT(omega, 0.2);  // it turned (about 0.3 / 1 rad/s along the arc)
+  // 0.9 m back along the arc: heading pi/2 - 0.9 rad.
+  EXPECT_NEAR(end(2), pi / 2 - 0.9, 0.1);
+  EXPECT_NEAR(end(0), radius * std::sin(pi / 2 - 0.9), 0.05);
+  EXPECT_NEAR(end(1), radius * (1 - std::cos(pi / 2 - 0.9)), 0.05);
+  // Driven up the arc again and held at the same place: the repeat backs up straight (no loop).
+  EXPECT_GT(drive_then_recover(retrace, pi / 2 - 0.9, end, &omega), 0.3);
+  EXPECT_EQ(omega, 0.0);
+  EXPECT_EQ(retrace.recoveries(), 2u);
+  // After reset() the same place is new again: retraced.
+  retrace.reset();
+  EXPECT_LT(drive_then_recover(retrace, 0, end), 0.05);
+  // The default (0) backs up straight.
+  cfg.navigator.retrace_lookahead = 0;
+  Navigator straight(cfg, nullptr);
+  EXPECT_GT(drive_then_recover(straight, 0, end, &omega), 0.3);
+  EXPECT_EQ(omega, 0.0);
+  EXPECT_NEAR(end(2), pi / 2, 1e-12);
+}
+
 // Contact memory (navigator.contact_radius): a recovery remembers a disc ahead of where the robot was
 // held; afterwards the samples that drive into it are penalised and the plan turns away from a goal
 // straight ahead, which without the memory it drives straight at; reset() forgets.

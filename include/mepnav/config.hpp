@@ -183,6 +183,13 @@ struct NavigatorOptions {
   double stuck_distance = 0.1;   ///< m
   double recovery_time = 1.5;    ///< s
   double recovery_speed = 0.3;   ///< m/s, the reverse speed while recovering
+  /// How the recovery backs up (mepnav's, not the paper's; docs/planner.md, "Stuck recovery"):
+  /// 0 = straight back; > 0 = back along the path the robot drove to where it was held (pure pursuit
+  /// in reverse with this lookahead, m), which it has just driven through and so is free of what
+  /// stops it, where straight back swings the tail into what the robot had turned past. Held again
+  /// within 1 m of an earlier hold, it backs up straight (retracing there looped). Off in the
+  /// simulator too: 0.70 contacts per attempt against 0.52 on the main course seeds (session 20).
+  double retrace_lookahead = 0.0;  ///< m
   /// Contact memory (mepnav's, not the paper's; docs/planner.md, "Contact memory"): with the stuck
   /// recovery on, each recovery also remembers a disc of contact_radius whose centre is contact_ahead
   /// in front of where the robot was held (odometry frame), and the planner's samples whose canonical

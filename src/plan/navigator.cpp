@@ -27,10 +27,11 @@ std::string to_string(NavStatus s) {
 
 namespace {
 
-/// The stuck recovery's command (navigator.recovery_speed straight back), status recovering.
-NavCommand backing_up(const NavigatorOptions& nav, std::string message) {
+/// The stuck recovery's command (navigator.recovery_speed back, turning at omega), status recovering.
+NavCommand backing_up(const NavigatorOptions& nav, double omega, std::string message) {
   NavCommand c;
   c.v = -nav.recovery_speed;
+  c.omega = omega;
   c.status = NavStatus::kRecovering;
   c.message = std::move(message);
   return c;
@@ -146,7 +147,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       return stop(NavStatus::kGoalReached, "within " + short_number(config_.navigator.goal_radius) + " m of the goal");
     }
     const NavigatorOptions& nav = config_.navigator;
-    if (t < recover_until_) return backing_up(nav, "backing up after no progress");
+    if (t < recover_until_) return backing_up(nav, retrace_omega(state), "backing up after no progress");
     if (nav.stuck_time > 0 && held(t, state.head<2>())) {
       // Planned forward for stuck_time and did not move: something the predictor did not see holds
       // the robot. Back up, then plan from standstill with a fresh mean sequence.
@@ -155,6 +156,17 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       planner_.set_previous_action({float(-nav.recovery_speed), 0.0f});
       recover_until_ = t + nav.recovery_time;
       ++recoveries_;
+      if (nav.retrace_lookahead > 0) {
+        // Retracing returns the robot to a pose it planned this very approach from; held again near
+        // the same place, it would loop (docs/results.md, "Session 20"), so the repeat backs up
+        // straight, which leaves it a different pose to plan from.
+        const Eigen::Vector2d p = state.head<2>();
+        const bool repeat = std::any_of(holds_.begin(), holds_.end(),
+                                        [&](const Eigen::Vector2d& h) { return (h - p).norm() < kRepeatHoldRadius; });
+        if (holds_.size() == kMaxContacts) holds_.erase(holds_.begin());
+        holds_.push_back(p);
+        retracing_ = !repeat;
+      }
       if (contact_term_) {
         // What held the robot is in front of it (it planned forward and did not move).
         const double yaw = state(2);
@@ -163,7 +175,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
                              nav.contact_radius});
         contact_term_->set_circles(contacts_);
       }
-      return backing_up(nav, "no progress for " + short_number(nav.stuck_time) + " s: backing up");
+      return backing_up(nav, retrace_omega(state), "no progress for " + short_number(nav.stuck_time) + " s: backing up");
     }
     if (predictor_) {
       std::string message;
@@ -193,6 +205,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
     if (nav.stuck_time > 0) {
       pushing_.push_back({t, state.head<2>(), c.v});
       while (pushing_.size() > 1 && t - pushing_[1].t >= nav.stuck_time) pushing_.pop_front();
+      if (nav.retrace_lookahead > 0) extend_trail(state.head<2>());
     }
     return c;
   } catch (const std::exception& e) {
@@ -200,6 +213,34 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
   } catch (...) {
     return stop(NavStatus::kPlannerFailed, "unexpected error");
   }
+}
+
+void Navigator::extend_trail(const Eigen::Vector2d& position) {
+  if (!trail_.empty() && (position - trail_.back()).norm() < kTrailSpacing) return;
+  trail_.push_back(position);
+  // Keep what a recovery can use: its distance, plus the lookahead beyond its end, plus a margin.
+  const NavigatorOptions& nav = config_.navigator;
+  const double keep = nav.recovery_speed * nav.recovery_time + 2.0 * nav.retrace_lookahead + 1.0;
+  while (trail_.size() > 2 && static_cast<double>(trail_.size() - 2) * kTrailSpacing > keep) trail_.pop_front();
+}
+
+double Navigator::retrace_omega(const Eigen::Vector3d& state) {
+  const NavigatorOptions& nav = config_.navigator;
+  if (nav.retrace_lookahead <= 0 || !retracing_) return 0.0;
+  // Pure pursuit in reverse: the target is the newest trail point at least the lookahead away; the
+  // ones nearer have been passed (backing up consumes the trail, so a later recovery goes on from here).
+  const Eigen::Vector2d p = state.head<2>();
+  while (!trail_.empty() && (trail_.back() - p).norm() < nav.retrace_lookahead) trail_.pop_back();
+  if (trail_.empty()) return 0.0;  // no path left (just after a reset): straight back
+  const Eigen::Vector2d d = trail_.back() - p;
+  const double c = std::cos(state(2)), s = std::sin(state(2));
+  const double ahead = c * d.x() + s * d.y(), left = -s * d.x() + c * d.y();
+  // Reversing at speed u, the arc through the target tangent to the robot's rear has curvature
+  // 2 left / |d|^2 seen from the rear, i.e. yaw rate -2 u left / |d|^2 (the tail swings toward
+  // the target's side).
+  const double omega = -2.0 * nav.recovery_speed * left / std::max(1e-6, ahead * ahead + left * left);
+  const double limit = config_.model.omega_max;
+  return std::clamp(omega, -limit, limit);
 }
 
 bool Navigator::held(double t, const Eigen::Vector2d& position) const {
@@ -225,6 +266,9 @@ void Navigator::reset() {
   history_.clear();
   history_times_.clear();
   contacts_.clear();
+  trail_.clear();
+  holds_.clear();
+  retracing_ = false;
   if (contact_term_) contact_term_->set_circles({});
 }
 

@@ -93,6 +93,9 @@ class Navigator {
   NavStatus select_history(double t, std::string& message);
   /// The stuck test of navigator.stuck_time (docs/planner.md, "Stuck recovery").
   bool held(double t, const Eigen::Vector2d& position) const;
+  /// navigator.retrace_lookahead: records the driven path, and the recovery's yaw rate back along it.
+  void extend_trail(const Eigen::Vector2d& position);
+  double retrace_omega(const Eigen::Vector3d& state);
 
   Config config_;
   std::unique_ptr<ErrorPredictor> predictor_;
@@ -112,6 +115,15 @@ class Navigator {
   double recover_until_ = -1e300;
   std::size_t recoveries_ = 0;
   std::vector<Circle> contacts_;
+  // navigator.retrace_lookahead > 0: positions the robot planned from, kTrailSpacing apart, oldest
+  // first, as far back as a recovery can use; a recovery consumes them from the newest end.
+  std::deque<Eigen::Vector2d> trail_;
+  static constexpr double kTrailSpacing = 0.05;  ///< m
+  // Where recoveries began (at most kMaxContacts, oldest first): a robot held again within
+  // kRepeatHoldRadius (about the robot's length) of one backs up straight instead of retracing.
+  std::vector<Eigen::Vector2d> holds_;
+  static constexpr double kRepeatHoldRadius = 1.0;  ///< m
+  bool retracing_ = false;
   ObstaclePenaltyReward* contact_term_ = nullptr;  ///< owned by the planner's reward; null when off
 };
 
