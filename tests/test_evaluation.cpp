@@ -253,7 +253,10 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
     const auto json = nlohmann::json::parse(read(tmp6 / "evaluation.json"));
     EXPECT_EQ(json["trainings"][1]["reused_from"], taken.trainings[1].reused_from);
     EXPECT_FALSE(json["trainings"][0].contains("reused_from"));
-    EXPECT_CONTAINS(read(tmp6 / "evaluation.md"), "training seed 1's weights taken from the experiment");
+    const std::string md = read(tmp6 / "evaluation.md");
+    EXPECT_CONTAINS(md, "one training seed's weights taken from the experiments that trained them");
+    EXPECT_CONTAINS(md, "| 1 | `" + taken.trainings[1].reused_from + "` |");
+    EXPECT_EQ(md.find("| 0 | `"), std::string::npos);  // seed 0 was trained here
     // Checked before anything runs: a seed the evaluation does not train, the same directory twice,
     // another configuration, an unfinished experiment.
     mepnav::test::TempDir tmp7;

@@ -410,10 +410,13 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
     m << " x " << trainings.size() << " training seed(s) (" << (r.schedule.quick ? "quick" : "full") << " schedule:";
     for (const auto& t : trainings) m << " " << t.train_seed;
     m << ")";
-    for (const auto& t : trainings)
-      if (!t.reused_from.empty())
-        m << " (training seed " << t.train_seed << "'s weights taken from the experiment that trained them, `"
-          << t.reused_from << "`)";
+    // One line here however many were taken (27 paths made the paragraph unreadable); the files are
+    // listed in their own section at the end.
+    std::size_t reused = 0;
+    for (const auto& t : trainings) reused += t.reused_from.empty() ? 0 : 1;
+    if (reused > 0)
+      m << " (" << (reused == 1 ? "one training seed's" : std::to_string(reused) + " training seeds'")
+        << " weights taken from the experiments that trained them: \"Weights taken from experiments\" at the end)";
     if (r.ensemble > 1)
       m << ", the learned arms as " << trainings.size() / static_cast<std::size_t>(r.ensemble) << " ensemble(s) of "
         << r.ensemble << " consecutive training seeds (kappa " << fmt(r.config.reward.ensemble_kappa, 2)
@@ -508,6 +511,14 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
       }
       m << "\n";
     }
+  bool any_reused = false;
+  for (const auto& t : trainings) any_reused = any_reused || !t.reused_from.empty();
+  if (any_reused) {
+    m << "\n## Weights taken from experiments\n\nTraining seeds not trained here (`--trained`): the weights of "
+         "the experiment that trained them, bit for bit.\n\n| training seed | weights |\n| --- | --- |\n";
+    for (const auto& t : trainings)
+      if (!t.reused_from.empty()) m << "| " << t.train_seed << " | `" << t.reused_from << "` |\n";
+  }
   return m.str();
 }
 
