@@ -404,6 +404,8 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
 
 std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
   std::ostringstream m;
+  // Training seeds whose weights came from --trained: counted in the header, listed at the end.
+  const auto reused = std::count_if(trainings.begin(), trainings.end(), [](const auto& t) { return !t.reused_from.empty(); });
   m << "# mepnav evaluation\n\n";
   m << "World `" << world << "`, " << r.course_seeds.size() << " course seed(s)";
   if (!trainings.empty()) {
@@ -412,8 +414,6 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
     m << ")";
     // One line here however many were taken (27 paths made the paragraph unreadable); the files are
     // listed in their own section at the end.
-    std::size_t reused = 0;
-    for (const auto& t : trainings) reused += t.reused_from.empty() ? 0 : 1;
     if (reused > 0)
       m << " (" << (reused == 1 ? "one training seed's" : std::to_string(reused) + " training seeds'")
         << " weights taken from the experiments that trained them: \"Weights taken from experiments\" at the end)";
@@ -511,9 +511,7 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
       }
       m << "\n";
     }
-  bool any_reused = false;
-  for (const auto& t : trainings) any_reused = any_reused || !t.reused_from.empty();
-  if (any_reused) {
+  if (reused > 0) {
     m << "\n## Weights taken from experiments\n\nTraining seeds not trained here (`--trained`): the weights of "
          "the experiment that trained them, bit for bit.\n\n| training seed | weights |\n| --- | --- |\n";
     for (const auto& t : trainings)
