@@ -168,6 +168,58 @@ TEST(TraversabilityReward, FromAPredictorNormalisedByEta) {
   EXPECT_NEAR(r[2], -std::exp(1.0) - 1.0, 1e-4);
 }
 
+// Neighbourhood pessimism (reward.neighbour_radius): straight lines of 1 m (0.5 m/s, 20 x 0.1 s);
+// headings 0 and 0.1 rad end d = 2 sin(0.05) = 0.09996 m apart (their largest gap), heading 2 rad far
+// away. tau = 0, 0.16, 0.32 m (LinearPredictor).
+TEST(TraversabilityReward, NeighbourhoodPessimismRaisesASampleToItsNeighboursDanger) {
+  Config c;
+  c.reward.neighbour_radius = 0.1;
+  LinearPredictor predictor(0.16f);
+  TraversabilityReward term(&predictor, c.reward, c.model, 20);
+  Lines l({0.5f, 0.5f, 0.5f}, {0.0f, 0.1f, 2.0f}, 20, 0.1f, {5.0f, 0.0f});
+  Eigen::ArrayXf r = Eigen::ArrayXf::Zero(3);
+  term.accumulate(l.view, r);
+  const double d01 = 2.0 * std::sin(0.05);
+  const double pooled0 = std::exp(-d01 * d01 / (2.0 * 0.1 * 0.1)) * 0.16;  // 0.0971: sample 1's danger
+  ASSERT_EQ(term.last_scored_tau().size(), 3);
+  EXPECT_NEAR(term.last_scored_tau()[0], pooled0, 1e-5);
+  EXPECT_NEAR(term.last_scored_tau()[1], 0.16, 1e-6);  // its neighbour is safer: its own tau~
+  EXPECT_NEAR(term.last_scored_tau()[2], 0.32, 1e-6);  // far from both
+  EXPECT_NEAR(term.last_tau()[0], 0.0, 1e-7);          // the predictor's output is kept as it was
+  // Eq. 5 scored the pooled values: sample 2 (s = 0.625 * 0.32 = 0.2) as before, sample 0 below beta.
+  const float eta = float(reward_eta(c.model.v_max, 20, 0.1));
+  EXPECT_NEAR(r[2], traversability_reward(eta * 0.32f, 0.1f, 10.0f, 30.0f, TraversabilityForm::kContinuous), 1e-5);
+
+  // Off (0): the scored tau~ is the raw one.
+  Config off;
+  TraversabilityReward plain(&predictor, off.reward, off.model, 20);
+  plain.accumulate(l.view, r);
+  EXPECT_EQ(plain.last_scored_tau()[0], 0.0f);
+
+  // A wider radius takes the far sample in too: exp(-d02^2 / (2 r^2)) 0.32 with d02 = 2 sin(1).
+  Eigen::ArrayXf out, scratch;
+  pool_neighbour_tau(l.x, l.y, term.last_tau(), 2.0f, out, scratch);
+  const double d02 = 2.0 * std::sin(1.0);
+  EXPECT_NEAR(out[0], std::max(std::exp(-d01 * d01 / 8.0) * 0.16, std::exp(-d02 * d02 / 8.0) * 0.32), 1e-5);
+  EXPECT_GE(out[1], 0.16f);
+}
+
+TEST(TraversabilityReward, NeighbourhoodPessimismKeepsNonFiniteValuesToThemselves) {
+  Lines l({0.5f, 0.5f, 0.5f}, {0.0f, 0.05f, 0.1f}, 20, 0.1f, {5.0f, 0.0f});
+  Eigen::ArrayXf tau(3), out, scratch;
+  tau << 0.1f, std::nanf(""), std::numeric_limits<float>::infinity();
+  pool_neighbour_tau(l.x, l.y, tau, 0.5f, out, scratch);
+  EXPECT_NEAR(out[0], 0.1f, 1e-7);  // neither the NaN nor the infinity spread to it
+  EXPECT_TRUE(std::isnan(out[1]));  // and they stay what they were: the planner drops them
+  EXPECT_TRUE(std::isinf(out[2]));
+  // Negative outputs raise no neighbour, and a sample keeps its own value.
+  tau << -0.2f, 0.05f, -1.0f;
+  pool_neighbour_tau(l.x, l.y, tau, 0.5f, out, scratch);
+  EXPECT_GT(out[0], 0.0f);
+  EXPECT_LT(out[0], 0.05f);
+  EXPECT_NEAR(out[1], 0.05f, 1e-7);
+}
+
 TEST(TraversabilityReward, RejectsAMismatchedPredictor) {
   const Config c;
   LinearPredictor wrong_h(0.1f, 10);

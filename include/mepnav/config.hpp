@@ -170,6 +170,12 @@ struct RewardOptions {
   /// tau~ is only evidence about ground the current frame shows. 0 = the paper (no such term).
   double unseen_weight = 0.0;
   double unseen_self_radius = 0.5;  ///< m, positions this close to the start count as seen
+  /// Pessimism toward predicted danger nearby (mepnav's, not the paper's; docs/planner.md,
+  /// "Neighbourhood pessimism"): with r > 0, Eq. 5 scores each sample i on
+  ///   max(tau~_i, max_j exp(-d_ij^2 / (2 r^2)) max(tau~_j, 0)),  d_ij = max_{t=1..H} ||p_i(t) - p_j(t)||
+  /// over the N samples' canonical rollouts, so a path that passes a metre-scale hazard the network
+  /// sees only on a neighbouring path is charged for it too. 0 = off (the paper: each sample's own tau~).
+  double neighbour_radius = 0.0;  ///< m
 };
 
 /// `navigator:` the robot-stack control loop.

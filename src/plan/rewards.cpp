@@ -49,6 +49,7 @@ TraversabilityReward::TraversabilityReward(ErrorPredictor* predictor, const Rewa
       beta_(float(reward.beta)),
       sigma_(float(reward.sigma)),
       max_exponent_(float(reward.max_exponent)),
+      neighbour_radius_(float(reward.neighbour_radius)),
       form_(reward.form) {
   if (!predictor_) throw Error("TraversabilityReward needs a predictor (got null)");
   if (predictor_->horizon() != horizon)
@@ -62,10 +63,36 @@ void TraversabilityReward::accumulate(const RolloutView& r, Eigen::ArrayXf& rewa
   if (tau_.size() != n)
     throw Error("the error predictor returned " + std::to_string(tau_.size()) + " values for " +
                 std::to_string(n) + " sequences");
+  if (neighbour_radius_ > 0.0f) pool_neighbour_tau(*r.x, *r.y, tau_, neighbour_radius_, pooled_, d2_);
+  const Eigen::ArrayXf& scored = last_scored_tau();
   values_.resize(n);
   for (Eigen::Index i = 0; i < n; ++i)
-    values_[i] = traversability_reward(eta_ * tau_[i], beta_, sigma_, max_exponent_, form_);
+    values_[i] = traversability_reward(eta_ * scored[i], beta_, sigma_, max_exponent_, form_);
   reward += values_;
+}
+
+void pool_neighbour_tau(const Eigen::ArrayXXf& x, const Eigen::ArrayXXf& y, const Eigen::ArrayXf& tau,
+                        float radius, Eigen::ArrayXf& out, Eigen::ArrayXf& d2) {
+  const Eigen::Index n = tau.size(), steps = x.cols();
+  out = tau;
+  if (!(radius > 0.0f) || n < 2) return;
+  d2.resize(n);
+  const float inv_two_r2 = 1.0f / (2.0f * radius * radius);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (!std::isfinite(tau[i])) continue;  // stays non-finite: the planner drops it
+    // d_ij^2 = max_t ||p_i(t) - p_j(t)||^2 over t = 1..H, for all j at once (j is the fast dimension).
+    d2.setZero();
+    for (Eigen::Index t = 1; t < steps; ++t)
+      d2 = d2.max((x.col(t) - x(i, t)).square() + (y.col(t) - y(i, t)).square());
+    float worst = tau[i];
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const float tj = tau[j];
+      if (!(tj > 0.0f) || !std::isfinite(tj)) continue;  // NaN, infinite or <= 0: no neighbour's danger
+      const float e = d2[j] * inv_two_r2;
+      if (e < 40.0f) worst = std::max(worst, std::exp(-e) * tj);  // exp(-40) * tau is nothing
+    }
+    out[i] = worst;
+  }
 }
 
 void ObstaclePenaltyReward::accumulate(const RolloutView& r, Eigen::ArrayXf& reward) {

@@ -4,6 +4,7 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <cmath>
 
 #include <memory>
 #include <opencv2/core.hpp>
@@ -146,5 +147,30 @@ void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PlannerGoalOnlyN128H20)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
+
+// Neighbourhood pessimism (reward.neighbour_radius) alone: N = 128 sampled rollouts of H = 20 steps
+// (random turn rates at 0.8 m/s, 0.2 s steps), tau~ in (0, 1) m for every sample, so every pair is
+// weighed: the term's whole cost per MPPI iteration on top of the network's.
+void BM_NeighbourPessimismN128H20(benchmark::State& state) {
+  const int n = 128, h = 20;
+  Eigen::ArrayXXf x(n, h + 1), y(n, h + 1);
+  Eigen::ArrayXf tau = (Eigen::ArrayXf::Random(n) + 1.0f) * 0.5f, out, scratch;
+  const Eigen::ArrayXf omega = Eigen::ArrayXf::Random(n);
+  for (int i = 0; i < n; ++i) {
+    float px = 0, py = 0, yaw = 0;
+    for (int t = 0; t <= h; ++t) {
+      x(i, t) = px;
+      y(i, t) = py;
+      px += 0.16f * std::cos(yaw);
+      py += 0.16f * std::sin(yaw);
+      yaw += 0.2f * omega[i];
+    }
+  }
+  for (auto _ : state) {
+    pool_neighbour_tau(x, y, tau, 0.3f, out, scratch);
+    benchmark::DoNotOptimize(out.data());
+  }
+}
+BENCHMARK(BM_NeighbourPessimismN128H20)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 }  // namespace

@@ -67,6 +67,14 @@ class GoalReward final : public RewardTerm {
 /// A non-finite tau~ gives a non-finite reward, which the planner counts and drops.
 float traversability_reward(float s, float beta, float sigma, float max_exponent, TraversabilityForm form);
 
+/// Neighbourhood pessimism (reward.neighbour_radius; docs/planner.md, "Neighbourhood pessimism"):
+///   out_i = max(tau_i, max_j exp(-d_ij^2 / (2 r^2)) max(tau_j, 0)),  d_ij = max_{t=1..H} ||p_i(t) - p_j(t)||
+/// over the rollouts' positions (x, y: (N, H + 1), column 0 the shared start). A non-finite tau_i
+/// stays as it is (the planner counts and drops it) and a non-finite tau_j raises no neighbour.
+/// radius <= 0 copies tau. O(N^2 H); d2 is scratch (N), resized only when N changes.
+void pool_neighbour_tau(const Eigen::ArrayXXf& x, const Eigen::ArrayXXf& y, const Eigen::ArrayXf& tau,
+                        float radius, Eigen::ArrayXf& out, Eigen::ArrayXf& d2);
+
 /// Eq. 5 from an ErrorPredictor: the N sequences go through the predictor in one batch. The image
 /// history must have been set on the predictor (Navigator does this once per control step). The
 /// predictor is not owned and must outlive the term.
@@ -78,12 +86,16 @@ class TraversabilityReward final : public RewardTerm {
   std::string name() const override { return "traversability"; }
   /// The predictor's raw output tau~ (N, metres) from the last call.
   const Eigen::ArrayXf& last_tau() const { return tau_; }
+  /// The tau~ Eq. 5 scored (N, metres): last_tau() after neighbourhood pessimism, or last_tau() itself
+  /// when reward.neighbour_radius is 0.
+  const Eigen::ArrayXf& last_scored_tau() const { return neighbour_radius_ > 0.0f ? pooled_ : tau_; }
 
  private:
   ErrorPredictor* predictor_;
   float eta_, beta_, sigma_, max_exponent_;
+  float neighbour_radius_;
   TraversabilityForm form_;
-  Eigen::ArrayXf tau_;
+  Eigen::ArrayXf tau_, pooled_, d2_;
 };
 
 /// Look before you turn (docs/planner.md, "Unseen ground"): the network's tau~ is evidence only
