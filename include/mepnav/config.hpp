@@ -174,7 +174,8 @@ struct RewardOptions {
   /// "Neighbourhood pessimism"): with r > 0, Eq. 5 scores each sample i on
   ///   max(tau~_i, max_j exp(-d_ij^2 / (2 r^2)) max(tau~_j, 0)),  d_ij = max_{t=1..H} ||p_i(t) - p_j(t)||
   /// over the N samples' canonical rollouts, so a path that passes a metre-scale hazard the network
-  /// sees only on a neighbouring path is charged for it too. 0 = off (the paper: each sample's own tau~).
+  /// sees only on a neighbouring path is charged for it too. 0 = off (the paper: each sample's own tau~);
+  /// off in the simulator too: r = 0.15 m lost successes, 0.3 m added contacts (session 22).
   double neighbour_radius = 0.0;  ///< m
 };
 
