@@ -159,4 +159,32 @@ TEST(SimCli, MinutesScaleScalesEveryStageOfTheTrainingSchedule) {
   EXPECT_NEAR(r["options"]["iteration_minutes"].get<double>(), 0.03, 1e-12);
 }
 
+// --iterations and --iteration-minutes replace the grassland stage's shape (the minutes before
+// --minutes-scale); bad values are one line naming the flag, and nothing is written.
+TEST(SimCli, IterationsAndIterationMinutesReshapeTheGrasslandStage) {
+  TempDir dir;
+  std::filesystem::create_directories(dir / "worlds");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "trees.yaml");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "grassland.yaml");
+  const std::string base = sim() + " evaluate --world " + world("tiny") + " --quick --arms learned --train-seeds 0 --seeds 0" +
+                           " --time-limit 2 --minutes-scale 0.02 --worlds " + (dir / "worlds").string();
+  std::string out;
+  for (const std::string bad : {" --iterations 101", " --iterations -1", " --iteration-minutes 0", " --iteration-minutes -2"}) {
+    EXPECT_EQ(run_command(base + bad + " --out " + (dir / "bad").string(), &out), 1) << bad;
+    const std::string flag = bad.substr(1, bad.find(' ', 1) - 1);
+    EXPECT_NE(out.find(flag), std::string::npos) << out;
+    EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;
+    EXPECT_FALSE(std::filesystem::exists(dir / "bad")) << bad;
+  }
+  ASSERT_EQ(run_command(base + " --iterations 2 --iteration-minutes 2 --out " + (dir / "ok").string(), &out), 0) << out;
+  std::ifstream in(dir / "ok" / "train_seed_0" / "results.json");
+  ASSERT_TRUE(in) << out;
+  const auto r = nlohmann::json::parse(in);
+  EXPECT_EQ(r["options"]["iterations"].get<int>(), 2);
+  EXPECT_NEAR(r["options"]["iteration_minutes"].get<double>(), 0.04, 1e-12);  // 2 min x 0.02
+  EXPECT_NEAR(r["options"]["explore_minutes"].get<double>(), 0.1, 1e-12);     // the rest as the schedule has it
+  ASSERT_TRUE(r["grassland"].is_array());
+  EXPECT_EQ(r["grassland"].size(), 3u);  // exploring, then the two iterations
+}
+
 }  // namespace

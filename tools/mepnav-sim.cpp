@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -174,18 +175,51 @@ void course_cmd(const CourseArgs& a) {
   std::cout << to_json(r).dump() << std::endl;
 }
 
+/// How `experiment` and `evaluate` change the schedule's shape: --minutes-scale S multiplies every
+/// stage's simulated minutes (pretraining, exploration, each on-policy iteration), S in (0, 1000];
+/// --iterations N (0-100) and --iteration-minutes M (before the scale; (0, 1000]) replace the grassland
+/// stage's number of on-policy iterations and the minutes of each (when given).
+struct ScheduleShape {
+  double minutes_scale = 1.0;
+  std::optional<int> iterations;
+  std::optional<double> iteration_minutes;
+};
+
+void add_schedule_shape(CLI::App* sub, ScheduleShape& shape) {
+  sub->add_option("--minutes-scale", shape.minutes_scale,
+                  "every stage's simulated minutes times S (pretraining, exploration, iterations)")
+      ->default_val(1.0);
+  sub->add_option_function<int>(
+      "--iterations", [&shape](const int& n) { shape.iterations = n; },
+      "N on-policy grassland iterations instead of the schedule's (5 quick and full)");
+  sub->add_option_function<double>(
+      "--iteration-minutes", [&shape](const double& m) { shape.iteration_minutes = m; },
+      "simulated minutes of each on-policy iteration instead of the schedule's (1.5 quick, 3 full), before "
+      "--minutes-scale");
+}
+
 /// The training schedule of `experiment` and `evaluate`: quick or full, worlds from `worlds`
-/// (default ./worlds), and --minutes-scale: every stage's simulated minutes (pretraining,
-/// exploration, each on-policy iteration) times S, S in (0, 1000]. More distinct states for the same
-/// schedule shape (docs/experiment.md).
-experiment::ExperimentOptions training_schedule(bool quick, const std::string& worlds, double minutes_scale) {
-  if (!(minutes_scale > 0) || !std::isfinite(minutes_scale) || minutes_scale > 1000)
-    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(minutes_scale));
+/// (default ./worlds), reshaped by `shape` (docs/experiment.md).
+experiment::ExperimentOptions training_schedule(bool quick, const std::string& worlds, const ScheduleShape& shape) {
+  const double scale = shape.minutes_scale;
+  if (!(scale > 0) || !std::isfinite(scale) || scale > 1000)
+    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(scale));
   const std::string dir = worlds.empty() ? std::string("worlds") : worlds;
   experiment::ExperimentOptions o = quick ? experiment::quick_schedule(dir) : experiment::full_schedule(dir);
-  o.pretrain_minutes *= minutes_scale;
-  o.explore_minutes *= minutes_scale;
-  o.iteration_minutes *= minutes_scale;
+  if (shape.iterations) {
+    const int n = *shape.iterations;
+    if (n < 0 || n > 100) throw Error({"", 0, 0, "--iterations"}, "must be in [0, 100], got " + std::to_string(n));
+    o.iterations = n;
+  }
+  if (shape.iteration_minutes) {
+    const double m = *shape.iteration_minutes;
+    if (!(m > 0) || !std::isfinite(m) || m > 1000)
+      throw Error({"", 0, 0, "--iteration-minutes"}, "must be in (0, 1000], got " + std::to_string(m));
+    o.iteration_minutes = m;
+  }
+  o.pretrain_minutes *= scale;
+  o.explore_minutes *= scale;
+  o.iteration_minutes *= scale;
   return o;
 }
 
@@ -194,7 +228,7 @@ struct ExperimentArgs {
   std::uint64_t seed = 0;
   bool quick = false;
   bool small_network = false;
-  double minutes_scale = 1.0;
+  ScheduleShape shape;
   std::string out;
   std::string worlds;
   bool resume = false;
@@ -202,7 +236,7 @@ struct ExperimentArgs {
 
 void experiment_cmd(const ExperimentArgs& a) {
   const Config config = load_config_or_default(a.config, simulator_base(a.quick || a.small_network));
-  experiment::ExperimentOptions options = training_schedule(a.quick, a.worlds, a.minutes_scale);
+  experiment::ExperimentOptions options = training_schedule(a.quick, a.worlds, a.shape);
   options.seed = a.seed;
   options.resume = a.resume;
   const auto result = experiment::run_experiment(config, options, a.out, &std::cerr);
@@ -218,7 +252,7 @@ struct EvaluateArgs {
   int ensemble = 1;
   bool quick = false;
   bool small_network = false;
-  double minutes_scale = 1.0;
+  ScheduleShape shape;
   std::string arms = "learned,goal-only,geometric,oracle";
   std::vector<std::string> named_arms;
   std::string seeds = "0-19";
@@ -244,7 +278,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   const Config config = load_config_or_default(a.common.config, simulator_base(a.quick || a.small_network));
   const sim::World world = sim::World::load(a.common.world);
   experiment::EvaluationRequest req;
-  req.schedule = training_schedule(a.quick, a.worlds, a.minutes_scale);
+  req.schedule = training_schedule(a.quick, a.worlds, a.shape);
   req.config = config;
   for (const auto& m : split_list(a.arms)) req.arms.push_back(experiment::standard_arm(m));
   for (const auto& spec : a.named_arms) req.arms.push_back(experiment::parse_arm(spec, config));
@@ -332,9 +366,7 @@ int main(int argc, char** argv) {
   experiment_sub->add_flag("--quick", experiment.quick, "fewer minutes, smaller network and images (<= 10 min)");
   experiment_sub->add_flag("--small-network", experiment.small_network,
                            "the quick run's network, images and epochs with the full schedule's minutes");
-  experiment_sub->add_option("--minutes-scale", experiment.minutes_scale,
-                             "every stage's simulated minutes times S (pretraining, exploration, iterations)")
-      ->default_val(1.0);
+  add_schedule_shape(experiment_sub, experiment.shape);
   experiment_sub->add_option("--out", experiment.out, "output directory (results.json, report.md)")->required();
   experiment_sub->add_option("--seed", experiment.seed, "base seed")->default_val(0);
   experiment_sub->add_option("--config", experiment.config, "mepnav.yaml; defaults if omitted");
@@ -365,9 +397,7 @@ int main(int argc, char** argv) {
   evaluate_sub->add_flag("--quick", evaluate.quick, "the quick schedule and network (apply_quick_config), 300 s limit");
   evaluate_sub->add_flag("--small-network", evaluate.small_network,
                          "train with the full schedule's minutes and the quick network (like experiment --small-network)");
-  evaluate_sub->add_option("--minutes-scale", evaluate.minutes_scale,
-                           "training: every stage's simulated minutes times S (pretraining, exploration, iterations)")
-      ->default_val(1.0);
+  add_schedule_shape(evaluate_sub, evaluate.shape);
   evaluate_sub->add_option("--arms", evaluate.arms, "comma-separated methods: learned, goal-only, geometric, oracle")
       ->default_val("learned,goal-only,geometric,oracle");
   evaluate_sub->add_option("--arm", evaluate.named_arms,
