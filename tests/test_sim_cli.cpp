@@ -134,15 +134,21 @@ TEST(SimCli, ErrorsAreOneLineNamingTheProblem) {
   EXPECT_FALSE(std::filesystem::exists(dir / "r"));
 }
 
+// An evaluate that trains one quick network (training seed 0) in tiny worlds copied into dir/worlds
+// and drives one course seed for 2 s: the schedule flags' tests append theirs and --out.
+std::string tiny_training_evaluate(const TempDir& dir) {
+  std::filesystem::create_directories(dir / "worlds");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "trees.yaml");
+  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "grassland.yaml");
+  return sim() + " evaluate --world " + world("tiny") + " --quick --arms learned --train-seeds 0 --seeds 0" +
+         " --time-limit 2 --worlds " + (dir / "worlds").string();
+}
+
 // --minutes-scale reaches every stage of the training schedule (the trainings' results.json
 // record the minutes they ran), and a bad value is one line naming the flag.
 TEST(SimCli, MinutesScaleScalesEveryStageOfTheTrainingSchedule) {
   TempDir dir;
-  std::filesystem::create_directories(dir / "worlds");
-  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "trees.yaml");
-  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "grassland.yaml");
-  const std::string base = sim() + " evaluate --world " + world("tiny") + " --quick --arms learned --train-seeds 0 --seeds 0" +
-                           " --time-limit 2 --worlds " + (dir / "worlds").string();
+  const std::string base = tiny_training_evaluate(dir);
   std::string out;
   EXPECT_EQ(run_command(base + " --minutes-scale 0 --out " + (dir / "bad").string(), &out), 1);
   EXPECT_NE(out.find("--minutes-scale"), std::string::npos) << out;
@@ -163,11 +169,7 @@ TEST(SimCli, MinutesScaleScalesEveryStageOfTheTrainingSchedule) {
 // --minutes-scale); bad values are one line naming the flag, and nothing is written.
 TEST(SimCli, IterationsAndIterationMinutesReshapeTheGrasslandStage) {
   TempDir dir;
-  std::filesystem::create_directories(dir / "worlds");
-  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "trees.yaml");
-  std::filesystem::copy_file(world("tiny"), dir / "worlds" / "grassland.yaml");
-  const std::string base = sim() + " evaluate --world " + world("tiny") + " --quick --arms learned --train-seeds 0 --seeds 0" +
-                           " --time-limit 2 --minutes-scale 0.02 --worlds " + (dir / "worlds").string();
+  const std::string base = tiny_training_evaluate(dir) + " --minutes-scale 0.02";
   std::string out;
   for (const std::string bad : {" --iterations 101", " --iterations -1", " --iteration-minutes 0", " --iteration-minutes -2"}) {
     EXPECT_EQ(run_command(base + bad + " --out " + (dir / "bad").string(), &out), 1) << bad;

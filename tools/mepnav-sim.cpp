@@ -201,9 +201,13 @@ void add_schedule_shape(CLI::App* sub, ScheduleShape& shape) {
 /// The training schedule of `experiment` and `evaluate`: quick or full, worlds from `worlds`
 /// (default ./worlds), reshaped by `shape` (docs/experiment.md).
 experiment::ExperimentOptions training_schedule(bool quick, const std::string& worlds, const ScheduleShape& shape) {
+  // Both minute flags take values in (0, 1000]; NaN fails the first test.
+  const auto check_minutes = [](const char* flag, double value) {
+    if (!(value > 0) || !std::isfinite(value) || value > 1000)
+      throw Error({"", 0, 0, flag}, "must be in (0, 1000], got " + std::to_string(value));
+  };
   const double scale = shape.minutes_scale;
-  if (!(scale > 0) || !std::isfinite(scale) || scale > 1000)
-    throw Error({"", 0, 0, "--minutes-scale"}, "must be in (0, 1000], got " + std::to_string(scale));
+  check_minutes("--minutes-scale", scale);
   const std::string dir = worlds.empty() ? std::string("worlds") : worlds;
   experiment::ExperimentOptions o = quick ? experiment::quick_schedule(dir) : experiment::full_schedule(dir);
   if (shape.iterations) {
@@ -212,10 +216,8 @@ experiment::ExperimentOptions training_schedule(bool quick, const std::string& w
     o.iterations = n;
   }
   if (shape.iteration_minutes) {
-    const double m = *shape.iteration_minutes;
-    if (!(m > 0) || !std::isfinite(m) || m > 1000)
-      throw Error({"", 0, 0, "--iteration-minutes"}, "must be in (0, 1000], got " + std::to_string(m));
-    o.iteration_minutes = m;
+    check_minutes("--iteration-minutes", *shape.iteration_minutes);
+    o.iteration_minutes = *shape.iteration_minutes;
   }
   o.pretrain_minutes *= scale;
   o.explore_minutes *= scale;
