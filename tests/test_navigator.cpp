@@ -422,5 +422,106 @@ TEST(Navigator, AvoidsARegionOfHighPredictedErrorWhileTheGoalLiesBeyondIt) {
   }
 }
 
+/// Rates the first `rough_rows` sequences of every batch at `value` metres and the rest at 0, so the
+/// share of rough samples is rough_rows / N exactly.
+class ShareRoughPredictor : public ErrorPredictor {
+ public:
+  int horizon() const override { return 20; }
+  int history_frames() const override { return 2; }
+  void set_image_history(const std::vector<cv::Mat>&) override {}
+  void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf&, Eigen::ArrayXf& tau) override {
+    tau.setZero(v.rows());
+    tau.head(std::min<Eigen::Index>(rough_rows, v.rows())).setConstant(value);
+  }
+  Eigen::Index rough_rows = 0;
+  float value = 1.0f;  ///< m; Eq. 5's threshold with the defaults is beta / eta = 0.1 * 0.8 * 20 * 0.1 = 0.16 m
+};
+
+// navigator.caution_share: the next plan's samples are capped at
+// v_max (1 - (1 - caution_speed) min(share / caution_share, 1)); the cap falls at once and rises by
+// caution_release * v_max per second; off by default. Defaults: N = 128, v_max = 0.8 m/s.
+TEST(Navigator, CautionCapsTheSpeedWhereMuchAheadIsRatedRough) {
+  Config cfg;
+  cfg.navigator.caution_share = 0.5;
+  cfg.navigator.caution_speed = 0.5;
+  cfg.navigator.caution_release = 0.5;
+  auto owned = std::make_unique<ShareRoughPredictor>();
+  ShareRoughPredictor* predictor = owned.get();
+  Navigator nav(cfg, std::move(owned));
+  const Eigen::Vector2d goal(20, 0);
+  push_frames(nav, -1.2, -0.1);
+  double t = 0;
+  auto step = [&] {
+    nav.push_image(t, frame());
+    const NavCommand c = nav.command(t, {0, 0, 0}, goal);
+    EXPECT_EQ(c.status, NavStatus::kOk) << c.message;
+    t += 0.1;
+    return c;
+  };
+  // Nothing rough: no cap, and the speed builds up past what full caution would allow.
+  for (int k = 0; k < 30; ++k) step();
+  EXPECT_DOUBLE_EQ(nav.speed_cap(), 0.8);
+  EXPECT_GT(nav.planner().samples_v().maxCoeff(), 0.6f);
+  // A quarter of the samples rough: share / caution_share = 0.5, cap 0.8 (1 - 0.5 * 0.5) = 0.6 at once.
+  predictor->rough_rows = 32;
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.6, 1e-6);
+  // All rough: full caution, 0.4 m/s; the next plan samples no faster and commands no faster.
+  predictor->rough_rows = 128;
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.4, 1e-6);
+  const NavCommand slow = step();
+  EXPECT_LE(nav.planner().samples_v().maxCoeff(), 0.4f + 1e-6f);
+  EXPECT_LE(slow.v, 0.4 + 1e-6);
+  EXPECT_GT(slow.v, 0.2);  // still driving toward the goal, just slower
+  predictor->rough_rows = 0;
+  // Nothing rough again: the cap rises by 0.5 * 0.8 m/s per s, 0.04 per 0.1 s step, not at once.
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.44, 1e-6);
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.48, 1e-6);
+  for (int k = 0; k < 10; ++k) step();
+  EXPECT_DOUBLE_EQ(nav.speed_cap(), 0.8);
+  // A sample rated NaN counts as rough (dropped from the weights, not from the share): half of them.
+  predictor->rough_rows = 64;
+  predictor->value = std::nanf("");
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.4, 1e-6);
+  predictor->rough_rows = 0;
+  for (int k = 0; k < 12; ++k) step();
+  EXPECT_DOUBLE_EQ(nav.speed_cap(), 0.8);
+  // reset() forgets the caution.
+  predictor->value = 1.0f;
+  predictor->rough_rows = 128;
+  step();
+  EXPECT_NEAR(nav.speed_cap(), 0.4, 1e-6);
+  nav.reset();
+  EXPECT_DOUBLE_EQ(nav.speed_cap(), 0.8);
+
+  // Off (the default): the same rough ratings leave the speed alone.
+  auto plain_owned = std::make_unique<ShareRoughPredictor>();
+  plain_owned->rough_rows = 128;
+  Navigator plain(Config{}, std::move(plain_owned));
+  push_frames(plain, -1.2, -0.1);
+  for (t = 0; t < 3.0; t += 0.1) {
+    plain.push_image(t, frame());
+    ASSERT_EQ(plain.command(t, {0, 0, 0}, goal).status, NavStatus::kOk);
+  }
+  EXPECT_DOUBLE_EQ(plain.speed_cap(), 0.8);
+  EXPECT_GT(plain.planner().samples_v().maxCoeff(), 0.6f);
+}
+
+// A bad caution setting is one config problem naming the key.
+TEST(Navigator, RejectsABadCautionSetting) {
+  Config cfg;
+  cfg.navigator.caution_speed = 0.0;
+  try {
+    Navigator nav(cfg, nullptr);
+    FAIL() << "accepted navigator.caution_speed = 0";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("navigator.caution_speed"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace mepnav

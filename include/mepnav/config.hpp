@@ -204,6 +204,19 @@ struct NavigatorOptions {
   /// backs out and plans around what held it instead of into it again. 0 = off.
   double contact_radius = 0.0;   ///< m
   double contact_ahead = 1.0;    ///< m, ahead of the robot's reference point
+  /// Caution (mepnav's, not the paper's; docs/planner.md, "Caution"): slow down where the predictor
+  /// rates much of what lies ahead as rough. With caution_share > 0, after each plan p = the share of
+  /// the N samples whose scored tau~ passes Eq. 5's threshold (eta tau~ > beta; a non-finite tau~
+  /// counts as rough), and the next plan samples speeds only up to
+  ///   v_cap = v_max (1 - (1 - caution_speed) min(p / caution_share, 1)),
+  /// so that the network scores the slow sequences the robot will drive. The cap falls at once and
+  /// rises by at most caution_release * v_max per second (no flicker between two speeds). Why: at a
+  /// fixed omega_max a slower robot turns on a tighter circle (v / omega_max) and replans more often
+  /// per metre, so a shrub seen late can still be turned past. 0 = off (the paper: always [0, v_max]).
+  /// The simulator's data collection always drives with it off (sim::collection_config).
+  double caution_share = 0.0;
+  double caution_speed = 0.5;    ///< fraction of v_max at full caution, in (0, 1]
+  double caution_release = 0.5;  ///< 1/s, the cap's largest rise per second as a fraction of v_max
 };
 
 /// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself

@@ -69,6 +69,10 @@ Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predi
                     std::to_string(config_.label.history_frames));
   if (config_.navigator.contact_radius > 0 && config_.navigator.stuck_time > 0)
     contact_term_ = planner_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, 0.0);
+  traversability_term_ = planner_.reward().find<TraversabilityReward>();
+  caution_cap_ = config_.model.v_max;
+  caution_threshold_ = float(config_.reward.beta /
+                             reward_eta(config_.model.v_max, config_.label.horizon, config_.model.dt));
 }
 
 bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
@@ -188,6 +192,8 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       }
     }
     Eigen::Vector2f u;
+    const bool caution = nav.caution_share > 0 && traversability_term_ != nullptr;
+    if (caution) planner_.set_speed_cap(float(caution_cap_));
     try {
       u = planner_.plan(state, goal);
     } catch (const std::exception& e) {
@@ -199,6 +205,7 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
       return stop(NavStatus::kPlannerFailed,
                   "no sample had a finite reward (" + std::to_string(stats.dropped_samples) + " dropped)");
     if (!u.allFinite()) return stop(NavStatus::kPlannerFailed, "the planned command is not finite");
+    if (caution) update_caution(t);
     NavCommand c;
     c.v = u.x();
     c.omega = u.y();
@@ -258,7 +265,27 @@ bool Navigator::held(double t, const Eigen::Vector2d& position) const {
   return mean_v >= 0.125 * config_.model.v_max && moved < nav.stuck_distance;
 }
 
+void Navigator::update_caution(double t) {
+  // The share of this plan's samples the predictor rates rough (Eq. 5's threshold; NaN counts).
+  const NavigatorOptions& nav = config_.navigator;
+  const Eigen::ArrayXf& tau = traversability_term_->last_scored_tau();
+  Eigen::Index rough = 0;
+  for (Eigen::Index i = 0; i < tau.size(); ++i) rough += !(tau[i] <= caution_threshold_);
+  const double share = tau.size() > 0 ? double(rough) / double(tau.size()) : 0.0;
+  const double v_max = config_.model.v_max;
+  const double target = v_max * (1.0 - (1.0 - nav.caution_speed) * std::min(share / nav.caution_share, 1.0));
+  // Falls at once, rises at most caution_release * v_max per second since the last plan.
+  if (caution_started_ && target > caution_cap_)
+    caution_cap_ = std::min(target, caution_cap_ + nav.caution_release * v_max * std::max(t - caution_time_, 0.0));
+  else
+    caution_cap_ = target;
+  caution_time_ = t;
+  caution_started_ = true;
+}
+
 void Navigator::reset() {
+  caution_cap_ = config_.model.v_max;
+  caution_started_ = false;
   planner_.reset();
   pushing_.clear();
   recover_until_ = -1e300;

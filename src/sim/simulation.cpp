@@ -30,6 +30,10 @@ const Config& checked(const Config& c) {
 Config collection_config(const Config& config) {
   Config c = config;
   if (config.sim.collection_noise_std[0] > 0) c.planner.noise_std = config.sim.collection_noise_std;
+  // Caution (navigator.caution_share) is how a deployed planner drives, not how data is collected:
+  // the collecting robot drives uncapped, so a course setting of it leaves the networks unchanged
+  // (docs/planner.md, "Caution").
+  c.navigator.caution_share = 0.0;
   return c;
 }
 

@@ -4,7 +4,8 @@
 //   2. sample eps_{i,t} ~ N(0, diag(s_v^2, s_omega^2)) for N x H (escape_samples M > 0: the last M rows set instead);
 //   3. filter  u_{i,t} = beta (mu_t + eps_{i,t}) + (1 - beta) u_{i,t-1},  u_{i,-1} = the action
 //      executed at the previous step (PDDM filters the unclipped values, then clips);
-//   4. clip every u_{i,t} to [v_min, v_max] x [-omega_max, omega_max];
+//   4. clip every u_{i,t} to [v_min, v_cap] x [-omega_max, omega_max] (v_cap = v_max unless
+//      set_speed_cap() lowered it: the Navigator's caution, docs/planner.md);
 //   5. roll all N out with the dynamics and score them with the reward R_i;
 //   6. w_i = exp(gamma (R_i - max_j R_j)),  mu_t = sum_i w_i u_{i,t} / sum_i w_i;
 //   (steps 2-6 repeat `iterations` times, rewards recomputed each time)
@@ -133,6 +134,7 @@ class MppiPlanner {
   void reset() {
     mu_.setZero();
     executed_.setZero();
+    speed_cap_ = limits_.v_max;
     sampler_.reseed(options_.seed);
     stats_ = MppiStats{};
     noise_override_ = false;
@@ -149,8 +151,17 @@ class MppiPlanner {
     noise_override_ = true;
   }
 
+  /// Lowers the largest speed the next plan() samples (and clip() allows) to cap, clamped to
+  /// [max(v_min, 0), v_max]; v_max lifts it. reset() restores v_max. For the Navigator's caution
+  /// (navigator.caution_share): the samples themselves are capped, so the reward scores the
+  /// sequences that will be driven.
+  void set_speed_cap(float cap) {
+    speed_cap_ = std::min(std::max(cap, std::max(limits_.v_min, 0.0f)), limits_.v_max);
+  }
+  float speed_cap() const { return speed_cap_; }
+
   Eigen::Vector2f clip(const Eigen::Vector2f& u) const {
-    return {std::min(std::max(u.x(), limits_.v_min), limits_.v_max),
+    return {std::min(std::max(u.x(), limits_.v_min), speed_cap_),
             std::min(std::max(u.y(), -limits_.omega_max), limits_.omega_max)};
   }
 
@@ -220,7 +231,7 @@ class MppiPlanner {
       v_.col(t) = beta * (mu_(t, 0) + sv * eps_v_.col(t)) + keep * v_.col(t - 1);
       w_.col(t) = beta * (mu_(t, 1) + sw * eps_w_.col(t)) + keep * w_.col(t - 1);
     }
-    v_ = v_.max(limits_.v_min).min(limits_.v_max);
+    v_ = v_.max(limits_.v_min).min(speed_cap_);
     w_ = w_.max(-limits_.omega_max).min(limits_.omega_max);
   }
 
@@ -270,6 +281,7 @@ class MppiPlanner {
 
   PlannerOptions options_;
   ControlLimits limits_;
+  float speed_cap_ = 0.0f;  ///< v_cap of step 4, in [max(v_min, 0), v_max]; reset() sets v_max
   Dynamics dynamics_;
   Reward reward_;
   int n_ = 0, h_ = 0;

@@ -83,6 +83,9 @@ class Navigator {
   /// first; at most kMaxContacts (the oldest is forgotten). reset() clears them.
   const std::vector<Circle>& contacts() const { return contacts_; }
   static constexpr std::size_t kMaxContacts = 16;
+  /// navigator.caution_share > 0: the speed cap (m/s) the next plan samples under, from the share of
+  /// rough samples in the plans so far (docs/planner.md, "Caution"); model.v_max when off.
+  double speed_cap() const { return caution_cap_; }
   /// Times of the frames the last successful predictor call used, current first.
   const std::vector<double>& history_times() const { return history_times_; }
   /// The history frames (same order) of the last successful predictor call.
@@ -96,6 +99,8 @@ class Navigator {
   /// navigator.retrace_lookahead: records the driven path, and the recovery's yaw rate back along it.
   void extend_trail(const Eigen::Vector2d& position);
   double retrace_omega(const Eigen::Vector3d& state);
+  /// navigator.caution_share: the cap for the next plan from the plan just made at time t.
+  void update_caution(double t);
 
   Config config_;
   std::unique_ptr<ErrorPredictor> predictor_;
@@ -125,6 +130,14 @@ class Navigator {
   static constexpr double kRepeatHoldRadius = 1.0;  ///< m
   bool retracing_ = false;
   ObstaclePenaltyReward* contact_term_ = nullptr;  ///< owned by the planner's reward; null when off
+  // navigator.caution_share > 0 (docs/planner.md, "Caution"): the cap for the next plan, the time
+  // of the last plan (caution_started_ once there was one), and the tau~ above which a sample counts
+  // as rough (beta / eta, Eq. 5).
+  TraversabilityReward* traversability_term_ = nullptr;  ///< owned by the planner's reward; null without a predictor
+  double caution_cap_ = 0;
+  double caution_time_ = 0;
+  bool caution_started_ = false;
+  float caution_threshold_ = 0;
 };
 
 }  // namespace mepnav

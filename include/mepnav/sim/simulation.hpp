@@ -34,7 +34,8 @@
 namespace mepnav::sim {
 
 /// The configuration a data-collection run plans with: `config` with planner.noise_std replaced by
-/// sim.collection_noise_std when that is set (both entries > 0), else `config` itself. The
+/// sim.collection_noise_std when that is set (both entries > 0), and navigator.caution_share set to 0
+/// (the collecting robot drives uncapped; docs/planner.md, "Caution"). The
 /// on-policy iterations and `mepnav-sim run` collect with it (their navigate driver and the
 /// counterfactual draws, which follow the collecting planner's noise unless
 /// sim.counterfactual_noise_std is set); labeling, training and the course use `config`.
