@@ -213,7 +213,9 @@ struct NavigatorOptions {
   /// rises by at most caution_release * v_max per second (no flicker between two speeds). Why: at a
   /// fixed omega_max a slower robot turns on a tighter circle (v / omega_max) and replans more often
   /// per metre, so a shrub seen late can still be turned past. 0 = off (the paper: always [0, v_max]).
-  /// The simulator's data collection always drives with it off (sim::collection_config).
+  /// The simulator's data collection always drives with it off (sim::collection_config). Off in the
+  /// simulator's course too: shares 0.25 and 0.5 gave 2.82 and 1.85 contacts per attempt against
+  /// 0.52, because a slow contact is a small model error, so tau~ charges it less (session 23).
   double caution_share = 0.0;
   double caution_speed = 0.5;    ///< fraction of v_max at full caution, in (0, 1]
   double caution_release = 0.5;  ///< 1/s, the cap's largest rise per second as a fraction of v_max
