@@ -58,6 +58,7 @@ template <class V> void visit(RewardOptions& o, V& v) {
   v("max_exponent", o.max_exponent); v("goal_lower_clip", o.goal_lower_clip);
   v("ensemble_kappa", o.ensemble_kappa); v("unseen_weight", o.unseen_weight);
   v("unseen_self_radius", o.unseen_self_radius); v("neighbour_radius", o.neighbour_radius);
+  v("path_floor", o.path_floor);
 }
 template <class V> void visit(NavigatorOptions& o, V& v) {
   v("max_image_age", o.max_image_age); v("goal_radius", o.goal_radius); v("stuck_time", o.stuck_time);
@@ -312,6 +313,8 @@ std::vector<ConfigProblem> check(const RewardOptions& o) {
   c.in_range("unseen_weight", o.unseen_weight, 0.0, 1e6);
   c.in_range("unseen_self_radius", o.unseen_self_radius, 0.0, 1e3);
   c.in_range("neighbour_radius", o.neighbour_radius, 0.0, 100.0);
+  if (!(o.path_floor > 0 && o.path_floor <= 1))
+    c.add("path_floor", "must be in (0, 1], got " + Checker::num(o.path_floor));
   return c.take();
 }
 std::vector<ConfigProblem> check(const NavigatorOptions& o) {

@@ -204,6 +204,32 @@ TEST(TraversabilityReward, NeighbourhoodPessimismRaisesASampleToItsNeighboursDan
   EXPECT_GE(out[1], 0.16f);
 }
 
+// Path-relative error (reward.path_floor = 0.25): defaults v_max 0.8 m/s, H = 20, dt 0.1 s, so
+// v_max H dt = 1.6 m and the floor 0.4 m. tau = 0, 0.16, 0.32, 0.48 m (LinearPredictor) for samples
+// at 0.8, 0.4, 0.1 and 0.8 m/s: commanded paths 1.6, 0.8, 0.2 (-> the floor 0.4) and 1.6 m.
+TEST(TraversabilityReward, PathRelativeErrorChargesSlowSamplesByTheirOwnPath) {
+  Config c;
+  c.reward.path_floor = 0.25;
+  LinearPredictor predictor(0.16f);
+  TraversabilityReward term(&predictor, c.reward, c.model, 20);
+  Lines l({0.8f, 0.4f, 0.1f, 0.8f}, {0.0f, 0.0f, 0.0f, 0.0f}, 20, 0.1f, {5.0f, 0.0f});
+  Eigen::ArrayXf r = Eigen::ArrayXf::Zero(4);
+  term.accumulate(l.view, r);
+  auto eq5 = [](double s) { return traversability_reward(float(s), 0.1f, 10.0f, 30.0f, TraversabilityForm::kContinuous); };
+  EXPECT_NEAR(r[0], 0.0, 1e-6);                     // no error
+  EXPECT_NEAR(r[1], eq5(0.16 / 0.8), 1e-4);        // s = 0.2: the paper's eta would give 0.1, no charge
+  EXPECT_NEAR(r[1], -(std::exp(1.0) - 1.0), 1e-4);
+  EXPECT_NEAR(r[2], eq5(0.32 / 0.4), 1e-4 * std::exp(7.0));  // the floor, not 0.2 m: s = 0.8
+  EXPECT_NEAR(r[3], eq5(0.48 / 1.6), 1e-3);        // at v_max: the paper's s = eta tau
+  // 1 (the default) is the paper's eta for every sample, bit for bit.
+  Config paper;
+  TraversabilityReward plain(&predictor, paper.reward, paper.model, 20);
+  Eigen::ArrayXf q = Eigen::ArrayXf::Zero(4);
+  plain.accumulate(l.view, q);
+  const float eta = float(reward_eta(paper.model.v_max, 20, 0.1));
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(q[i], eq5(eta * (0.16f * float(i)))) << i;
+}
+
 TEST(TraversabilityReward, NeighbourhoodPessimismKeepsNonFiniteValuesToThemselves) {
   Lines l({0.5f, 0.5f, 0.5f}, {0.0f, 0.05f, 0.1f}, 20, 0.1f, {5.0f, 0.0f});
   Eigen::ArrayXf tau(3), out, scratch;

@@ -177,6 +177,14 @@ struct RewardOptions {
   /// sees only on a neighbouring path is charged for it too. 0 = off (the paper: each sample's own tau~);
   /// off in the simulator too: r = 0.15 m lost successes, 0.3 m added contacts (session 22).
   double neighbour_radius = 0.0;  ///< m
+  /// Path-relative error (mepnav's, not the paper's; docs/planner.md, "Path-relative error"): Eq. 5
+  /// normalises each sample's tau~ by its own commanded path length instead of the longest possible
+  /// one, s_i = tau~_i / max(L_i, path_floor v_max H dt) with L_i = dt sum_t |v_{i,t}|, so that a
+  /// slow sequence into a shrub, whose model error is small because it asked for little motion, is
+  /// charged like a fast one (session 23: a contact at half the speed is about half the model
+  /// error). L_i <= v_max H dt, so 1 = the paper's eta exactly; smaller values charge slow samples
+  /// more, down to the floor (a standing sample is not divided by zero). In (0, 1].
+  double path_floor = 1.0;
 };
 
 /// `navigator:` the robot-stack control loop.

@@ -50,6 +50,9 @@ TraversabilityReward::TraversabilityReward(ErrorPredictor* predictor, const Rewa
       sigma_(float(reward.sigma)),
       max_exponent_(float(reward.max_exponent)),
       neighbour_radius_(float(reward.neighbour_radius)),
+      path_floor_(float(reward.path_floor)),
+      max_path_(float(model.v_max * horizon * model.dt)),
+      dt_(float(model.dt)),
       form_(reward.form) {
   if (!predictor_) throw Error("TraversabilityReward needs a predictor (got null)");
   if (predictor_->horizon() != horizon)
@@ -66,8 +69,17 @@ void TraversabilityReward::accumulate(const RolloutView& r, Eigen::ArrayXf& rewa
   if (neighbour_radius_ > 0.0f) pool_neighbour_tau(*r.x, *r.y, tau_, neighbour_radius_, pooled_, d2_);
   const Eigen::ArrayXf& scored = last_scored_tau();
   values_.resize(n);
-  for (Eigen::Index i = 0; i < n; ++i)
-    values_[i] = traversability_reward(eta_ * scored[i], beta_, sigma_, max_exponent_, form_);
+  if (path_floor_ < 1.0f) {
+    // Path-relative error: each sample's tau~ over its own commanded path (at least the floor).
+    const float floor = path_floor_ * max_path_;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const float path = std::max(dt_ * r.v->row(i).abs().sum(), floor);
+      values_[i] = traversability_reward(scored[i] / path, beta_, sigma_, max_exponent_, form_);
+    }
+  } else {
+    for (Eigen::Index i = 0; i < n; ++i)
+      values_[i] = traversability_reward(eta_ * scored[i], beta_, sigma_, max_exponent_, form_);
+  }
   reward += values_;
 }
 

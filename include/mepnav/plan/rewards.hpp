@@ -75,7 +75,9 @@ float traversability_reward(float s, float beta, float sigma, float max_exponent
 void pool_neighbour_tau(const Eigen::ArrayXXf& x, const Eigen::ArrayXXf& y, const Eigen::ArrayXf& tau,
                         float radius, Eigen::ArrayXf& out, Eigen::ArrayXf& d2);
 
-/// Eq. 5 from an ErrorPredictor: the N sequences go through the predictor in one batch. The image
+/// Eq. 5 from an ErrorPredictor, s_i = eta tau~_i (reward.path_floor < 1: s_i = tau~_i / max(L_i,
+/// path_floor / eta), L_i = dt sum_t |v_{i,t}| the sample's own commanded path length; docs/planner.md,
+/// "Path-relative error"). The N sequences go through the predictor in one batch. The image
 /// history must have been set on the predictor (Navigator does this once per control step). The
 /// predictor is not owned and must outlive the term.
 class TraversabilityReward final : public RewardTerm {
@@ -94,6 +96,8 @@ class TraversabilityReward final : public RewardTerm {
   ErrorPredictor* predictor_;
   float eta_, beta_, sigma_, max_exponent_;
   float neighbour_radius_;
+  float path_floor_;        ///< reward.path_floor; 1 = the paper's eta for every sample
+  float max_path_, dt_;     ///< v_max H dt (= 1 / eta), m; model.dt, s
   TraversabilityForm form_;
   Eigen::ArrayXf tau_, pooled_, d2_;
 };
