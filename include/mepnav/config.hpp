@@ -183,7 +183,8 @@ struct RewardOptions {
   /// slow sequence into a shrub, whose model error is small because it asked for little motion, is
   /// charged like a fast one (session 23: a contact at half the speed is about half the model
   /// error). L_i <= v_max H dt, so 1 = the paper's eta exactly; smaller values charge slow samples
-  /// more, down to the floor (a standing sample is not divided by zero). In (0, 1].
+  /// more, down to the floor (a standing sample is not divided by zero). In (0, 1]. The paper's 1 in
+  /// the simulator too: 0.5 and 0.25 gave 46/60 and 37/60 against 50/60 (more stuck ends; session 23).
   double path_floor = 1.0;
 };
 
