@@ -157,6 +157,10 @@ class Checker {
   void in_range(const char* key, double v, double lo, double hi) {
     if (!(v >= lo && v <= hi)) add(key, "must be in [" + num(lo) + ", " + num(hi) + "], got " + num(v));
   }
+  /// (lo, hi]: for shares and factors where lo itself means "nothing" (a zero speed factor, a zero floor).
+  void in_half_open(const char* key, double v, double lo, double hi) {
+    if (!(v > lo && v <= hi)) add(key, "must be in (" + num(lo) + ", " + num(hi) + "], got " + num(v));
+  }
   void finite(const char* key, double v) { if (!std::isfinite(v)) add(key, "must be finite"); }
   void add(const std::string& key, const std::string& message) { problems_.emplace_back(section_ + "." + key, message); }
   std::vector<ConfigProblem> take() { return std::move(problems_); }
@@ -313,8 +317,7 @@ std::vector<ConfigProblem> check(const RewardOptions& o) {
   c.in_range("unseen_weight", o.unseen_weight, 0.0, 1e6);
   c.in_range("unseen_self_radius", o.unseen_self_radius, 0.0, 1e3);
   c.in_range("neighbour_radius", o.neighbour_radius, 0.0, 100.0);
-  if (!(o.path_floor > 0 && o.path_floor <= 1))
-    c.add("path_floor", "must be in (0, 1], got " + Checker::num(o.path_floor));
+  c.in_half_open("path_floor", o.path_floor, 0.0, 1.0);
   return c.take();
 }
 std::vector<ConfigProblem> check(const NavigatorOptions& o) {
@@ -328,8 +331,7 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   c.in_range("contact_ahead", o.contact_ahead, -20.0, 20.0);
   c.in_range("caution_share", o.caution_share, 0.0, 1.0);
   c.in_range("caution_release", o.caution_release, 0.0, 100.0);
-  if (!(o.caution_speed > 0 && o.caution_speed <= 1))
-    c.add("caution_speed", "must be in (0, 1], got " + Checker::num(o.caution_speed));
+  c.in_half_open("caution_speed", o.caution_speed, 0.0, 1.0);
   c.positive("max_image_age", o.max_image_age);
   c.finite("max_image_age", o.max_image_age);
   c.positive("goal_radius", o.goal_radius);

@@ -71,8 +71,6 @@ Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predi
     contact_term_ = planner_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, 0.0);
   traversability_term_ = planner_.reward().find<TraversabilityReward>();
   caution_cap_ = config_.model.v_max;
-  caution_threshold_ = float(config_.reward.beta /
-                             reward_eta(config_.model.v_max, config_.label.horizon, config_.model.dt));
 }
 
 bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
@@ -269,8 +267,9 @@ void Navigator::update_caution(double t) {
   // The share of this plan's samples the predictor rates rough (Eq. 5's threshold; NaN counts).
   const NavigatorOptions& nav = config_.navigator;
   const Eigen::ArrayXf& tau = traversability_term_->last_scored_tau();
+  const float threshold = traversability_term_->threshold_tau();
   Eigen::Index rough = 0;
-  for (Eigen::Index i = 0; i < tau.size(); ++i) rough += !(tau[i] <= caution_threshold_);
+  for (Eigen::Index i = 0; i < tau.size(); ++i) rough += !(tau[i] <= threshold);
   const double share = tau.size() > 0 ? double(rough) / double(tau.size()) : 0.0;
   const double v_max = config_.model.v_max;
   const double target = v_max * (1.0 - (1.0 - nav.caution_speed) * std::min(share / nav.caution_share, 1.0));

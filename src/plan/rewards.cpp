@@ -71,11 +71,10 @@ void TraversabilityReward::accumulate(const RolloutView& r, Eigen::ArrayXf& rewa
   values_.resize(n);
   if (path_floor_ < 1.0f) {
     // Path-relative error: each sample's tau~ over its own commanded path (at least the floor).
-    const float floor = path_floor_ * max_path_;
-    for (Eigen::Index i = 0; i < n; ++i) {
-      const float path = std::max(dt_ * r.v->row(i).abs().sum(), floor);
-      values_[i] = traversability_reward(scored[i] / path, beta_, sigma_, max_exponent_, form_);
-    }
+    // v is column-major (N, H): one pass down its columns, not N strided row reads.
+    path_ = (dt_ * r.v->abs().rowwise().sum()).max(path_floor_ * max_path_);
+    for (Eigen::Index i = 0; i < n; ++i)
+      values_[i] = traversability_reward(scored[i] / path_[i], beta_, sigma_, max_exponent_, form_);
   } else {
     for (Eigen::Index i = 0; i < n; ++i)
       values_[i] = traversability_reward(eta_ * scored[i], beta_, sigma_, max_exponent_, form_);

@@ -130,14 +130,13 @@ class Navigator {
   static constexpr double kRepeatHoldRadius = 1.0;  ///< m
   bool retracing_ = false;
   ObstaclePenaltyReward* contact_term_ = nullptr;  ///< owned by the planner's reward; null when off
-  // navigator.caution_share > 0 (docs/planner.md, "Caution"): the cap for the next plan, the time
-  // of the last plan (caution_started_ once there was one), and the tau~ above which a sample counts
-  // as rough (beta / eta, Eq. 5).
+  // navigator.caution_share > 0 (docs/planner.md, "Caution"): the cap for the next plan and the time
+  // of the last plan (caution_started_ once there was one); the tau~ above which a sample counts as
+  // rough is the traversability term's threshold_tau() (beta / eta, Eq. 5).
   TraversabilityReward* traversability_term_ = nullptr;  ///< owned by the planner's reward; null without a predictor
   double caution_cap_ = 0;
   double caution_time_ = 0;
   bool caution_started_ = false;
-  float caution_threshold_ = 0;
 };
 
 }  // namespace mepnav

@@ -91,6 +91,9 @@ class TraversabilityReward final : public RewardTerm {
   /// The tau~ Eq. 5 scored (N, metres): last_tau() after neighbourhood pessimism, or last_tau() itself
   /// when reward.neighbour_radius is 0.
   const Eigen::ArrayXf& last_scored_tau() const { return neighbour_radius_ > 0.0f ? pooled_ : tau_; }
+  /// beta / eta (metres): the tau~ above which Eq. 5 penalises a sample (with the paper's eta, whatever
+  /// reward.path_floor is); the navigator's caution counts the samples above it.
+  float threshold_tau() const { return beta_ / eta_; }
 
  private:
   ErrorPredictor* predictor_;
@@ -98,6 +101,7 @@ class TraversabilityReward final : public RewardTerm {
   float neighbour_radius_;
   float path_floor_;        ///< reward.path_floor; 1 = the paper's eta for every sample
   float max_path_, dt_;     ///< v_max H dt (= 1 / eta), m; model.dt, s
+  Eigen::ArrayXf path_;     ///< path_floor < 1: each sample's commanded path, at least the floor (N, m)
   TraversabilityForm form_;
   Eigen::ArrayXf tau_, pooled_, d2_;
 };
