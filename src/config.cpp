@@ -78,6 +78,8 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("counterfactual_smoothing_points", o.counterfactual_smoothing_points);
   v("counterfactual_favourites", o.counterfactual_favourites);
   v("counterfactual_margin", o.counterfactual_margin);
+  v("counterfactual_hard_sequences", o.counterfactual_hard_sequences);
+  v("counterfactual_hard_tau", o.counterfactual_hard_tau);
   v("counterfactual_noise_std", o.counterfactual_noise_std);
   v("collection_noise_std", o.collection_noise_std);
 }
@@ -361,6 +363,8 @@ std::vector<ConfigProblem> check(const SimOptions& o) {
   c.in_range("counterfactual_smoothing_points", o.counterfactual_smoothing_points, 2, 65);
   c.in_range("counterfactual_favourites", o.counterfactual_favourites, 0, 4096);
   c.in_range("counterfactual_margin", o.counterfactual_margin, 0.0, 1.0);
+  c.in_range("counterfactual_hard_sequences", o.counterfactual_hard_sequences, 0, 4096);
+  c.in_range("counterfactual_hard_tau", o.counterfactual_hard_tau, 0.0, 100.0);
   // A noise std pair that may be left unset: both 0 (take the planner's) or both a valid std.
   const auto unset_or_std = [&c](const char* key, const std::array<double, 2>& n) {
     const bool off = n[0] == 0 && n[1] == 0;

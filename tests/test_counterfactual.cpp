@@ -3,6 +3,7 @@
 // merge of that file into source = counterfactual samples.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <filesystem>
@@ -525,6 +526,75 @@ TEST(Counterfactual, BadOptionsAreNamed) {
   options.favourites = 0;
   options.margin = -0.01;
   EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_margin");
+  options.margin = 0;
+  options.hard_sequences = -1;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_hard_sequences");
+  options.hard_sequences = 4;
+  options.hard_tau = -0.5;
+  EXPECT_CONTAINS(test::error_of([&] { CounterfactualRecorder r(config, options, 0); }), "counterfactual_hard_tau");
+}
+
+// sim.counterfactual_hard_sequences: a step where one of the K sampled candidates reaches hard_tau
+// gets E more, drawn and labelled like the K; a step where none does gets the K alone; the first K
+// rows (and, with E = 0, all rows) are those of a recorder without the option.
+TEST(Counterfactual, HardStepsGetMoreSampledLabels) {
+  // A shrub 1.2 m ahead on the robot's line: driving on at 0.8 m/s touches it inside the 4 s horizon.
+  const World world = World::parse(
+      "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"
+      "obstacles:\n  - {type: shrub, center: [1.7, 0], radius: 0.4, height: 1.0}\n",
+      "shrub_ahead.yaml");
+  const World open_field = World::parse("bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n", "open.yaml");
+  Config config = noise_free_config();
+  config.model.dt = 0.2;
+  config.label.horizon = 20;
+  SimRobot blocked(world, config.model, config.sim, 3), free(open_field, config.model, config.sim, 3);
+  blocked.set_pose(Eigen::Vector3d(0, 0, 0));
+  free.set_pose(Eigen::Vector3d(0, 0, 0));
+  const Eigen::Vector2d ahead(0.8, 0.0);
+
+  CounterfactualRecorder::Options plain;
+  plain.sequences = 4;
+  plain.every = 1;
+  CounterfactualRecorder::Options hard = plain;
+  hard.hard_sequences = 6;
+  hard.hard_tau = 0.32;
+  CounterfactualRecorder without(config, plain, 8), with(config, hard, 8);
+  without.on_control_step(0, 0.0, blocked, ahead);
+  with.on_control_step(0, 0.0, blocked, ahead);
+  const CounterfactualTable& a = without.table();
+  const CounterfactualTable& b = with.table();
+  ASSERT_EQ(a.size(), 4u);
+  ASSERT_GE(*std::max_element(a.tau.begin(), a.tau.end()), hard.hard_tau);  // the shrub makes it hard
+  ASSERT_EQ(b.size(), 10u);
+  EXPECT_EQ(with.hard_steps(), 1u);
+  EXPECT_EQ(with.hard_rows(), 6u);
+  const std::size_t h = 20;
+  for (std::size_t i = 0; i < 4 * h; ++i) EXPECT_EQ(a.v[i], b.v[i]) << i;
+  for (std::size_t r = 0; r < 4; ++r) EXPECT_EQ(a.tau[r], b.tau[r]) << r;
+  // The extra rows are new draws around the same command, each with its exact tau.
+  const DubinsModeld model(config.model);
+  const StateErrorNorm norm = StateErrorNorm::from(config.label);
+  DubinsModeld::Controls u(20, 2);
+  DubinsModeld::States canonical, realized;
+  Eigen::VectorXd e;
+  for (std::size_t r = 4; r < 10; ++r) {
+    for (std::size_t j = 0; j < h; ++j) u.row(static_cast<Eigen::Index>(j)) << b.v[r * h + j], b.omega[r * h + j];
+    EXPECT_NE(b.v[r * h + 3], b.v[(r - 1) * h + 3]) << r;
+    EXPECT_EQ(b.tau[r], probe_deviations(blocked, model, norm, u, canonical, realized, e)) << r;
+    EXPECT_EQ(b.t[r], 0.0);
+  }
+  // In the open field no candidate reaches 0.32 m: the K alone.
+  CounterfactualRecorder open_with(config, hard, 8);
+  open_with.on_control_step(0, 0.0, free, ahead);
+  ASSERT_EQ(open_with.table().size(), 4u);
+  EXPECT_LT(*std::max_element(open_with.table().tau.begin(), open_with.table().tau.end()), hard.hard_tau);
+  EXPECT_EQ(open_with.hard_steps(), 0u);
+  // From the config keys, and off by default.
+  EXPECT_EQ(CounterfactualRecorder::Options::from(Config{}.sim).hard_sequences, 0);
+  config.sim.counterfactual_hard_sequences = 6;
+  config.sim.counterfactual_hard_tau = 0.5;
+  EXPECT_EQ(CounterfactualRecorder::Options::from(config.sim).hard_sequences, 6);
+  EXPECT_EQ(CounterfactualRecorder::Options::from(config.sim).hard_tau, 0.5);
 }
 
 TEST(CounterfactualCli, RunWritesTheFileAndTheLabelerUsesIt) {

@@ -279,6 +279,16 @@ struct SimOptions {
   /// the oracle and the shadow oracle stay exact. 0 = off; with the protocol, 0.1 and 0.05 m gave more
   /// contacts and fewer successes than the exact labels (docs/results.md, "Session 19").
   double counterfactual_margin = 0.0;
+  /// More labels where the exact error is large (sim/counterfactual.hpp; mepnav's, not the paper's):
+  /// at a recorded step whose K sampled sequences include one with exact tau >= counterfactual_hard_tau,
+  /// E = counterfactual_hard_sequences more are drawn and labelled the same way. Why: what limits the
+  /// learned planner is the level of tau~ in the states where a candidate would touch a shrub
+  /// (docs/results.md, "Sessions 24-25"); drawing at every state alike gives the action dependence
+  /// of those states no more labels than an open field's. 0 = off.
+  int counterfactual_hard_sequences = 0;
+  /// m, the exact tau of a sampled sequence that makes its step a hard one (default 0.32 m: the tau
+  /// above which the simulator defaults' Eq. 5 penalises, beta / eta = 0.1 x 0.8 m/s x 4 s).
+  double counterfactual_hard_tau = 0.32;
   /// Std of the (v, omega) noise the K counterfactual sequences are sampled with; [0, 0] = the
   /// planner's planner.noise_std (they are sampled the way the planner samples). Why a key of its own:
   /// so that the labels can cover more than a narrowly sampling planner considers (docs/results.md,

@@ -51,6 +51,10 @@ std::vector<std::pair<std::string, std::string>> CounterfactualRecorder::Options
   if (favourites < 0) p.emplace_back("counterfactual_favourites", "must be >= 0 (planned favourites per recorded step)");
   if (!(margin >= 0.0 && margin <= 1.0))
     p.emplace_back("counterfactual_margin", "must be in [0, 1] m (the labels' obstacle margin)");
+  if (hard_sequences < 0)
+    p.emplace_back("counterfactual_hard_sequences", "must be >= 0 (extra sampled sequences at a hard step)");
+  if (!(hard_tau >= 0.0 && hard_tau <= 100.0))
+    p.emplace_back("counterfactual_hard_tau", "must be in [0, 100] m (the label that makes a step hard)");
   return p;
 }
 
@@ -83,17 +87,20 @@ CounterfactualRecorder::CounterfactualRecorder(const Config& config, const Optio
 void CounterfactualRecorder::on_control_step(std::size_t step, double t, const SimRobot& robot,
                                              const Eigen::Vector2d& command, const Driver* driver) {
   if (options_.sequences == 0 || step % static_cast<std::size_t>(options_.every) != 0) return;
+  double largest = 0.0;
   for (int i = 0; i < options_.sequences; ++i) {
-    // PDDM filtering of the unclipped values, clipped afterwards (as MppiPlanner::sample_and_filter).
-    double prev_v = command(0), prev_w = command(1);
-    for (int j = 0; j < horizon_; ++j) {
-      const double ev = rng_.normal(), ew = rng_.normal();
-      prev_v = beta_ * (command(0) + noise_v_ * ev) + (1.0 - beta_) * prev_v;
-      prev_w = beta_ * (command(1) + noise_omega_ * ew) + (1.0 - beta_) * prev_w;
-      u_(j, 0) = std::clamp(prev_v, v_min_, v_max_);
-      u_(j, 1) = std::clamp(prev_w, -omega_max_, omega_max_);
+    draw_candidate(command);
+    largest = std::max(largest, record(t, robot, u_));
+  }
+  // A hard step: one of the K candidates would touch something (or slip, or stall). Its E extra
+  // draws come from the same generator after the K, so with E = 0 nothing changes.
+  if (options_.hard_sequences > 0 && largest >= options_.hard_tau) {
+    ++hard_steps_;
+    for (int i = 0; i < options_.hard_sequences; ++i) {
+      draw_candidate(command);
+      record(t, robot, u_);
+      ++hard_rows_;
     }
-    record(t, robot, u_);
   }
   if (options_.favourites <= 0 || driver == nullptr) return;
   driver->favourite_candidates(options_.favourites, favourites_);
@@ -111,7 +118,19 @@ void CounterfactualRecorder::on_control_step(std::size_t step, double t, const S
   }
 }
 
-void CounterfactualRecorder::record(double t, const SimRobot& robot, const DubinsModeld::Controls& u) {
+void CounterfactualRecorder::draw_candidate(const Eigen::Vector2d& command) {
+  // PDDM filtering of the unclipped values, clipped afterwards (as MppiPlanner::sample_and_filter).
+  double prev_v = command(0), prev_w = command(1);
+  for (int j = 0; j < horizon_; ++j) {
+    const double ev = rng_.normal(), ew = rng_.normal();
+    prev_v = beta_ * (command(0) + noise_v_ * ev) + (1.0 - beta_) * prev_v;
+    prev_w = beta_ * (command(1) + noise_omega_ * ew) + (1.0 - beta_) * prev_w;
+    u_(j, 0) = std::clamp(prev_v, v_min_, v_max_);
+    u_(j, 1) = std::clamp(prev_w, -omega_max_, omega_max_);
+  }
+}
+
+double CounterfactualRecorder::record(double t, const SimRobot& robot, const DubinsModeld::Controls& u) {
   const double tau = smoothed_probe_deviations(robot, model_, norm_, u, options_.smoothing, options_.smoothing_points,
                                                canonical_, realized_, deviations_, options_.margin);
   const Eigen::Vector3d& pose = robot.pose();
@@ -126,6 +145,7 @@ void CounterfactualRecorder::record(double t, const SimRobot& robot, const Dubin
   table_.tau.push_back(tau);
   table_.deviations.insert(table_.deviations.end(), deviations_.data(), deviations_.data() + horizon_);
   table_.line.push_back(0);
+  return tau;
 }
 
 }  // namespace mepnav::sim

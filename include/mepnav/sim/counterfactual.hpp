@@ -66,11 +66,15 @@ class CounterfactualRecorder {
     int smoothing_points = 5; ///< shifted start poses of the smoothed label (>= 2)
     int favourites = 0;       ///< F of the driver's planned favourites per recorded step, besides the K
     double margin = 0.0;      ///< m, the labels' obstacle margin (probe_deviations); 0 = the exact tau
+    int hard_sequences = 0;   ///< E more sampled sequences at a hard step (below); 0 = off
+    double hard_tau = 0.32;   ///< m, a step is hard when one of its K sampled labels reaches this
     /// The config's `sim.counterfactual_sequences` / `counterfactual_every` / `counterfactual_smoothing(_points)`
-    /// / `counterfactual_favourites` / `counterfactual_margin`.
+    /// / `counterfactual_favourites` / `counterfactual_margin` / `counterfactual_hard_sequences` /
+    /// `counterfactual_hard_tau`.
     static Options from(const SimOptions& sim) {
       return {sim.counterfactual_sequences, sim.counterfactual_every, sim.counterfactual_smoothing,
-              sim.counterfactual_smoothing_points, sim.counterfactual_favourites, sim.counterfactual_margin};
+              sim.counterfactual_smoothing_points, sim.counterfactual_favourites, sim.counterfactual_margin,
+              sim.counterfactual_hard_sequences, sim.counterfactual_hard_tau};
     }
     /// (field, message) for every out-of-range option; empty when valid.
     std::vector<std::pair<std::string, std::string>> problems() const;
@@ -90,23 +94,31 @@ class CounterfactualRecorder {
   static constexpr std::uint64_t kSeedStream = 11;
 
   /// Called by the simulation once per control step, before the robot moves under `command`.
-  /// Records when step % every == 0: K rows at time t from the robot's true state, then (F > 0 and
-  /// a driver given) one row for each of driver->favourite_candidates(F), the sequences the
-  /// driver's planner scored best at this step (fewer or none when the driver did not plan), each
-  /// labelled as the sampled ones are (probe from the true state, smoothing as set). With K = 0 the
-  /// recorder is off, whatever F.
+  /// Records when step % every == 0: K rows at time t from the robot's true state; then, if E > 0
+  /// and one of those K labels is >= hard_tau (a hard step), E more rows drawn and labelled the
+  /// same way (so the states where a candidate touches something get K + E sampled labels, the
+  /// others K); then (F > 0 and a driver given) one row for each of
+  /// driver->favourite_candidates(F), the sequences the driver's planner scored best at this step
+  /// (fewer or none when the driver did not plan), each labelled as the sampled ones are (probe
+  /// from the true state, smoothing as set). With K = 0 the recorder is off, whatever E and F.
+  /// With E = 0 the draws and rows are exactly those without the option.
   void on_control_step(std::size_t step, double t, const SimRobot& robot, const Eigen::Vector2d& command,
                        const Driver* driver = nullptr);
 
   /// Rows recorded from a driver's favourites so far (included in table().size()).
   std::size_t favourite_rows() const { return favourite_rows_; }
+  /// Recorded steps that were hard (E > 0 only) and the E-row draws they added (in table().size()).
+  std::size_t hard_steps() const { return hard_steps_; }
+  std::size_t hard_rows() const { return hard_rows_; }
 
   const Options& options() const { return options_; }
   const CounterfactualTable& table() const { return table_; }
 
  private:
-  /// Appends one row: u ((H, 2), within the limits) from the robot's true state at time t.
-  void record(double t, const SimRobot& robot, const DubinsModeld::Controls& u);
+  /// Appends one row: u ((H, 2), within the limits) from the robot's true state at time t; returns its tau.
+  double record(double t, const SimRobot& robot, const DubinsModeld::Controls& u);
+  /// Draws one PDDM candidate around `command` into u_ (planner-like, clipped).
+  void draw_candidate(const Eigen::Vector2d& command);
 
   Options options_;
   DubinsModeld model_;
@@ -117,7 +129,7 @@ class CounterfactualRecorder {
   CounterfactualTable table_;
   DubinsModeld::Controls u_;
   std::vector<DubinsModeld::Controls> favourites_;
-  std::size_t favourite_rows_ = 0;
+  std::size_t favourite_rows_ = 0, hard_steps_ = 0, hard_rows_ = 0;
   DubinsModeld::States canonical_, realized_;
   Eigen::VectorXd deviations_;
 };
