@@ -2,6 +2,7 @@
 // map, and one short simulated attempt through run_course and the CLI.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -9,6 +10,7 @@
 
 #include "mepnav/error.hpp"
 #include "mepnav/experiment/course.hpp"
+#include "mepnav/experiment/shadow.hpp"
 #include "mepnav/sim/world.hpp"
 #include "test_support.hpp"
 
@@ -166,6 +168,54 @@ TEST(CourseScorer, JsonHasEveryField) {
   EXPECT_TRUE(mepnav::experiment::course_result_from_json(old, "course.json").collision_times_s.empty());
   old["collision_times_s"] = "soon";
   EXPECT_THROW(mepnav::experiment::course_result_from_json(old, "course.json"), mepnav::Error);
+}
+
+// The shadow oracle's summary (docs/experiment.md, "Shadow oracle"): medians over steps, and per
+// contact the largest favourite tau~ and exact tau over the plans in [c - 2 s, c).
+TEST(OracleAgreementSummary, ContactWindowsAndMediansByHand) {
+  using mepnav::experiment::OracleAgreement;
+  std::vector<OracleAgreement> records;
+  // t, rank, median |error|, favourite tau~, its exact tau, best exact tau
+  for (const auto& r : std::vector<std::array<double, 6>>{{0.0, 0.2, 0.1, 0.05, 0.01, 0.0},
+                                                          {1.0 - 2e-15, 0.4, 0.1, 0.30, 0.90, 0.1},
+                                                          {2.8, 0.6, 0.1, 0.10, 1.40, 0.2},
+                                                          {3.0, 0.8, 0.1, 0.90, 0.20, 0.0},   // the contact's own step
+                                                          {9.0, 0.5, 0.1, 0.20, 0.30, 0.1}})
+    records.push_back({r[0], r[1], r[2], r[3], r[4], r[5]});
+  mepnav::experiment::CourseResult result;
+  result.time_s = 10.0;
+  // Contact at 3.0: window [1.0, 3.0) holds t = 1.0 and 2.8. Contact at 0.0: nothing before it.
+  // Contact at 9.5: t = 9.0 only.
+  // The contact at 3.0 as the scorer's sums give it (its own step's t = 3.0 must stay out).
+  result.collision_times_s = {0.0, 3.0 + 4e-15, 9.5};
+  mepnav::experiment::summarise_oracle_agreement(records, result);
+  EXPECT_EQ(result.contact_favourite_tau, (std::vector<double>{0.30, 0.20}));
+  EXPECT_EQ(result.contact_favourite_oracle_tau, (std::vector<double>{1.40, 0.30}));
+  EXPECT_DOUBLE_EQ(result.oracle_rank_correlation, 0.5);     // median of 0.2 0.4 0.5 0.6 0.8
+  EXPECT_DOUBLE_EQ(result.oracle_favourite_tau, 0.20);       // median of 0.05 0.1 0.2 0.3 0.9
+  EXPECT_DOUBLE_EQ(result.oracle_rank_correlation_end, 0.5); // t >= 5: the step at 9.0 only
+  EXPECT_DOUBLE_EQ(result.oracle_regret_end, 0.2);
+  // They survive course.json; a learned result without them (before session 26) reads as none,
+  // and lists of different lengths are named.
+  result.method = mepnav::experiment::CourseMethod::kLearned;
+  const auto j = to_json(result);
+  const auto back = mepnav::experiment::course_result_from_json(j, "course.json");
+  EXPECT_EQ(back.contact_favourite_tau, result.contact_favourite_tau);
+  EXPECT_EQ(back.contact_favourite_oracle_tau, result.contact_favourite_oracle_tau);
+  EXPECT_DOUBLE_EQ(back.oracle_favourite_tau, 0.20);
+  auto old = j;
+  old.erase("contact_favourite_tau");
+  old.erase("contact_favourite_oracle_tau");
+  old.erase("oracle_favourite_tau");
+  EXPECT_TRUE(mepnav::experiment::course_result_from_json(old, "course.json").contact_favourite_tau.empty());
+  auto bad = j;
+  bad["contact_favourite_oracle_tau"] = std::vector<double>{1.0};
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { mepnav::experiment::course_result_from_json(bad, "course.json"); }),
+                  "contact_favourite_tau");
+  // No records: NaN medians, no contact entries.
+  mepnav::experiment::summarise_oracle_agreement({}, result);
+  EXPECT_TRUE(std::isnan(result.oracle_rank_correlation));
+  EXPECT_TRUE(result.contact_favourite_tau.empty());
 }
 
 TEST(CourseScorer, EmptyCourseIsAnError) { EXPECT_THROW(CourseScorer({}, CourseOptions{}), mepnav::Error); }

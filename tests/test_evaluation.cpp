@@ -382,6 +382,57 @@ TEST(Summarise, PairsLearnedTrainingSeedsWithTheBaselineOfTheSameCourseSeed) {
   EXPECT_DOUBLE_EQ(base.collisions_interval.upper, 1.0);
 }
 
+// The shadow oracle pooled over an arm's attempts: contacts pooled, the other two medians over attempts;
+// an arm without a shadow log (a baseline) has none and no row in evaluation.md.
+TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
+  std::vector<ex::AttemptRecord> attempts(3);
+  for (auto& a : attempts) {
+    a.arm = "learned";
+    a.method = "learned";
+    a.result.waypoints_total = 5;
+  }
+  attempts[0].result.collisions = 2;
+  attempts[0].result.contact_favourite_tau = {0.1, 0.3};
+  attempts[0].result.contact_favourite_oracle_tau = {1.0, 2.0};
+  attempts[0].result.oracle_rank_correlation = 0.4;
+  attempts[0].result.oracle_favourite_tau = 0.10;
+  attempts[1].result.collisions = 2;  // one of them without shadow records before it
+  attempts[1].result.contact_favourite_tau = {0.2};
+  attempts[1].result.contact_favourite_oracle_tau = {0.5};
+  attempts[1].result.oracle_rank_correlation = 0.6;
+  attempts[1].result.oracle_favourite_tau = 0.20;
+  attempts[2].result.oracle_rank_correlation = 0.9;  // no contact
+  attempts[2].result.oracle_favourite_tau = 0.15;
+  ex::AttemptRecord base;
+  base.arm = "goal-only";
+  base.method = "goal-only";
+  base.result.collisions = 5;
+  attempts.push_back(base);
+  const std::vector<ex::Arm> arms{ex::standard_arm("learned"), ex::standard_arm("goal-only")};
+  const auto sums = ex::summarise(arms, attempts, "learned", 100, 0);
+  EXPECT_EQ(sums[0].shadow_contacts, 3);
+  EXPECT_DOUBLE_EQ(sums[0].contact_favourite_tau_median, 0.2);         // 0.1 0.2 0.3
+  EXPECT_DOUBLE_EQ(sums[0].contact_favourite_oracle_tau_median, 1.0);  // 0.5 1.0 2.0
+  EXPECT_DOUBLE_EQ(sums[0].rank_correlation_median, 0.6);              // 0.4 0.6 0.9
+  EXPECT_DOUBLE_EQ(sums[0].favourite_tau_median, 0.15);                // 0.10 0.15 0.20
+  EXPECT_EQ(sums[1].shadow_contacts, 0);
+  EXPECT_TRUE(std::isnan(sums[1].rank_correlation_median));
+  EXPECT_TRUE(std::isnan(sums[1].contact_favourite_tau_median));
+  ex::EvaluationResult result;
+  result.reference = "learned";
+  result.attempts = attempts;
+  result.arms = sums;
+  ex::EvaluationRequest request;
+  request.arms = arms;
+  const std::string md = result.to_markdown(request);
+  EXPECT_CONTAINS(md, "## Shadow oracle");
+  EXPECT_CONTAINS(md, "| learned | 4 (3) | 0.20 | 1.00 | 0.60 | 0.150 |");
+  EXPECT_EQ(md.find("| goal-only | 5"), std::string::npos);
+  const auto j = nlohmann::json::parse(result.to_json(request));
+  EXPECT_EQ(j["arms"][0]["shadow"]["contacts"], 3);
+  EXPECT_TRUE(j["arms"][1]["shadow"]["rank_correlation_median"].is_null());
+}
+
 TEST(EvaluationParsing, Seeds) {
   EXPECT_EQ(ex::parse_seed_list("0-3", "--seeds"), (std::vector<std::uint64_t>{0, 1, 2, 3}));
   EXPECT_EQ(ex::parse_seed_list("0,1,2", "--seeds"), (std::vector<std::uint64_t>{0, 1, 2}));

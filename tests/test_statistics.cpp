@@ -144,3 +144,10 @@ TEST(Bootstrap, MatchesTheNormalApproximation) {
 }
 
 }  // namespace
+
+TEST(Median, OddEvenAndEmpty) {
+  EXPECT_DOUBLE_EQ(mepnav::experiment::median({3.0, 1.0, 2.0}), 2.0);
+  EXPECT_DOUBLE_EQ(mepnav::experiment::median({4.0, 1.0, 3.0, 2.0}), 2.5);
+  EXPECT_DOUBLE_EQ(mepnav::experiment::median({7.0}), 7.0);
+  EXPECT_TRUE(std::isnan(mepnav::experiment::median({})));
+}

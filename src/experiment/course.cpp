@@ -17,6 +17,7 @@
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/navigator.hpp"
 #include "mepnav/experiment/shadow.hpp"
+#include "mepnav/experiment/statistics.hpp"
 #include "mepnav/sim/oracle.hpp"
 #include "mepnav/plan/overlay.hpp"
 #include "mepnav/sim/map.hpp"
@@ -51,6 +52,43 @@ std::optional<CourseMethod> parse_course_method(const std::string& name) {
   return std::nullopt;
 }
 
+void summarise_oracle_agreement(const std::vector<OracleAgreement>& records, CourseResult& result) {
+  // median(): NaN for none, the result's "not measured".
+  std::vector<double> all, end, regret, favourite;
+  const double end_from = result.time_s - 5.0;
+  for (const OracleAgreement& a : records) {
+    all.push_back(a.rank_correlation);
+    favourite.push_back(a.favourite_tau);
+    if (a.t >= end_from) {
+      end.push_back(a.rank_correlation);
+      regret.push_back(a.favourite_oracle_tau - a.best_oracle_tau);
+    }
+  }
+  result.oracle_rank_correlation = median(all);
+  result.oracle_rank_correlation_end = median(end);
+  result.oracle_regret_end = median(regret);
+  result.oracle_favourite_tau = median(favourite);
+  result.contact_favourite_tau.clear();
+  result.contact_favourite_oracle_tau.clear();
+  // Both times sit on the control grid but come from different sums (the scorer's t - t0, the
+  // shadow's clock): 1 microsecond of slack keeps the contact's own step out and the plan exactly
+  // 2 s before it in.
+  constexpr double kSlackS = 1e-6;
+  for (const double c : result.collision_times_s) {
+    double tau = -std::numeric_limits<double>::infinity(), oracle_tau = tau;
+    bool any = false;
+    for (const OracleAgreement& a : records) {
+      if (a.t < c - CourseResult::kContactWindowS - kSlackS || a.t >= c - kSlackS) continue;
+      any = true;
+      tau = std::max(tau, a.favourite_tau);
+      oracle_tau = std::max(oracle_tau, a.favourite_oracle_tau);
+    }
+    if (!any) continue;
+    result.contact_favourite_tau.push_back(tau);
+    result.contact_favourite_oracle_tau.push_back(oracle_tau);
+  }
+}
+
 nlohmann::json to_json(const CourseResult& c) {
   nlohmann::json j = {{"method", to_string(c.method)}, {"success", c.success},
                       {"waypoints_reached", c.waypoints_reached}, {"waypoints_total", c.waypoints_total},
@@ -60,6 +98,11 @@ nlohmann::json to_json(const CourseResult& c) {
   if (std::isfinite(c.oracle_rank_correlation)) j["oracle_rank_correlation"] = c.oracle_rank_correlation;
   if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
   if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
+  if (std::isfinite(c.oracle_favourite_tau)) j["oracle_favourite_tau"] = c.oracle_favourite_tau;
+  if (c.method == CourseMethod::kLearned && std::isfinite(c.oracle_rank_correlation)) {
+    j["contact_favourite_tau"] = c.contact_favourite_tau;
+    j["contact_favourite_oracle_tau"] = c.contact_favourite_oracle_tau;
+  }
   return j;
 }
 
@@ -92,6 +135,14 @@ CourseResult course_result_from_json(const nlohmann::json& j, const std::string&
   if (j.contains("oracle_rank_correlation")) get("oracle_rank_correlation", c.oracle_rank_correlation);
   if (j.contains("oracle_rank_correlation_end")) get("oracle_rank_correlation_end", c.oracle_rank_correlation_end);
   if (j.contains("oracle_regret_end")) get("oracle_regret_end", c.oracle_regret_end);
+  // Written since session 26 (learned attempts with a shadow log).
+  if (j.contains("oracle_favourite_tau")) get("oracle_favourite_tau", c.oracle_favourite_tau);
+  if (j.contains("contact_favourite_tau")) get("contact_favourite_tau", c.contact_favourite_tau);
+  if (j.contains("contact_favourite_oracle_tau")) get("contact_favourite_oracle_tau", c.contact_favourite_oracle_tau);
+  if (c.contact_favourite_tau.size() != c.contact_favourite_oracle_tau.size() ||
+      c.contact_favourite_tau.size() > c.collision_times_s.size())
+    throw Error({source, 0, 0, "contact_favourite_tau"},
+                "must have as many entries as contact_favourite_oracle_tau, and no more than collision_times_s");
   return c;
 }
 
@@ -198,33 +249,18 @@ cv::Mat draw_course_map(const World& world, const std::vector<std::vector<Eigen:
 
 namespace {
 
-// NaN for none: the result's "not measured".
-double median(std::vector<double> x) {
-  return x.empty() ? std::numeric_limits<double>::quiet_NaN() : tau_stats(std::move(x)).p50;
-}
-
-// The learned attempt's agreement with the oracle: one CSV row per control step, medians into the
-// result (all steps, and the last 5 s, where a failed attempt failed).
-void summarise_agreement(const std::vector<OracleAgreement>& records, CourseResult& result,
-                         const std::filesystem::path& csv_path) {
+// The learned attempt's agreement with the oracle: one CSV row per control step, the summary into
+// the result (summarise_oracle_agreement).
+void write_agreement(const std::vector<OracleAgreement>& records, CourseResult& result,
+                     const std::filesystem::path& csv_path) {
   std::ostringstream csv;
   csv << "t,rank_correlation,median_abs_error,favourite_tau,favourite_oracle_tau,best_oracle_tau\n";
-  std::vector<double> all, end, regret;
-  const double end_from = result.time_s - 5.0;
-  for (const OracleAgreement& a : records) {
+  for (const OracleAgreement& a : records)
     csv << io::format_double(std::round(a.t * 1e6) / 1e6) << "," << io::format_double(a.rank_correlation) << ","
         << io::format_double(a.median_abs_error) << "," << io::format_double(a.favourite_tau) << ","
         << io::format_double(a.favourite_oracle_tau) << "," << io::format_double(a.best_oracle_tau) << "\n";
-    all.push_back(a.rank_correlation);
-    if (a.t >= end_from) {
-      end.push_back(a.rank_correlation);
-      regret.push_back(a.favourite_oracle_tau - a.best_oracle_tau);
-    }
-  }
   io::write_file_atomically(csv_path, csv.str());
-  result.oracle_rank_correlation = median(all);
-  result.oracle_rank_correlation_end = median(end);
-  result.oracle_regret_end = median(regret);
+  summarise_oracle_agreement(records, result);
 }
 
 // Drives the Navigator to the scorer's current waypoint; for the geometric baseline it keeps the
@@ -343,7 +379,7 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
 
   CourseResult result = scorer.result();
   result.path = path;
-  if (shadow) summarise_agreement(shadow->records(), result, request.out / "oracle_agreement.csv");
+  if (shadow) write_agreement(shadow->records(), result, request.out / "oracle_agreement.csv");
   const cv::Mat map = draw_course_map(world, {path}, {cv::Scalar(200, 40, 0)});
   io::write_image_atomically(request.out / "course.png", map);
   // The trajectory as CSV too (t is not needed for plots; one row per control step).

@@ -24,6 +24,7 @@
 #include "mepnav/io/atomic_file.hpp"
 #include "mepnav/io/yaml.hpp"
 #include "mepnav/nn/model_error_net.hpp"
+#include "mepnav/plan/rewards.hpp"
 #include "mepnav/random.hpp"
 
 namespace mepnav::experiment {
@@ -296,10 +297,16 @@ std::vector<ArmSummary> summarise(const std::vector<Arm>& arms, const std::vecto
     ArmSummary s;
     s.arm = arm.name;
     s.method = arm.method;
-    std::vector<double> collisions;
+    std::vector<double> collisions, contact_tau, contact_oracle_tau, rank, favourite;
     double waypoints = 0, time = 0, path = 0, success_time = 0, success_path = 0;
     for (const auto& a : attempts) {
       if (a.arm != arm.name) continue;
+      const CourseResult& c = a.result;
+      contact_tau.insert(contact_tau.end(), c.contact_favourite_tau.begin(), c.contact_favourite_tau.end());
+      contact_oracle_tau.insert(contact_oracle_tau.end(), c.contact_favourite_oracle_tau.begin(),
+                                c.contact_favourite_oracle_tau.end());
+      if (std::isfinite(c.oracle_rank_correlation)) rank.push_back(c.oracle_rank_correlation);
+      if (std::isfinite(c.oracle_favourite_tau)) favourite.push_back(c.oracle_favourite_tau);
       ++s.attempts;
       s.successes += a.result.success ? 1 : 0;
       collisions.push_back(a.result.collisions);
@@ -324,6 +331,11 @@ std::vector<ArmSummary> summarise(const std::vector<Arm>& arms, const std::vecto
     s.path_mean_m = s.attempts ? path / n : nan();
     s.success_time_mean_s = s.successes ? success_time / s.successes : nan();
     s.success_path_mean_m = s.successes ? success_path / s.successes : nan();
+    s.shadow_contacts = static_cast<int>(contact_tau.size());
+    s.contact_favourite_tau_median = median(contact_tau);
+    s.contact_favourite_oracle_tau_median = median(contact_oracle_tau);
+    s.rank_correlation_median = median(rank);
+    s.favourite_tau_median = median(favourite);
     s.mcnemar_p = nan();
     if (arm.name != reference) {
       // The pairs: every (training seed, course seed) either arm has; an arm without training seeds
@@ -386,6 +398,11 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
                          {"past_first_obstacle", s.past_first_obstacle}, {"time_mean_s", finite(s.time_mean_s)},
                          {"path_mean_m", finite(s.path_mean_m)}, {"success_time_mean_s", finite(s.success_time_mean_s)},
                          {"success_path_mean_m", finite(s.success_path_mean_m)},
+                         {"shadow", {{"contacts", s.shadow_contacts},
+                                     {"contact_favourite_tau_median", finite(s.contact_favourite_tau_median)},
+                                     {"contact_favourite_oracle_tau_median", finite(s.contact_favourite_oracle_tau_median)},
+                                     {"rank_correlation_median", finite(s.rank_correlation_median)},
+                                     {"favourite_tau_median", finite(s.favourite_tau_median)}}},
                          {"paired", {{"reference", reference}, {"pairs", s.pairs}, {"both", s.paired.both},
                                      {"only_this", s.paired.only_a}, {"only_reference", s.paired.only_b},
                                      {"neither", s.paired.neither}, {"mcnemar_p", finite(s.mcnemar_p)}}}});
@@ -482,6 +499,28 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
         m << " " << k << "/" << n << " |";
       }
       m << "\n";
+    }
+  }
+  // The shadow oracle, for the arms that have its log (the learned ones).
+  if (std::any_of(arms.begin(), arms.end(), [](const ArmSummary& s) { return std::isfinite(s.rank_correlation_median); })) {
+    m << "\n## Shadow oracle\n\nThe simulator's exact tau beside the network on every control step of a learned "
+         "attempt (docs/experiment.md, \"Shadow oracle\"). Before a contact: over the contacts with shadow records in the "
+      << fmt(CourseResult::kContactWindowS, 0)
+      << " s before them, the median of the largest tau~ the network gave its favourite (the candidate it rated lowest) "
+         "in that window, and of the exact tau of those favourites; the planner's threshold beta / eta is "
+      << fmt(r.config.reward.beta / reward_eta(r.config.model.v_max, r.config.label.horizon, r.config.model.dt), 2)
+      << " m. Rank correlation: Spearman of tau~ with the exact tau over one step's candidates; it and the favourite's "
+         "tau~ are medians over the attempts of each attempt's median over its steps.\n\n"
+         "| arm | contacts (with a log) | favourite's tau~ before a contact (m) | its exact tau (m) | rank correlation | "
+         "favourite's tau~, all steps (m) |\n| --- | --- | --- | --- | --- | --- |\n";
+    for (const auto& s : arms) {
+      if (!std::isfinite(s.rank_correlation_median)) continue;
+      int contacts = 0;
+      for (const auto& a : attempts)
+        if (a.arm == s.arm) contacts += a.result.collisions;
+      m << "| " << s.arm << " | " << contacts << " (" << s.shadow_contacts << ") | " << fmt(s.contact_favourite_tau_median, 2)
+        << " | " << fmt(s.contact_favourite_oracle_tau_median, 2) << " | " << fmt(s.rank_correlation_median, 2) << " | "
+        << fmt(s.favourite_tau_median, 3) << " |\n";
     }
   }
   // One row per (training seed, course seed): waypoints reached, collisions, how it ended.

@@ -40,6 +40,12 @@ double quantile_sorted(const std::vector<double>& x, double q) {
 }
 }  // namespace
 
+double median(std::vector<double> values) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(values.begin(), values.end());
+  return quantile_sorted(values, 0.5);
+}
+
 Interval bootstrap_mean_interval(const std::vector<double>& values, std::uint64_t seed, int resamples, double level) {
   if (resamples < 1) throw std::invalid_argument("bootstrap_mean_interval: resamples must be >= 1");
   if (!(level > 0 && level < 1)) throw std::invalid_argument("bootstrap_mean_interval: level must be in (0, 1)");

@@ -75,10 +75,29 @@ struct CourseResult {
   double oracle_rank_correlation_end = std::numeric_limits<double>::quiet_NaN();  ///< Spearman, last 5 s
   /// m, oracle tau of the network's favourite candidate minus the best oracle tau, last 5 s
   double oracle_regret_end = std::numeric_limits<double>::quiet_NaN();
+  /// m, the network's tau~ of its favourite candidate (the one it rates lowest), median over steps
+  double oracle_favourite_tau = std::numeric_limits<double>::quiet_NaN();
+  /// Before each contact (learned method only; empty otherwise, and in files written before
+  /// session 26): for every entry c of collision_times_s with shadow-oracle records at
+  /// t in [c - kContactWindowS, c) (1 us of slack at both ends for the clocks' rounding), the largest tau~ the network gave its favourite over those steps,
+  /// and the largest oracle tau of those favourites (m; one entry per such contact, in order). c is
+  /// the plan time of the step that began the contact (collision_times_s counts from the first
+  /// update, one control step after the clock's start), so the window holds the plans that led
+  /// into it. The question they answer: was the planner told about the shrub it touched?
+  std::vector<double> contact_favourite_tau, contact_favourite_oracle_tau;
+  static constexpr double kContactWindowS = 2.0;
   /// The realized (true) position after every control step, the start first (world frame). Not
   /// serialised; run_course also writes it as DIR/trajectory.csv.
   std::vector<Eigen::Vector2d> path;
 };
+struct OracleAgreement;  // experiment/shadow.hpp
+
+/// The shadow oracle's log of a learned attempt summarised into `result` (pure): the medians
+/// oracle_rank_correlation (all steps), oracle_rank_correlation_end and oracle_regret_end (steps at
+/// t >= result.time_s - 5 s), oracle_favourite_tau (all steps), and the contact_favourite_* entries
+/// from result.collision_times_s (see there). No records: NaN medians and no contact entries.
+void summarise_oracle_agreement(const std::vector<OracleAgreement>& records, CourseResult& result);
+
 /// The one serialisation of a CourseResult (course.json, results.json, evaluation.json): every field
 /// above but the path, values unrounded, the oracle fields only when finite.
 nlohmann::json to_json(const CourseResult& r);

@@ -145,6 +145,13 @@ struct ArmSummary {
   PairedCounts paired;                    ///< a = this arm, b = the reference
   int pairs = 0;
   double mcnemar_p = 0;
+  /// The shadow oracle (learned arms; 0 / NaN for the others and for attempts without a shadow log):
+  /// CourseResult::contact_favourite_tau and _oracle_tau pooled over the arm's attempts (their count
+  /// and medians, m: was the planner told about what it touched?), and the medians over attempts of
+  /// each attempt's median rank correlation with the oracle and median favourite tau~ (m).
+  int shadow_contacts = 0;
+  double contact_favourite_tau_median = 0, contact_favourite_oracle_tau_median = 0;
+  double rank_correlation_median = 0, favourite_tau_median = 0;
 };
 
 struct TrainingRecord {
@@ -168,7 +175,8 @@ struct EvaluationResult {
   /// evaluation.json: {world, reference, first_obstacle, threads, wall_s, options, trainings,
   /// arms: [summaries], attempts: [records with their CourseResult]}.
   std::string to_json(const EvaluationRequest& request) const;
-  /// evaluation.md: the summary table, per-training-seed success, and one row per course seed.
+  /// evaluation.md: the summary table, per-training-seed success, the shadow oracle's table (arms
+  /// with a shadow log), and one row per course seed.
   std::string to_markdown(const EvaluationRequest& request) const;
 };
 

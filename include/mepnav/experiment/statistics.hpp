@@ -33,6 +33,9 @@ Interval wilson_interval(int k, int n, double z = kZ95);
 /// Mean of values; NaN for none.
 double mean(const std::vector<double>& values);
 
+/// Median of values (the mean of the two middle ones for an even count); NaN for none.
+double median(std::vector<double> values);
+
 /// Percentile bootstrap interval of the mean of `values` at the given two-sided level (0.95: the
 /// 2.5% and 97.5% quantiles of `resamples` bootstrap means). Deterministic for a seed. Empty values
 /// give NaN bounds; one value (or all equal) gives [v, v]. Throws std::invalid_argument for
