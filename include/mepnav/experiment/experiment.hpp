@@ -62,7 +62,7 @@ struct ExperimentOptions {
 ///   model.dt = 0.2, label.horizon = 20, label.history_spacing = 5: a 4 s plan (at 2 s this robot
 ///     cannot turn away from a shrub on its line in time, even with exact tau), the frames still 1 s
 ///     apart;
-///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 3 (simulator pretraining with
+///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 1 (simulator pretraining with
 ///     counterfactual labels, issue 11 item 5; a real robot has none), sim.counterfactual_favourites
 ///     = 4 (the planner's four favourites of each recorded on-policy step labelled too; docs/results.md,
 ///     "Session 17");
