@@ -79,8 +79,9 @@ struct CourseResult {
   double oracle_favourite_tau = std::numeric_limits<double>::quiet_NaN();
   /// Before each contact (learned method only; empty otherwise, and in files written before
   /// session 26): for every entry c of collision_times_s with shadow-oracle records at
-  /// t in [c - kContactWindowS, c) (1 us of slack at both ends for the clocks' rounding), the largest tau~ the network gave its favourite over those steps,
-  /// and the largest oracle tau of those favourites (m; one entry per such contact, in order). c is
+  /// t in [c - kContactWindowS, c) (1 us of slack at both ends for the clocks' rounding), the
+  /// largest tau~ the network gave its favourite over those steps, and the largest oracle tau of
+  /// those favourites (m; one entry per such contact, in order). c is
   /// the plan time of the step that began the contact (collision_times_s counts from the first
   /// update, one control step after the clock's start), so the window holds the plans that led
   /// into it. The question they answer: was the planner told about the shrub it touched?
