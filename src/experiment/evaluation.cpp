@@ -504,7 +504,7 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
   // The shadow oracle, for the arms that have its log (the learned ones).
   if (std::any_of(arms.begin(), arms.end(), [](const ArmSummary& s) { return std::isfinite(s.rank_correlation_median); })) {
     m << "\n## Shadow oracle\n\nThe simulator's exact tau beside the network on every control step of a learned "
-         "attempt (docs/experiment.md, \"Shadow oracle\"). Before a contact: over the contacts with shadow records in the "
+         "attempt (docs/experiment.md, \"The shadow oracle on learned attempts\"). Before a contact: over the contacts with shadow records in the "
       << fmt(CourseResult::kContactWindowS, 0)
       << " s before them, the median of the largest tau~ the network gave its favourite (the candidate it rated lowest) "
          "in that window, and of the exact tau of those favourites; the planner's threshold beta / eta is "
@@ -515,9 +515,7 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
          "favourite's tau~, all steps (m) |\n| --- | --- | --- | --- | --- | --- |\n";
     for (const auto& s : arms) {
       if (!std::isfinite(s.rank_correlation_median)) continue;
-      int contacts = 0;
-      for (const auto& a : attempts)
-        if (a.arm == s.arm) contacts += a.result.collisions;
+      const long contacts = std::lround(s.collisions_mean * s.attempts);  // the mean of whole counts
       m << "| " << s.arm << " | " << contacts << " (" << s.shadow_contacts << ") | " << fmt(s.contact_favourite_tau_median, 2)
         << " | " << fmt(s.contact_favourite_oracle_tau_median, 2) << " | " << fmt(s.rank_correlation_median, 2) << " | "
         << fmt(s.favourite_tau_median, 3) << " |\n";

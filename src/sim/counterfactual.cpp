@@ -99,7 +99,6 @@ void CounterfactualRecorder::on_control_step(std::size_t step, double t, const S
     for (int i = 0; i < options_.hard_sequences; ++i) {
       draw_candidate(command);
       record(t, robot, u_);
-      ++hard_rows_;
     }
   }
   if (options_.favourites <= 0 || driver == nullptr) return;

@@ -109,7 +109,7 @@ class CounterfactualRecorder {
   std::size_t favourite_rows() const { return favourite_rows_; }
   /// Recorded steps that were hard (E > 0 only) and the E-row draws they added (in table().size()).
   std::size_t hard_steps() const { return hard_steps_; }
-  std::size_t hard_rows() const { return hard_rows_; }
+  std::size_t hard_rows() const { return hard_steps_ * static_cast<std::size_t>(options_.hard_sequences); }
 
   const Options& options() const { return options_; }
   const CounterfactualTable& table() const { return table_; }
@@ -129,7 +129,7 @@ class CounterfactualRecorder {
   CounterfactualTable table_;
   DubinsModeld::Controls u_;
   std::vector<DubinsModeld::Controls> favourites_;
-  std::size_t favourite_rows_ = 0, hard_steps_ = 0, hard_rows_ = 0;
+  std::size_t favourite_rows_ = 0, hard_steps_ = 0;
   DubinsModeld::States canonical_, realized_;
   Eigen::VectorXd deviations_;
 };
