@@ -65,6 +65,7 @@ template <class V> void visit(NavigatorOptions& o, V& v) {
   v("stuck_distance", o.stuck_distance); v("recovery_time", o.recovery_time); v("recovery_speed", o.recovery_speed);
   v("retrace_lookahead", o.retrace_lookahead); v("contact_radius", o.contact_radius); v("contact_ahead", o.contact_ahead);
   v("caution_share", o.caution_share); v("caution_speed", o.caution_speed); v("caution_release", o.caution_release);
+  v("look_back", o.look_back);
 }
 template <class V> void visit(SimOptions& o, V& v) {
   v("physics_dt", o.physics_dt); v("camera_rate", o.camera_rate); v("odometry_noise", o.odometry_noise);
@@ -333,6 +334,7 @@ std::vector<ConfigProblem> check(const NavigatorOptions& o) {
   c.in_range("contact_ahead", o.contact_ahead, -20.0, 20.0);
   c.in_range("caution_share", o.caution_share, 0.0, 1.0);
   c.in_range("caution_release", o.caution_release, 0.0, 100.0);
+  c.in_range("look_back", o.look_back, 0.0, 60.0);
   c.in_half_open("caution_speed", o.caution_speed, 0.0, 1.0);
   c.positive("max_image_age", o.max_image_age);
   c.finite("max_image_age", o.max_image_age);

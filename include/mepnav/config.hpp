@@ -228,6 +228,13 @@ struct NavigatorOptions {
   double caution_share = 0.0;
   double caution_speed = 0.5;    ///< fraction of v_max at full caution, in (0, 1]
   double caution_release = 0.5;  ///< 1/s, the cap's largest rise per second as a fraction of v_max
+  /// Look back (mepnav's, not the paper's; docs/planner.md, "Look back"): with look_back > 0 the
+  /// predictor also scores each candidate from the image history of k = round(look_back / model.dt)
+  /// control periods ago, as the k commands sent since followed by the candidate's first H - k, and
+  /// the planner sees the larger of the two tau~. Why: the shrub a turning robot swipes with its side
+  /// was ahead in the view of a second ago (docs/results.md, "Session 26"). Needs a predictor that
+  /// looks back (nn::LookBackPredictor; load_error_predictor builds one) and 1 <= k < label.horizon. 0 = off.
+  double look_back = 0.0;  ///< s
 };
 
 /// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself

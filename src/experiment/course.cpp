@@ -327,7 +327,11 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
   CourseScorer scorer(world.waypoints(), request.options);
   scorer.result().method = method;
   scorer.result().seed = request.seed;
-  CourseDriver driver(config, std::move(predictor), scorer);
+  // Look back (navigator.look_back) is about what the camera showed; the oracle knows the terrain
+  // itself, so only the learned method's Navigator looks back (its predictor is built for it).
+  Config driving = config;
+  if (method != CourseMethod::kLearned) driving.navigator.look_back = 0;
+  CourseDriver driver(driving, std::move(predictor), scorer);
   if (method == CourseMethod::kGeometric) {
     const double robot_radius = 0.5 * std::hypot(config.sim.robot_length, config.sim.robot_width);
     driver.add_penalty(geometric_obstacles(world, request.options.geometric_height, request.options.geometric_cell),

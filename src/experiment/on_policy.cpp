@@ -149,7 +149,7 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
     row.driver = "explore";
   } else {
     driver = std::make_unique<sim::NavigateDriver>(*stage.world, stage.region, collecting,
-                                                   load_error_predictor(weights, config), seed);
+                                                   load_error_predictor(weights, collecting), seed);
   }
   const std::string step = stage.name + (iteration == 0 ? std::string(" explore") : " iter " + std::to_string(iteration)) +
                            " " + row.driver;

@@ -16,6 +16,7 @@
 #include "mepnav/io/csv.hpp"
 #include "mepnav/nn/ensemble.hpp"
 #include "mepnav/nn/image_input.hpp"
+#include "mepnav/nn/look_back.hpp"
 
 namespace mepnav::nn {
 
@@ -858,17 +859,22 @@ std::vector<std::string> split_weights_list(const std::string& list) {
 }
 
 std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_path, const Config& config) {
-  if (weights_path.find(',') == std::string::npos) return load_one_predictor(weights_path, config);
+  if (weights_path.find(',') == std::string::npos) return load_error_predictor(std::vector<std::string>{weights_path}, config);
   return load_error_predictor(split_weights_list(weights_path), config);
 }
 
 std::unique_ptr<ErrorPredictor> load_error_predictor(const std::vector<std::string>& weights_paths,
                                                      const Config& config) {
   if (weights_paths.empty()) throw Error(SourceLocation{"", 0, 0, "--weights"}, "no weights file given");
-  if (weights_paths.size() == 1) return load_one_predictor(weights_paths.front(), config);
-  std::vector<std::unique_ptr<ErrorPredictor>> members;
-  for (const auto& path : weights_paths) members.push_back(load_one_predictor(path, config));
-  return std::make_unique<nn::EnsemblePredictor>(std::move(members), config.reward.ensemble_kappa);
+  auto one_view = [&]() -> std::unique_ptr<ErrorPredictor> {
+    if (weights_paths.size() == 1) return load_one_predictor(weights_paths.front(), config);
+    std::vector<std::unique_ptr<ErrorPredictor>> members;
+    for (const auto& path : weights_paths) members.push_back(load_one_predictor(path, config));
+    return std::make_unique<nn::EnsemblePredictor>(std::move(members), config.reward.ensemble_kappa);
+  };
+  // navigator.look_back: a second load of the same networks keeps the old view's image features.
+  if (config.navigator.look_back > 0) return std::make_unique<nn::LookBackPredictor>(one_view(), one_view());
+  return one_view();
 }
 
 }  // namespace mepnav

@@ -71,6 +71,19 @@ Navigator::Navigator(const Config& config, std::unique_ptr<ErrorPredictor> predi
     contact_term_ = planner_.reward().emplace<ObstaclePenaltyReward>(std::vector<Circle>{}, 0.0);
   traversability_term_ = planner_.reward().find<TraversabilityReward>();
   caution_cap_ = config_.model.v_max;
+  if (predictor_ && config_.navigator.look_back > 0) {
+    // Without a predictor there is no view to look back with (goal-only), so the option is moot there.
+    look_back_steps_ = static_cast<int>(std::lround(config_.navigator.look_back / config_.model.dt));
+    if (look_back_steps_ < 1 || look_back_steps_ >= config_.label.horizon)
+      throw Error({"", 0, 0, "navigator.look_back"},
+                  "must be 1 to " + std::to_string(config_.label.horizon - 1) + " control periods of model.dt " +
+                      short_number(config_.model.dt) + " s (label.horizon " + std::to_string(config_.label.horizon) +
+                      "), got " + short_number(config_.navigator.look_back) + " s");
+    if (!predictor_->looks_back())
+      throw Error({"", 0, 0, "navigator.look_back"},
+                  "needs a predictor that looks back (nn::LookBackPredictor, which load_error_predictor builds "
+                  "when navigator.look_back > 0)");
+  }
 }
 
 bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
@@ -85,7 +98,7 @@ bool Navigator::push_image(double t, const cv::Mat& image) noexcept {
     images_.insert(pos, {t, image.clone()});
     // Keep what a history can still use: m n dt back from the newest, plus the tolerance.
     const double span = (config_.label.history_frames - 1) * config_.label.history_spacing * config_.model.dt +
-                        2.0 * config_.navigator.max_image_age;
+                        2.0 * config_.navigator.max_image_age + look_back_steps_ * config_.model.dt;
     const double newest = images_.back().first;
     while (images_.size() > 1 && images_.front().first < newest - span) images_.pop_front();
     // A hard cap in case timestamps are wildly spread (a fast camera with a long history).
@@ -118,11 +131,17 @@ NavStatus Navigator::select_history(double t, std::string& message) {
     message = "the newest image is " + seconds(t - newest) + " old (navigator.max_image_age " + seconds(tolerance) + ")";
     return NavStatus::kStaleImages;
   }
-  const int frames = config_.label.history_frames;
+  return nearest_frames(t, history_, history_times_, message) ? NavStatus::kOk : NavStatus::kIncompleteHistory;
+}
+
+bool Navigator::nearest_frames(double t, std::vector<cv::Mat>& frames, std::vector<double>& times,
+                               std::string& message) const {
+  const double tolerance = config_.navigator.max_image_age;
+  const int count = config_.label.history_frames;
   const double spacing = config_.label.history_spacing * config_.model.dt;
-  history_.resize(frames);
-  history_times_.resize(frames);
-  for (int k = 0; k < frames; ++k) {
+  frames.resize(count);
+  times.resize(count);
+  for (int k = 0; k < count; ++k) {
     const double target = t - k * spacing;
     // Nearest buffered time to target (the buffer is sorted).
     auto it = std::lower_bound(images_.begin(), images_.end(), target,
@@ -131,15 +150,61 @@ NavStatus Navigator::select_history(double t, std::string& message) {
     if (std::fabs(it->first - target) > tolerance) {
       message = "no image near t - " + std::to_string(k) + " x " + seconds(spacing) + " (nearest is " +
                 seconds(std::fabs(it->first - target)) + " away, navigator.max_image_age " + seconds(tolerance) + ")";
-      return NavStatus::kIncompleteHistory;
+      return false;
     }
-    history_[k] = it->second;
-    history_times_[k] = it->first;
+    frames[k] = it->second;
+    times[k] = it->first;
   }
-  return NavStatus::kOk;
+  return true;
+}
+
+void Navigator::set_past_view(double t) {
+  looked_back_ = false;
+  const double dt = config_.model.dt;
+  const int k = look_back_steps_;
+  const double past = t - k * dt;
+  std::string unused;
+  // The command in effect in the middle of each of the k periods since t - k dt (zero-order hold of
+  // what command() returned): with a control period of dt these are exactly the k commands sent.
+  bool complete = !sent_.empty() && sent_.front().t <= past + 0.5 * dt && !images_.empty() &&
+                  nearest_frames(past, past_history_, past_times_, unused);
+  if (complete) {
+    prefix_v_.resize(k);
+    prefix_omega_.resize(k);
+    std::size_t i = 0;
+    for (int j = 0; j < k; ++j) {
+      const double middle = past + (j + 0.5) * dt;
+      while (i + 1 < sent_.size() && sent_[i + 1].t <= middle) ++i;
+      prefix_v_[j] = float(sent_[i].v);
+      prefix_omega_[j] = float(sent_[i].omega);
+    }
+  }
+  if (!complete) {
+    past_times_.clear();
+    predictor_->set_past_view({}, prefix_v_, prefix_omega_);
+    return;
+  }
+  predictor_->set_past_view(past_history_, prefix_v_, prefix_omega_);
+  looked_back_ = true;
 }
 
 NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eigen::Vector2d& goal) noexcept {
+  NavCommand c = plan_command(t, state, goal);
+  if (look_back_steps_ > 0 && std::isfinite(t)) {
+    try {
+      // What was sent, for the look-back prefix; kept back to the one in effect at t - look_back.
+      if (!sent_.empty() && t < sent_.back().t) sent_.clear();  // the clock went back: start afresh
+      sent_.push_back({t, c.drive() ? c.v : 0.0, c.drive() ? c.omega : 0.0});
+      const double oldest = t - look_back_steps_ * config_.model.dt - config_.model.dt;
+      while (sent_.size() > 1 && sent_[1].t <= oldest) sent_.pop_front();
+    } catch (...) {
+      sent_.clear();  // out of memory: the next plans look ahead only until the log refills
+    }
+  }
+  return c;
+}
+
+NavCommand Navigator::plan_command(double t, const Eigen::Vector3d& state, const Eigen::Vector2d& goal) noexcept {
   try {
     if (!std::isfinite(t) || !state.allFinite()) return stop(NavStatus::kInvalidState, "state or time is NaN or infinite");
     if (!goal.allFinite()) return stop(NavStatus::kInvalidGoal, "goal is NaN or infinite");
@@ -187,6 +252,13 @@ NavCommand Navigator::command(double t, const Eigen::Vector3d& state, const Eige
         predictor_->set_image_history(history_);
       } catch (const std::exception& e) {
         return stop(NavStatus::kPredictorFailed, std::string("set_image_history: ") + e.what());
+      }
+      if (look_back_steps_ > 0) {
+        try {
+          set_past_view(t);
+        } catch (const std::exception& e) {
+          return stop(NavStatus::kPredictorFailed, std::string("set_past_view: ") + e.what());
+        }
       }
     }
     Eigen::Vector2f u;
@@ -295,6 +367,10 @@ void Navigator::reset() {
   trail_.clear();
   holds_.clear();
   retracing_ = false;
+  sent_.clear();
+  looked_back_ = false;
+  past_history_.clear();
+  past_times_.clear();
   if (contact_term_) contact_term_->set_circles({});
 }
 

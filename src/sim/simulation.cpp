@@ -34,6 +34,8 @@ Config collection_config(const Config& config) {
   // the collecting robot drives uncapped, so a course setting of it leaves the networks unchanged
   // (docs/planner.md, "Caution").
   c.navigator.caution_share = 0.0;
+  // Look back (navigator.look_back) likewise: the collecting robot plans from the current view only.
+  c.navigator.look_back = 0.0;
   return c;
 }
 

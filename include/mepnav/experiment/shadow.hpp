@@ -45,6 +45,11 @@ class ShadowedPredictor : public ErrorPredictor {
   int history_frames() const override { return inner_->history_frames(); }
   void set_image_history(const std::vector<cv::Mat>& frames) override { inner_->set_image_history(frames); }
   void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) override;
+  /// Forwarded: with a LookBackPredictor inside, the records compare the scored tau~ (both views).
+  bool looks_back() const override { return inner_->looks_back(); }
+  void set_past_view(const std::vector<cv::Mat>& frames, const Eigen::ArrayXf& v, const Eigen::ArrayXf& omega) override {
+    inner_->set_past_view(frames, v, omega);
+  }
 
   const std::vector<OracleAgreement>& records() const { return records_; }
 

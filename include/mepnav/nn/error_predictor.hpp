@@ -29,6 +29,16 @@ class ErrorPredictor {
   ///   tau:      (N), metres (the unit of the labels).
   /// Must not allocate once warmed up for a given N; must not throw for finite inputs.
   virtual void predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& omega, Eigen::ArrayXf& tau) = 0;
+
+  /// Look-back (navigator.look_back; docs/planner.md, "Look back"): whether set_past_view() is used.
+  /// Only nn::LookBackPredictor (mepnav/nn/look_back.hpp) and wrappers around one say true.
+  virtual bool looks_back() const { return false; }
+  /// The image history of k control periods ago (current-first, as set_image_history) and the k
+  /// commands sent since, oldest first (v, omega: k values each, m/s and rad/s, 1 <= k < H). An empty
+  /// frames vector switches the past view off until the next call. Ignored unless looks_back().
+  virtual void set_past_view(const std::vector<cv::Mat>& frames, const Eigen::ArrayXf& v, const Eigen::ArrayXf& omega) {
+    (void)frames, (void)v, (void)omega;
+  }
 };
 
 }  // namespace mepnav

@@ -90,10 +90,24 @@ class Navigator {
   const std::vector<double>& history_times() const { return history_times_; }
   /// The history frames (same order) of the last successful predictor call.
   const std::vector<cv::Mat>& history_frames() const { return history_; }
+  /// navigator.look_back > 0: k = round(look_back / model.dt) control periods (else 0), whether the
+  /// last plan scored its candidates from the view of t - k dt too (false until a history of that
+  /// time and the k commands sent since exist: after construction, reset() or a gap), and that view's
+  /// frame times (current-first).
+  int look_back_steps() const { return look_back_steps_; }
+  bool looked_back() const { return looked_back_; }
+  const std::vector<double>& past_history_times() const { return past_times_; }
 
  private:
   NavCommand stop(NavStatus status, std::string message);
   NavStatus select_history(double t, std::string& message);
+  /// The frames nearest t - k * history_spacing * dt (k = 0..m) into frames / times; false with a
+  /// message when one has no buffered image within navigator.max_image_age.
+  bool nearest_frames(double t, std::vector<cv::Mat>& frames, std::vector<double>& times, std::string& message) const;
+  /// navigator.look_back: hands the predictor the view of t - k dt and the commands sent since, or
+  /// switches its past view off when either is missing.
+  void set_past_view(double t);
+  NavCommand plan_command(double t, const Eigen::Vector3d& state, const Eigen::Vector2d& goal) noexcept;
   /// The stuck test of navigator.stuck_time (docs/planner.md, "Stuck recovery").
   bool held(double t, const Eigen::Vector2d& position) const;
   /// navigator.retrace_lookahead: records the driven path, and the recovery's yaw rate back along it.
@@ -137,6 +151,17 @@ class Navigator {
   double caution_cap_ = 0;
   double caution_time_ = 0;
   bool caution_started_ = false;
+  // navigator.look_back (docs/planner.md, "Look back"): the commands returned (time, v, omega; every
+  // status, a stop as zeros), oldest first, back to just before t - look_back; the old view's frames.
+  struct SentCommand {
+    double t, v, omega;
+  };
+  std::deque<SentCommand> sent_;
+  int look_back_steps_ = 0;
+  bool looked_back_ = false;
+  std::vector<cv::Mat> past_history_;
+  std::vector<double> past_times_;
+  Eigen::ArrayXf prefix_v_, prefix_omega_;
 };
 
 }  // namespace mepnav
