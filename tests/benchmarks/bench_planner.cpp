@@ -11,6 +11,7 @@
 
 #include "mepnav/experiment/experiment.hpp"
 #include "mepnav/nn/ensemble.hpp"
+#include "mepnav/nn/look_back.hpp"
 #include "mepnav/nn/model_error_net.hpp"
 #include "mepnav/plan/mppi.hpp"
 #include "mepnav/plan/navigator.hpp"
@@ -116,6 +117,38 @@ void BM_ProtocolEnsemblePlanningEvaluation(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_ProtocolEnsemblePlanningEvaluation)->Arg(1)->Arg(5)->Arg(9)->Unit(benchmark::kMicrosecond)
+    ->ComputeStatistics("min", min_of);
+
+// The same control step with look back (navigator.look_back 1 s = k = 5 periods of 0.2 s): two
+// instances of the K-member ensemble in an nn::LookBackPredictor, each view's image branch once and
+// N sequences through each (docs/planner.md, "Look back").
+void BM_ProtocolLookBackPlanningEvaluation(benchmark::State& state) {
+  Config c = experiment::simulator_defaults();
+  experiment::apply_quick_config(c);
+  auto ensemble = [&]() -> std::unique_ptr<ErrorPredictor> {
+    std::vector<std::unique_ptr<ErrorPredictor>> members;
+    for (int k = 0; k < state.range(0); ++k) {
+      auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
+      net->initialize(7 + static_cast<std::uint64_t>(k));
+      members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
+    }
+    return std::make_unique<nn::EnsemblePredictor>(std::move(members), c.reward.ensemble_kappa);
+  };
+  nn::LookBackPredictor predictor(ensemble(), ensemble());
+  const cv::Mat image(c.camera.image_height, c.camera.image_width, CV_8UC3, cv::Scalar(90, 120, 60));
+  const std::vector<cv::Mat> frames(static_cast<std::size_t>(predictor.history_frames()), image);
+  const int n = c.planner.samples, h = c.label.horizon;
+  Eigen::ArrayXXf v = Eigen::ArrayXXf::Constant(n, h, 0.5f), w = Eigen::ArrayXXf::Constant(n, h, 0.1f);
+  const Eigen::ArrayXf prefix_v = Eigen::ArrayXf::Constant(5, 0.6f), prefix_w = Eigen::ArrayXf::Constant(5, 0.2f);
+  Eigen::ArrayXf tau;
+  for (auto _ : state) {
+    predictor.set_image_history(frames);
+    predictor.set_past_view(frames, prefix_v, prefix_w);
+    predictor.predict(v, w, tau);
+    benchmark::DoNotOptimize(tau.data());
+  }
+}
+BENCHMARK(BM_ProtocolLookBackPlanningEvaluation)->Arg(1)->Arg(9)->Unit(benchmark::kMicrosecond)
     ->ComputeStatistics("min", min_of);
 
 // The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
