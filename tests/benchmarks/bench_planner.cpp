@@ -91,20 +91,31 @@ void BM_DefaultNetworkPlanningEvaluation(benchmark::State& state) {
 }
 BENCHMARK(BM_DefaultNetworkPlanningEvaluation)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
+// The simulator defaults with the quick network (what `evaluate --quick` trains).
+Config protocol_config() {
+  Config c = experiment::simulator_defaults();
+  experiment::apply_quick_config(c);
+  return c;
+}
+// K randomly initialised quick networks (seeds 7, 8, ...) as the protocol's ensemble.
+std::unique_ptr<nn::EnsemblePredictor> protocol_ensemble(const Config& c, int members_count) {
+  std::vector<std::unique_ptr<ErrorPredictor>> members;
+  for (int k = 0; k < members_count; ++k) {
+    auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
+    net->initialize(7 + static_cast<std::uint64_t>(k));
+    members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
+  }
+  return std::make_unique<nn::EnsemblePredictor>(std::move(members), c.reward.ensemble_kappa);
+}
+
 // The evaluation protocol's planning evaluation (issue 11): the simulator defaults with the quick
 // network (apply_quick_config: what `evaluate --quick` trains; path features, per-step outputs) as an
 // ensemble of K members, the image branch of each once and N = 128 sequences of H = 20: what one 0.2 s
 // control step of the learned course arm asks of the networks. K = 9 is the protocol's (session 15).
 void BM_ProtocolEnsemblePlanningEvaluation(benchmark::State& state) {
-  Config c = experiment::simulator_defaults();
-  experiment::apply_quick_config(c);
-  std::vector<std::unique_ptr<ErrorPredictor>> members;
-  for (int k = 0; k < state.range(0); ++k) {
-    auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
-    net->initialize(7 + static_cast<std::uint64_t>(k));
-    members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
-  }
-  nn::EnsemblePredictor ensemble(std::move(members), c.reward.ensemble_kappa);
+  const Config c = protocol_config();
+  const auto owned = protocol_ensemble(c, static_cast<int>(state.range(0)));
+  nn::EnsemblePredictor& ensemble = *owned;
   const cv::Mat image(c.camera.image_height, c.camera.image_width, CV_8UC3, cv::Scalar(90, 120, 60));
   const std::vector<cv::Mat> frames(static_cast<std::size_t>(ensemble.history_frames()), image);
   const int n = c.planner.samples, h = c.label.horizon;
@@ -123,18 +134,9 @@ BENCHMARK(BM_ProtocolEnsemblePlanningEvaluation)->Arg(1)->Arg(5)->Arg(9)->Unit(b
 // instances of the K-member ensemble in an nn::LookBackPredictor, each view's image branch once and
 // N sequences through each (docs/planner.md, "Look back").
 void BM_ProtocolLookBackPlanningEvaluation(benchmark::State& state) {
-  Config c = experiment::simulator_defaults();
-  experiment::apply_quick_config(c);
-  auto ensemble = [&]() -> std::unique_ptr<ErrorPredictor> {
-    std::vector<std::unique_ptr<ErrorPredictor>> members;
-    for (int k = 0; k < state.range(0); ++k) {
-      auto net = std::make_shared<nn::ModelErrorNet<float>>(nn::NetworkShape::from_config(c));
-      net->initialize(7 + static_cast<std::uint64_t>(k));
-      members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
-    }
-    return std::make_unique<nn::EnsemblePredictor>(std::move(members), c.reward.ensemble_kappa);
-  };
-  nn::LookBackPredictor predictor(ensemble(), ensemble());
+  const Config c = protocol_config();
+  const int members = static_cast<int>(state.range(0));
+  nn::LookBackPredictor predictor(protocol_ensemble(c, members), protocol_ensemble(c, members));
   const cv::Mat image(c.camera.image_height, c.camera.image_width, CV_8UC3, cv::Scalar(90, 120, 60));
   const std::vector<cv::Mat> frames(static_cast<std::size_t>(predictor.history_frames()), image);
   const int n = c.planner.samples, h = c.label.horizon;
