@@ -17,7 +17,7 @@ SET=${2:-parsers}
 PARSER_TESTS=(test_reliability test_navigator_robustness test_csv test_run_log test_time_units test_twist_import
               test_bag_errors test_bag_formats test_config test_world test_safetensors test_dataset
               test_dataset_replace test_labeler test_label_cli test_navigator test_mppi test_planner_alloc
-              test_model_error_net test_renderer test_image_input)
+              test_model_error_net test_renderer test_image_input test_look_back)
 SAN="-fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=undefined,float-cast-overflow"
 launcher=()
 command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
