@@ -11,6 +11,7 @@ label:
 sim:
   counterfactual_sequences: 0   # executed sequences only (paper); the simulator default records 8
   counterfactual_favourites: 0  # (paper: none); the simulator default also labels the planner's 4 favourites
+  counterfactual_hard_sequences: 0  # (paper: none); the simulator default labels 16 more where one reaches 0.32 m
   collection_noise_std: [0, 0]  # data collected with the planner's own noise (the simulator default collects with 0.5)
 planner:
   noise_std: [0.5, 0.5]         # the paper's MPPI noise for the course too; the simulator default plans the course with 0.3

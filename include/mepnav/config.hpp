@@ -291,9 +291,10 @@ struct SimOptions {
   /// E = counterfactual_hard_sequences more are drawn and labelled the same way. Why: what limits the
   /// learned planner is the level of tau~ in the states where a candidate would touch a shrub
   /// (docs/results.md, "Sessions 24-25"); drawing at every state alike gives the action dependence
-  /// of those states no more labels than an open field's. 0 = off, in the simulator too: E = 16 gave
-  /// 55/60 successes with 0.58 contacts per attempt against 50/60 with 0.52 on the validation course
-  /// seeds (docs/results.md, "Session 26").
+  /// of those states no more labels than an open field's. 0 = off (the library's and the paper's); the
+  /// simulator commands use 16 (experiment::simulator_defaults; over two sets of 27 trainings 0.59
+  /// against 1.01 contacts per attempt on the main course seeds, docs/results.md, "Session 27 (fourth
+  /// rule)").
   int counterfactual_hard_sequences = 0;
   /// m, the exact tau of a sampled sequence that makes its step a hard one (default 0.32 m: the tau
   /// above which the simulator defaults' Eq. 5 penalises, beta / eta = 0.1 x 0.8 m/s x 4 s).

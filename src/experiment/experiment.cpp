@@ -44,6 +44,13 @@ Config simulator_defaults() {
   // successes (pooled 11 / 15, p = 0.56) (docs/results.md, "Session 17"). Session 8, with its far
   // weaker planner, had found no effect.
   c.sim.counterfactual_favourites = 4;
+  // More labels at hard steps (docs/data-format.md; docs/results.md, "Session 27 (fourth rule)"): at a
+  // recorded step where one of the 8 sampled counterfactuals reaches the course's Eq. 5 threshold
+  // (0.32 m), 16 more sampled sequences with their exact tau. Judged over two independent sets of 27
+  // trainings: on the validation course seeds 110/120 against 95/120 successes (p = 0.014), 0.61
+  // against 0.84 contacts per attempt; on the main ones 107/120 against 101/120, 0.59 against 1.01
+  // (paired -0.42 [-0.72, -0.12]). On the first set alone (session 26) it had only finished more.
+  c.sim.counterfactual_hard_sequences = 16;
   // Footprint path features (docs/network.md, "Path features"; docs/results.md, "Session 8"): the
   // last conv layer read at 0.6 m above the path's centre line and 0.35 m to either side (about
   // half the simulated robot's 0.67 m width), where a contact happens.

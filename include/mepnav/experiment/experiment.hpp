@@ -65,7 +65,8 @@ struct ExperimentOptions {
 ///   sim.counterfactual_sequences = 8, sim.counterfactual_every = 1 (simulator pretraining with
 ///     counterfactual labels, issue 11 item 5; a real robot has none), sim.counterfactual_favourites
 ///     = 4 (the planner's four favourites of each recorded on-policy step labelled too; docs/results.md,
-///     "Session 17");
+///     "Session 17"), sim.counterfactual_hard_sequences = 16 (16 more sampled labels at a step where
+///     one reaches 0.32 m; docs/results.md, "Session 27 (fourth rule)");
 ///   network.path_layers = [3], path_heights = [0.6], path_offsets = [-0.35, 0, 0.35] (footprint
 ///     path features; docs/results.md, "Session 8");
 ///   reward.ensemble_kappa = 1 (ensembles only; docs/results.md, "Session 10");
