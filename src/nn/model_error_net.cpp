@@ -826,7 +826,9 @@ namespace mepnav {
 
 namespace {
 
-std::unique_ptr<nn::ModelErrorPredictor> load_one_predictor(const std::string& weights_path, const Config& config) {
+/// One weights file read and checked against the configuration; the network is shared (const) by
+/// every predictor built on it (each predictor keeps its own workspace).
+std::shared_ptr<const nn::ModelErrorNet<float>> load_one_network(const std::string& weights_path, const Config& config) {
   nn::NetworkShape shape = nn::NetworkShape::from_config(config);
   std::shared_ptr<nn::ModelErrorNet<float>> net;
   try {
@@ -835,7 +837,7 @@ std::unique_ptr<nn::ModelErrorPredictor> load_one_predictor(const std::string& w
     throw Error(SourceLocation{weights_path, 0, 0, e.where().field}, "invalid network configuration: " + e.message());
   }
   nn::load_weights(*net, weights_path);
-  return std::make_unique<nn::ModelErrorPredictor>(std::move(net));
+  return net;
 }
 
 }  // namespace
@@ -866,13 +868,16 @@ std::unique_ptr<ErrorPredictor> load_error_predictor(const std::string& weights_
 std::unique_ptr<ErrorPredictor> load_error_predictor(const std::vector<std::string>& weights_paths,
                                                      const Config& config) {
   if (weights_paths.empty()) throw Error(SourceLocation{"", 0, 0, "--weights"}, "no weights file given");
+  std::vector<std::shared_ptr<const nn::ModelErrorNet<float>>> nets;
+  for (const auto& path : weights_paths) nets.push_back(load_one_network(path, config));
   auto one_view = [&]() -> std::unique_ptr<ErrorPredictor> {
-    if (weights_paths.size() == 1) return load_one_predictor(weights_paths.front(), config);
+    if (nets.size() == 1) return std::make_unique<nn::ModelErrorPredictor>(nets.front());
     std::vector<std::unique_ptr<ErrorPredictor>> members;
-    for (const auto& path : weights_paths) members.push_back(load_one_predictor(path, config));
+    for (const auto& net : nets) members.push_back(std::make_unique<nn::ModelErrorPredictor>(net));
     return std::make_unique<nn::EnsemblePredictor>(std::move(members), config.reward.ensemble_kappa);
   };
-  // navigator.look_back: a second load of the same networks keeps the old view's image features.
+  // navigator.look_back: a second view on the same loaded networks, with its own workspaces, keeps
+  // the old images' features while the current view encodes the new ones.
   if (config.navigator.look_back > 0) return std::make_unique<nn::LookBackPredictor>(one_view(), one_view());
   return one_view();
 }

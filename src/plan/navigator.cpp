@@ -136,6 +136,10 @@ NavStatus Navigator::select_history(double t, std::string& message) {
 
 bool Navigator::nearest_frames(double t, std::vector<cv::Mat>& frames, std::vector<double>& times,
                                std::string& message) const {
+  if (images_.empty()) {  // (lower_bound below needs an element to step back to)
+    message = "no camera image received yet";
+    return false;
+  }
   const double tolerance = config_.navigator.max_image_age;
   const int count = config_.label.history_frames;
   const double spacing = config_.label.history_spacing * config_.model.dt;
@@ -166,23 +170,21 @@ void Navigator::set_past_view(double t) {
   std::string unused;
   // The command in effect in the middle of each of the k periods since t - k dt (zero-order hold of
   // what command() returned): with a control period of dt these are exactly the k commands sent.
-  bool complete = !sent_.empty() && sent_.front().t <= past + 0.5 * dt && !images_.empty() &&
-                  nearest_frames(past, past_history_, past_times_, unused);
-  if (complete) {
-    prefix_v_.resize(k);
-    prefix_omega_.resize(k);
-    std::size_t i = 0;
-    for (int j = 0; j < k; ++j) {
-      const double middle = past + (j + 0.5) * dt;
-      while (i + 1 < sent_.size() && sent_[i + 1].t <= middle) ++i;
-      prefix_v_[j] = float(sent_[i].v);
-      prefix_omega_[j] = float(sent_[i].omega);
-    }
-  }
+  const bool complete = !sent_.empty() && sent_.front().t <= past + 0.5 * dt &&
+                        nearest_frames(past, past_history_, past_times_, unused);
   if (!complete) {
     past_times_.clear();
     predictor_->set_past_view({}, prefix_v_, prefix_omega_);
     return;
+  }
+  prefix_v_.resize(k);
+  prefix_omega_.resize(k);
+  std::size_t i = 0;
+  for (int j = 0; j < k; ++j) {
+    const double middle = past + (j + 0.5) * dt;
+    while (i + 1 < sent_.size() && sent_[i + 1].t <= middle) ++i;
+    prefix_v_[j] = float(sent_[i].v);
+    prefix_omega_[j] = float(sent_[i].omega);
   }
   predictor_->set_past_view(past_history_, prefix_v_, prefix_omega_);
   looked_back_ = true;
