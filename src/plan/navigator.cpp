@@ -27,6 +27,10 @@ std::string to_string(NavStatus s) {
 
 namespace {
 
+/// Why a history cannot be chosen before the first image (select_history's kNoImages, and
+/// nearest_frames for any other caller).
+constexpr const char* kNoImagesYet = "no camera image received yet";
+
 /// The stuck recovery's command (navigator.recovery_speed back, turning at omega), status recovering.
 NavCommand backing_up(const NavigatorOptions& nav, double omega, std::string message) {
   NavCommand c;
@@ -122,7 +126,7 @@ NavCommand Navigator::stop(NavStatus status, std::string message) {
 
 NavStatus Navigator::select_history(double t, std::string& message) {
   if (images_.empty()) {
-    message = "no camera image received yet";
+    message = kNoImagesYet;
     return NavStatus::kNoImages;
   }
   const double tolerance = config_.navigator.max_image_age;
@@ -137,7 +141,7 @@ NavStatus Navigator::select_history(double t, std::string& message) {
 bool Navigator::nearest_frames(double t, std::vector<cv::Mat>& frames, std::vector<double>& times,
                                std::string& message) const {
   if (images_.empty()) {  // (lower_bound below needs an element to step back to)
-    message = "no camera image received yet";
+    message = kNoImagesYet;
     return false;
   }
   const double tolerance = config_.navigator.max_image_age;
