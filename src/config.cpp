@@ -47,6 +47,7 @@ template <class V> void visit(TrainOptions& o, V& v) {
   v("checkpoint_seconds", o.checkpoint_seconds);
   v("loss", o.loss); v("loss_scale", o.loss_scale); v("quantile", o.quantile); v("mirror", o.mirror);
   v("rank_weight", o.rank_weight); v("rank_margin", o.rank_margin); v("rank_temperature", o.rank_temperature);
+  v("state_group", o.state_group);
 }
 template <class V> void visit(PlannerOptions& o, V& v) {
   v("samples", o.samples); v("noise_std", o.noise_std); v("smoothing", o.smoothing);
@@ -284,6 +285,7 @@ std::vector<ConfigProblem> check(const TrainOptions& o) {
   c.in_range("rank_weight", o.rank_weight, 0.0, 1e6);
   c.in_range("rank_margin", o.rank_margin, 0.0, 1e3);
   c.in_range("rank_temperature", o.rank_temperature, 1e-6, 1e3);
+  c.in_range("state_group", o.state_group, 0, 1 << 16);
   return c.take();
 }
 std::vector<ConfigProblem> check(const PlannerOptions& o) {

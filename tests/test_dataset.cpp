@@ -704,6 +704,42 @@ TEST(DatasetBatch, MirrorFlipsColumnsAndNegatesOmegaOnly) {
   EXPECT_NE(mirrored.images, plain.images);
 }
 
+TEST(DatasetBatch, SharedHistoriesAreStoredOncePerFramesAndFlip) {
+  // train.state_group: samples whose every frame is the same image file and whose mirror flag agrees
+  // share one history (first appearance first), whatever their times; the actions, tau and the
+  // histories are what fill_batch without sharing writes. Rows 0 and 2 have the same frames; row 1 has frame 0
+  // of row 0 but another frame 1, so it does not share; row 3 is row 0 again but mirrored.
+  mepnav::test::TempDir dir;
+  cv::imwrite((dir / "a.png").string(), tiny_image(10));
+  cv::imwrite((dir / "b.png").string(), tiny_image(50));
+  write_text(dir / "labels.csv", header(2, 2) +
+                                     "r,0,0.0,0.25,0,0,0,0.1,-0.2,0.3,-0.4,a.png,b.png\n"
+                                     "r,0,0.1,0.50,0,0,0,0.5,0.6,0.7,0.8,a.png,a.png\n"
+                                     "r,0,0.2,0.75,0,0,0,0.2,0.1,0.2,0.1,a.png,b.png\n"
+                                     "r,0,0.3,0.10,0,0,0,0.4,0.3,0.2,0.1,a.png,b.png\n");
+  const Dataset d = Dataset::load({dir.path().string()}, small_options(2, 2, 4, 6));
+  const std::size_t indices[] = {0, 1, 2, 3};
+  const std::uint8_t flags[] = {0, 0, 0, 1};
+  Batch own, shared;
+  d.fill_batch(indices, 4, own, flags);
+  d.fill_batch(indices, 4, shared, flags, /*share_images=*/true);
+  EXPECT_EQ(own.image_count, 4);
+  EXPECT_EQ(own.image_of_sample, (std::vector<int>{0, 1, 2, 3}));
+  EXPECT_EQ(shared.image_count, 3);
+  EXPECT_EQ(shared.image_of_sample, (std::vector<int>{0, 1, 0, 2}));
+  const std::size_t per = 6 * 4 * 6;
+  for (int b = 0; b < 4; ++b) {
+    const auto u = static_cast<std::size_t>(shared.image_of_sample[static_cast<std::size_t>(b)]);
+    EXPECT_TRUE(std::equal(own.images.begin() + static_cast<std::ptrdiff_t>(b * per),
+                           own.images.begin() + static_cast<std::ptrdiff_t>((b + 1) * per),
+                           shared.images.begin() + static_cast<std::ptrdiff_t>(u * per)))
+        << "sample " << b;
+  }
+  EXPECT_EQ(shared.actions, own.actions);
+  EXPECT_EQ(shared.tau, own.tau);
+  EXPECT_EQ(shared.deviations, own.deviations);
+}
+
 TEST(DatasetBatch, ConcurrentFillsAgree) {
   mepnav::test::TempDir dir;
   mepnav::test::SyntheticDatasetOptions so;

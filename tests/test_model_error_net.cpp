@@ -205,6 +205,62 @@ TEST(ModelErrorNet, WholeNetworkGradientCheckDoublePathFeatures) {
 // and each listed layer's ReLU map sampled bilinearly where PinholeCamera::project (camera.hpp, the
 // renderer's camera) puts the point at each height, scaled to the network image and walked through
 // the strided convolutions. Checked against those classes, not against the network's own arithmetic.
+// train.state_group: samples that share an image history run the image branch once. The outputs
+// and the gradients must be those of the same samples each with its own copy of the history (the
+// parameter gradient and d_image summed over a history's samples), with path features (each sample
+// reads its history's maps) and the per-step head; only the summation order differs.
+TEST(ModelErrorNet, SharedImageHistoriesEqualDuplicatedOnes) {
+  Config cfg = tiny_path_config();
+  cfg.network.output = NetworkOutput::kPerStep;
+  ModelErrorNet<double> net(NetworkShape::from_config(cfg));
+  std::mt19937_64 rng(5);
+  net.parameters() = random_values<double>(rng, net.layout().size(), -0.5, 0.5);
+  const int U = 2, B = 5, T = net.horizon(), K = net.outputs_per_sample();
+  const std::vector<int> image_of = {1, 0, 1, 1, 0};  // first appearance need not be first
+  const auto histories = random_values<double>(rng, net.image_size() * U, -1, 1);
+  std::vector<double> copies(net.image_size() * B);
+  for (int b = 0; b < B; ++b)
+    std::copy_n(histories.begin() + static_cast<std::ptrdiff_t>(net.image_size() * image_of[b]), net.image_size(),
+                copies.begin() + static_cast<std::ptrdiff_t>(net.image_size() * b));
+  std::vector<double> actions(static_cast<std::size_t>(B) * T * 2);
+  for (std::size_t i = 0; i < actions.size(); ++i)
+    actions[i] = (i % 2 == 0) ? std::uniform_real_distribution<double>(0, 0.8)(rng)
+                              : std::uniform_real_distribution<double>(-1, 1)(rng);
+  const auto d_out = random_values<double>(rng, static_cast<std::size_t>(K) * B, -1, 1);
+
+  ModelErrorNet<double>::Workspace shared_ws, copies_ws;
+  std::vector<double> tau_shared(B), tau_copies(B);
+  net.forward(histories.data(), U, image_of.data(), actions.data(), B, shared_ws, tau_shared.data());
+  net.forward(copies.data(), actions.data(), B, copies_ws, tau_copies.data());
+  for (int b = 0; b < B; ++b) EXPECT_NEAR(tau_shared[b], tau_copies[b], 1e-12) << b;
+  const Eigen::MatrixXd out_shared = net.outputs(shared_ws), out_copies = net.outputs(copies_ws);
+  EXPECT_LT((out_shared - out_copies).cwiseAbs().maxCoeff(), 1e-12);
+
+  std::vector<double> g_shared(net.layout().size(), 0.0), g_copies(net.layout().size(), 0.0);
+  net.backward(histories.data(), d_out.data(), shared_ws, g_shared.data(), true);
+  net.backward(copies.data(), d_out.data(), copies_ws, g_copies.data(), true);
+  double scale = 0, diff = 0;
+  for (std::size_t i = 0; i < g_shared.size(); ++i) {
+    scale = std::max(scale, std::abs(g_copies[i]));
+    diff = std::max(diff, std::abs(g_shared[i] - g_copies[i]));
+  }
+  ASSERT_GT(scale, 1e-3);  // the gradient is not trivially zero
+  EXPECT_LT(diff, 1e-12 * scale);
+  ASSERT_EQ(shared_ws.d_image.cols(), U);
+  Eigen::MatrixXd summed = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(net.image_size()), U);
+  for (int b = 0; b < B; ++b) summed.col(image_of[b]) += copies_ws.d_image.col(b);
+  EXPECT_LT((shared_ws.d_image - summed).cwiseAbs().maxCoeff(), 1e-12 * std::max(1.0, summed.cwiseAbs().maxCoeff()));
+
+  // A map outside [0, U) is refused with the sample named, not read out of bounds.
+  const std::vector<int> bad = {0, 1, 2, 0, 1};
+  try {
+    net.forward(histories.data(), U, bad.data(), actions.data(), B, shared_ws, tau_shared.data());
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("sample 2 refers to image history 2"), std::string::npos) << e.what();
+  }
+}
+
 TEST(ModelErrorNet, PathFeaturesSampleTheMapWhereTheCameraSeesThePath) {
   Config cfg = tiny_path_config();
   cfg.camera.image_width = 64;  // the network image (16 x 12) is a quarter of the camera's

@@ -716,4 +716,64 @@ TEST(Trainer, RankingLossResumesExactly) {
   EXPECT_EQ(load_params(c, part.out), load_params(c, full.out));
 }
 
+// train.state_group: the epoch's order keeps up to G samples of a state together and a chunk's
+// samples of one state share one pass of the image branch. The training still learns (validation
+// MSE of tau~ well below the constant-mean predictor's and near the plain shuffle's), is
+// bit-identical with 1 and 2 threads, resumes exactly, and a checkpoint of another G is refused.
+TEST(Trainer, StateGroupsLearnDeterministicallyAndResumeExactly) {
+  test::TempDir dir;
+  test::SyntheticDatasetOptions o;
+  o.runs = 2;
+  o.samples_per_run = 60;
+  o.counterfactuals = 5;
+  test::write_synthetic_dataset(dir / "data", o);
+  Config c = learning_config();
+  c.train.epochs = 12;
+  c.train.patience = 12;
+  c.train.batch = 32;
+  c.train.threads = 2;
+  const Dataset data = Dataset::load({(dir / "data").string()}, c);
+  auto train = [&](int group, int threads, const std::string& name, TrainRequest req = {}) {
+    Config k = c;
+    k.train.state_group = group;
+    k.train.threads = threads;
+    req.out = (dir / name / "w.safetensors").string();
+    return Trainer(k).train(data, req);
+  };
+  const auto plain = train(0, 2, "plain");
+  const auto grouped = train(4, 2, "grouped");
+  train(4, 1, "grouped1");
+  const auto w_grouped = load_params(c, dir / "grouped" / "w.safetensors");
+  EXPECT_EQ(w_grouped, load_params(c, dir / "grouped1" / "w.safetensors"));  // bit-identical
+  EXPECT_NE(w_grouped, load_params(c, dir / "plain" / "w.safetensors"));
+  const double mse_plain = plain.log[static_cast<std::size_t>(plain.best_epoch - 1)].validation_tau_mse;
+  const double mse_grouped = grouped.log[static_cast<std::size_t>(grouped.best_epoch - 1)].validation_tau_mse;
+  std::cout << "validation tau MSE: constant mean " << grouped.constant_mean_validation_tau_mse << ", plain "
+            << mse_plain << ", state groups of 4 " << mse_grouped << "\n";
+  EXPECT_LT(mse_grouped, 0.5 * grouped.constant_mean_validation_tau_mse);
+  EXPECT_LT(mse_grouped, 1.5 * mse_plain);
+
+  TrainRequest part;
+  part.after_epoch = [](const EpochRecord& r) { return r.epoch < 2; };  // "killed" after epoch 2
+  EXPECT_TRUE(train(4, 2, "part", part).interrupted);
+  TrainRequest resume;
+  resume.resume = true;
+  train(4, 2, "part", resume);
+  EXPECT_EQ(load_params(c, dir / "part" / "w.safetensors"), w_grouped);
+
+  TrainRequest other;
+  other.after_epoch = [](const EpochRecord& r) { return r.epoch < 1; };
+  EXPECT_TRUE(train(4, 2, "other", other).interrupted);
+  const std::string message = test::error_of([&] { train(8, 2, "other", resume); });
+  EXPECT_NE(message.find("another run"), std::string::npos) << message;
+}
+
+TEST(ConfigKeys, StateGroup) {
+  const Config c = parse_config("train:\n  state_group: 6\n");
+  EXPECT_EQ(parse_config(to_yaml(c)).train.state_group, 6);
+  EXPECT_EQ(Config{}.train.state_group, 0);  // off by default: the plain shuffle
+  const std::string message = test::error_of([] { parse_config("train:\n  state_group: -1\n", "m.yaml"); });
+  EXPECT_NE(message.find("train.state_group'"), std::string::npos) << message;
+}
+
 }  // namespace

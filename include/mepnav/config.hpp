@@ -126,6 +126,13 @@ struct TrainOptions {
   double rank_weight = 0.0;
   double rank_margin = 0.05;       ///< m: pairs whose labels differ by less are not ranked
   double rank_temperature = 0.05;  ///< m: T, the width of the softplus's bend
+  /// State groups (docs/training.md, "State groups"; mepnav's, not the paper's): > 0 = G, the epoch's
+  /// order keeps up to G samples of one state (the same image history: the executed sequence and its
+  /// counterfactuals) together, groups in shuffled order, and the samples of a chunk that share a
+  /// history share one pass of the image branch (forward and backward), which the training's time is
+  /// mostly spent in when the simulator's counterfactual labels give a state a dozen samples. 0 = off:
+  /// the plain shuffle, each sample its own image pass (the paper's training, bit for bit as before).
+  int state_group = 0;
 };
 
 /// `planner:` MPPI (PDDM, Nagabandi et al. 2020) with the paper's settings.

@@ -124,6 +124,12 @@ def config_from_dict(doc, name="<config>"):
         raise MepnavError("the within-state ranking loss is mepnav's (C++ trainer) only; the PyTorch trainer "
                           f"has none (train.rank_weight must be 0 here, got {rank_weight!r})", name,
                           field="train.rank_weight")
+    state_group = tr.get("state_group", 0)
+    if not isinstance(state_group, int) or isinstance(state_group, bool) or state_group != 0:
+        # and mepnav's state groups (docs/training.md, "State groups"), which change the epoch's order
+        raise MepnavError("state groups are mepnav's (C++ trainer) only; the PyTorch trainer shuffles samples "
+                          f"plainly (train.state_group must be 0 here, got {state_group!r})", name,
+                          field="train.state_group")
     label = doc.get("label") or {}
     for key in ("horizon", "history_frames"):
         if key in label:

@@ -95,6 +95,13 @@ class BadInput(common.TempDirTest):
         self.assertOneLine(e.exception, "m.yaml", "train.rank_weight")
         config_from_dict({"train": {"rank_weight": 0.0, "rank_margin": 0.05, "rank_temperature": 0.05}}, "m.yaml")
 
+    def test_state_groups_are_refused_not_dropped(self):
+        # train.state_group (the C++ trainer's epoch order) likewise; 0, its default, is accepted.
+        with self.assertRaises(MepnavError) as e:
+            config_from_dict({"train": {"state_group": 4}}, "m.yaml")
+        self.assertOneLine(e.exception, "m.yaml", "train.state_group")
+        config_from_dict({"train": {"state_group": 0}}, "m.yaml")
+
     def test_path_features_are_refused_not_dropped(self):
         # network.path_layers is the C++ network's; the twin refuses it rather than build another net.
         with self.assertRaises(MepnavError) as e:

@@ -10,6 +10,8 @@
 #include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
+#include <stdexcept>
+#include <string>
 
 #include "mepnav/camera.hpp"
 #include "mepnav/error.hpp"
@@ -218,7 +220,7 @@ void ModelErrorNet<Scalar>::path_inputs(int N, bool per_sample_maps, Workspace& 
   const double dt = shape_.dt, length = shape_.v_max * T * dt;
   const std::size_t heights = path_points_.size(), layers = path_layers_.size();
   for (int n = 0; n < N; ++n) {
-    const Eigen::Index map_col = per_sample_maps ? n : 0;
+    const Eigen::Index map_col = per_sample_maps ? ws.image_of_sample[static_cast<std::size_t>(n)] : 0;
     double x = 0, y = 0, yaw = 0;  // the robot frame at the image's time (Eq. 2 from the origin)
     for (int t = 0; t < T; ++t) {
       const Eigen::Index j = static_cast<Eigen::Index>(t) * N + n;
@@ -271,7 +273,7 @@ void ModelErrorNet<Scalar>::path_backward(int B, Workspace& ws) const {
   const std::size_t heights = path_points_.size(), layers = path_layers_.size();
   for (std::size_t li = 0; li < layers; ++li) {
     const auto l = static_cast<std::size_t>(path_layers_[li]);
-    ws.d_path_map[li].setZero(static_cast<Eigen::Index>(convs_[l].output_size()), B);
+    ws.d_path_map[li].setZero(static_cast<Eigen::Index>(convs_[l].output_size()), ws.image_batch);
   }
   for (int b = 0; b < B; ++b)
     for (int t = 0; t < T; ++t) {
@@ -282,7 +284,7 @@ void ModelErrorNet<Scalar>::path_backward(int B, Workspace& ws) const {
           const auto& conv = convs_[static_cast<std::size_t>(path_layers_[li])];
           const Eigen::Index uv_row = 2 * static_cast<Eigen::Index>(h * layers + li);
           const int plane = conv.out_rows * conv.out_cols;
-          Scalar* d_map = ws.d_path_map[li].col(b).data();
+          Scalar* d_map = ws.d_path_map[li].col(ws.image_of_sample[static_cast<std::size_t>(b)]).data();
           bilinear_corners(ws.path_uv(uv_row, j), ws.path_uv(uv_row + 1, j), conv.out_rows, conv.out_cols, [&](int index, double weight) {
                              for (int c = 0; c < conv.out_channels; ++c)
                                d_map[static_cast<std::size_t>(c) * plane + index] +=
@@ -413,11 +415,44 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
 template <class Scalar>
 void ModelErrorNet<Scalar>::forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws,
                                     Scalar* tau) const {
+  ws.identity_map.resize(static_cast<std::size_t>(std::max(B, 0)));
+  for (int b = 0; b < B; ++b) ws.identity_map[static_cast<std::size_t>(b)] = b;
+  forward(images, B, ws.identity_map.data(), actions, B, ws, tau);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::forward(const Scalar* images, int U, const int* image_of_sample, const Scalar* actions,
+                                    int B, Workspace& ws, Scalar* tau) const {
   const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
+  if (U < 0 || U > B || (B > 0 && U == 0))
+    throw std::invalid_argument("ModelErrorNet::forward: " + std::to_string(U) + " image histories for " +
+                                std::to_string(B) + " samples (need 1..B)");
+  ws.image_of_sample.resize(static_cast<std::size_t>(B));
+  bool identity = U == B;
+  for (int b = 0; b < B; ++b) {
+    const int u = image_of_sample[b];
+    if (u < 0 || u >= U)
+      throw std::invalid_argument("ModelErrorNet::forward: sample " + std::to_string(b) + " refers to image history " +
+                                  std::to_string(u) + ", outside [0, " + std::to_string(U) + ")");
+    ws.image_of_sample[static_cast<std::size_t>(b)] = u;
+    identity = identity && u == b;
+  }
   reserve(B, ws, true);
-  image_branch(images, B, ws);
-  ws.hs.leftCols(B) = ws.init2.topRows(Hd);
-  ws.cs.leftCols(B) = ws.init2.bottomRows(Hd);
+  ws.image_batch = U;
+  ws.images_identity = identity;
+  image_branch(images, U, ws);
+  if (identity) {
+    ws.hs.leftCols(B) = ws.init2.topRows(Hd);
+    ws.cs.leftCols(B) = ws.init2.bottomRows(Hd);
+  } else {
+    // Every sample's LSTM starts from its history's (h0, c0) (paper: the image branch's output
+    // initialises the LSTM), so samples of one history start alike.
+    for (int b = 0; b < B; ++b) {
+      const Eigen::Index u = ws.image_of_sample[static_cast<std::size_t>(b)];
+      ws.hs.col(b) = ws.init2.col(u).head(Hd);
+      ws.cs.col(b) = ws.init2.col(u).tail(Hd);
+    }
+  }
   const Scalar inv_v = static_cast<Scalar>(1.0 / shape_.v_max), inv_w = static_cast<Scalar>(1.0 / shape_.omega_max);
   for (int b = 0; b < B; ++b)
     for (int t = 0; t < T; ++t) {
@@ -478,13 +513,25 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   if (want_input_gradients || path_features()) act1_.input_gradient(p, ws.d_act1, ws.d_act_in);
   if (path_features()) path_backward(B, ws);
 
-  ws.d_init2.resize(init2_.out, B);
-  ws.d_init2.topRows(Hd) = ws.dh0;
-  ws.d_init2.bottomRows(Hd) = ws.dc0;
-  ws.d_init1.resize(init1_.out, B);
-  ws.d_fc2.resize(fc2_.out, B);
-  ws.d_fc1.resize(fc1_.out, B);
-  ws.d_flat.resize(fc1_.in, B);
+  // The image branch's side runs over the U histories: a shared history collects the (h0, c0)
+  // gradients of all its samples (the sum, since each sample's loss is a function of the same h0, c0).
+  const int U = ws.image_batch;
+  ws.d_init2.resize(init2_.out, U);
+  if (ws.images_identity) {
+    ws.d_init2.topRows(Hd) = ws.dh0;
+    ws.d_init2.bottomRows(Hd) = ws.dc0;
+  } else {
+    ws.d_init2.setZero();
+    for (int b = 0; b < B; ++b) {
+      const Eigen::Index u = ws.image_of_sample[static_cast<std::size_t>(b)];
+      ws.d_init2.col(u).head(Hd) += ws.dh0.col(b);
+      ws.d_init2.col(u).tail(Hd) += ws.dc0.col(b);
+    }
+  }
+  ws.d_init1.resize(init1_.out, U);
+  ws.d_fc2.resize(fc2_.out, U);
+  ws.d_fc1.resize(fc1_.out, U);
+  ws.d_flat.resize(fc1_.in, U);
   init2_.accumulate_gradients(ws.init1, ws.d_init2, grad);
   init2_.input_gradient(p, ws.d_init2, ws.d_init1);
   relu_backward_inplace(ws.init1.data(), ws.d_init1.data(), static_cast<std::size_t>(ws.init1.size()));
@@ -502,8 +549,8 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   for (const auto& c : convs_) cols_size = std::max(cols_size, c.workspace_size());
   ws.dcols.resize(static_cast<Eigen::Index>(cols_size), 1);
   for (std::size_t l = 0; l + 1 < L; ++l)
-    ws.d_conv[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), B);
-  if (want_input_gradients) ws.d_image.resize(static_cast<Eigen::Index>(image_size_), B);
+    ws.d_conv[l].resize(static_cast<Eigen::Index>(convs_[l].output_size()), U);
+  if (want_input_gradients) ws.d_image.resize(static_cast<Eigen::Index>(image_size_), U);
   // dL/d(ReLU map of layer l) also has the path samples' share (path_backward).
   auto add_path_gradient = [&](std::size_t l, Mat& d_map) {
     for (std::size_t li = 0; li < path_layers_.size(); ++li)
@@ -513,7 +560,7 @@ void ModelErrorNet<Scalar>::backward(const Scalar* images, const Scalar* d_outpu
   add_path_gradient(L - 1, *d);
   relu_backward_inplace(ws.conv_out[L - 1].data(), d->data(), static_cast<std::size_t>(d->size()));
   for (std::size_t l = L; l-- > 0;) {
-    for (int b = 0; b < B; ++b) {
+    for (int b = 0; b < U; ++b) {
       const Scalar* x = l == 0 ? images + static_cast<std::size_t>(b) * image_size_ : ws.conv_out[l - 1].col(b).data();
       Scalar* dx = l > 0 ? ws.d_conv[l - 1].col(b).data() : (want_input_gradients ? ws.d_image.col(b).data() : nullptr);
       convs_[l].backward(p, x, d->col(b).data(), grad, dx, ws.cols.data(), ws.dcols.data());

@@ -640,32 +640,55 @@ Split Dataset::split(double val_fraction, std::uint64_t seed, double block_secon
   return out;
 }
 
-void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror) const {
+void Dataset::fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror,
+                         bool share_images) const {
   if (count < 0) throw std::invalid_argument("Dataset::fill_batch: negative count");
   const std::size_t B = static_cast<std::size_t>(count);
   const std::size_t plane = static_cast<std::size_t>(rows_) * static_cast<std::size_t>(cols_);
   const std::size_t per_sample_image = static_cast<std::size_t>(channels()) * plane;
   const std::size_t per_sample_actions = 2 * static_cast<std::size_t>(horizon_);
   out.size = count;
+  out.image_count = 0;
+  out.image_of_sample.resize(B);
   out.images.resize(B * per_sample_image);
   out.actions.resize(B * per_sample_actions);
   out.tau.resize(B);
   out.deviations.resize(has_deviations() ? B * static_cast<std::size_t>(horizon_) : 0);
+  auto flipped = [&](std::size_t b) { return mirror && mirror[b]; };
   for (std::size_t b = 0; b < B; ++b) {
     const std::size_t i = indices[b];
     if (i >= size()) throw std::out_of_range("Dataset::fill_batch: sample index " + std::to_string(i) + " >= size()");
-    // Frames are stacked along channels, so each frame is its own 3-channel slice of the sample.
-    for (int f = 0; f < history_frames_; ++f) {
-      const std::uint8_t* src = frame(i, f);
-      nn::frames_to_input(&src, 1, rows_, cols_, out.images.data() + b * per_sample_image + 3 * f * plane);
+    // An earlier sample of this batch with the same frames and flip already holds the history (a
+    // linear search: a chunk has 16 samples).
+    int shared = -1;
+    if (share_images) {
+      for (std::size_t e = 0; e < b && shared < 0; ++e) {
+        if (flipped(e) != flipped(b)) continue;
+        bool same = true;
+        for (int f = 0; f < history_frames_ && same; ++f) same = image_index(indices[e], f) == image_index(i, f);
+        if (same) shared = out.image_of_sample[e];
+      }
+    }
+    if (shared >= 0) {
+      out.image_of_sample[b] = shared;
+    } else {
+      const std::size_t u = static_cast<std::size_t>(out.image_count++);
+      out.image_of_sample[b] = static_cast<int>(u);
+      // Frames are stacked along channels, so each frame is its own 3-channel slice of the history.
+      for (int f = 0; f < history_frames_; ++f) {
+        const std::uint8_t* src = frame(i, f);
+        nn::frames_to_input(&src, 1, rows_, cols_, out.images.data() + u * per_sample_image + 3 * f * plane);
+      }
+      if (flipped(b)) {
+        // Left-right mirror: a turn to the left in the mirrored image is a turn to the right in the
+        // original, so omega changes sign (below); distances (tau, e_t) do not change.
+        float* img = out.images.data() + u * per_sample_image;
+        for (std::size_t r = 0; r < per_sample_image; r += static_cast<std::size_t>(cols_))
+          std::reverse(img + r, img + r + static_cast<std::size_t>(cols_));
+      }
     }
     std::copy_n(actions(i), per_sample_actions, out.actions.data() + b * per_sample_actions);
-    if (mirror && mirror[b]) {
-      // Left-right mirror: a turn to the left in the mirrored image is a turn to the right in the
-      // original, so omega changes sign; distances (tau, e_t) do not change.
-      float* img = out.images.data() + b * per_sample_image;
-      for (std::size_t r = 0; r < per_sample_image; r += static_cast<std::size_t>(cols_))
-        std::reverse(img + r, img + r + static_cast<std::size_t>(cols_));
+    if (flipped(b)) {
       float* a = out.actions.data() + b * per_sample_actions;
       for (int t = 0; t < horizon_; ++t) a[2 * t + 1] = -a[2 * t + 1];
     }

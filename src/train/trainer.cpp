@@ -164,13 +164,14 @@ void parallel_chunks(WorkerPool& pool, int chunks, std::vector<Worker>& workers,
 /// d(head outputs), the gradient the backward pass starts from.
 ChunkSums forward_chunk(const Net& net, const nn::ElementLoss& loss, const Dataset& data, const std::size_t* indices,
                         int count, Worker& w, int batch_elements, const std::uint8_t* mirror = nullptr,
-                        const nn::RankLoss& rank = {}) {
-  data.fill_batch(indices, count, w.batch, mirror);
+                        const nn::RankLoss& rank = {}, bool share_images = false) {
+  data.fill_batch(indices, count, w.batch, mirror, share_images);
   const int K = net.outputs_per_sample();
   const std::size_t n = static_cast<std::size_t>(count) * static_cast<std::size_t>(K);
   w.pred.resize(static_cast<std::size_t>(count));
   if (batch_elements > 0) w.dtau.resize(n);
-  net.forward(w.batch.images.data(), w.batch.actions.data(), count, w.ws, w.pred.data());
+  net.forward(w.batch.images.data(), w.batch.image_count, w.batch.image_of_sample.data(), w.batch.actions.data(), count,
+              w.ws, w.pred.data());
   const float* out = net.outputs(w.ws).data();
   const std::vector<float>& y = targets(net, w.batch);
   ChunkSums sums;
@@ -222,14 +223,16 @@ struct Evaluation {
   double loss = 0, mse = 0, tau_mse = 0;
 };
 Evaluation evaluate(const Net& net, const nn::ElementLoss& loss, const Dataset& data,
-                    const std::vector<std::size_t>& indices, std::vector<Worker>& workers, WorkerPool& pool) {
+                    const std::vector<std::size_t>& indices, std::vector<Worker>& workers, WorkerPool& pool,
+                    bool share_images) {
   if (indices.empty()) return {};
   const int n = static_cast<int>(indices.size());
   const int chunks = (n + Trainer::kChunk - 1) / Trainer::kChunk;
   std::vector<ChunkSums> sums(static_cast<std::size_t>(chunks));
   parallel_chunks(pool, chunks, workers, [&](int c, Worker& w) {
     const int start = c * Trainer::kChunk, count = std::min(Trainer::kChunk, n - start);
-    sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, indices.data() + start, count, w, 0);
+    sums[static_cast<std::size_t>(c)] =
+        forward_chunk(net, loss, data, indices.data() + start, count, w, 0, nullptr, {}, share_images);
   });
   ChunkSums total;
   for (const auto& s : sums) total += s;
@@ -313,6 +316,7 @@ nlohmann::json run_identity(const Config& c, const Dataset& data) {
     if (c.train.loss == TrainLoss::kQuantile) id["quantile"] = c.train.quantile;
   }
   if (c.train.mirror) id["mirror"] = true;  // likewise only when on
+  if (c.train.state_group > 0) id["state_group"] = c.train.state_group;  // likewise
   if (c.train.rank_weight > 0) {
     id["rank_weight"] = c.train.rank_weight;
     id["rank_margin"] = c.train.rank_margin;
@@ -541,18 +545,25 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   const std::size_t n = split.train.size();
   const int batches = static_cast<int>((n + batch - 1) / batch);
   std::vector<std::size_t> order;
+  std::vector<std::size_t> grouped, group_start;  // train.state_group: the epoch's states' members and groups
   std::vector<std::uint8_t> mirror_flags;
   // train.rank_weight > 0: the training samples grouped by current image (a state: the executed
   // sequence and its counterfactuals), groups in order of first appearance in the ascending split.
+  // train.state_group > 0: the same groups, cut into groups of at most G samples each epoch.
+  const int state_group = tr.state_group;
+  const bool share_images = state_group > 0;
   std::vector<std::vector<std::size_t>> states;
-  if (rank.on()) {
+  if (rank.on() || state_group > 0) {
     std::unordered_map<std::size_t, std::size_t> state_of_image;
     for (std::size_t i : split.train) {
       auto [it, added] = state_of_image.try_emplace(data.image_index(i, 0), states.size());
       if (added) states.emplace_back();
       states[it->second].push_back(i);
     }
-    if (log) {
+    if (log && state_group > 0)
+      *log << "mepnav-train: state groups of up to " << state_group << ": " << states.size() << " training states for "
+           << split.train.size() << " samples, which share their image branch within a chunk\n";
+    if (log && rank.on()) {
       const auto ranked = std::count_if(states.begin(), states.end(), [](const auto& m) { return m.size() > 1; });
       *log << "mepnav-train: ranking loss (weight " << rank.weight << "): " << states.size() << " training states, "
            << ranked << " with more than one sequence\n";
@@ -577,9 +588,35 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
     auto shuffle = [&rng](std::vector<std::size_t>& v) {
       for (std::size_t i = v.size(); i-- > 1;) std::swap(v[i], v[static_cast<std::size_t>(rng() % (i + 1))]);
     };
-    if (!rank.on()) {
+    if (!rank.on() && state_group == 0) {
       order = split.train;
       shuffle(order);
+    } else if (!rank.on()) {
+      // State groups: each state's samples shuffled and cut into groups of at most G, the groups
+      // shuffled; a group may straddle a chunk boundary (then each chunk runs its history once).
+      // From the generator alone, like the plain shuffle, so --resume continues exactly.
+      grouped.clear();
+      group_start.clear();
+      for (const auto& state : states) {
+        const std::size_t first = grouped.size();
+        grouped.insert(grouped.end(), state.begin(), state.end());
+        std::vector<std::size_t> members(grouped.begin() + static_cast<std::ptrdiff_t>(first), grouped.end());
+        shuffle(members);
+        std::copy(members.begin(), members.end(), grouped.begin() + static_cast<std::ptrdiff_t>(first));
+        for (std::size_t k = first; k < grouped.size(); k += static_cast<std::size_t>(state_group)) group_start.push_back(k);
+      }
+      group_start.push_back(grouped.size());  // sentinel: group g is [group_start[g], group_start[g + 1])
+      std::vector<std::size_t> group_order(group_start.size() - 1);
+      for (std::size_t k = 0; k < group_order.size(); ++k) group_order[k] = k;
+      shuffle(group_order);
+      order.clear();
+      for (std::size_t g : group_order) {
+        // A group ends at the next group's start or at its state's end, whichever is first.
+        const std::size_t begin = group_start[g];
+        const std::size_t end = std::min(group_start[g + 1], begin + static_cast<std::size_t>(state_group));
+        order.insert(order.end(), grouped.begin() + static_cast<std::ptrdiff_t>(begin),
+                     grouped.begin() + static_cast<std::ptrdiff_t>(end));
+      }
     } else {
       // The states in shuffled order, each state's samples together (in shuffled order), so that the
       // ranking term finds its pairs in the chunks (a state cut by a chunk boundary loses the pairs
@@ -618,7 +655,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
         const int start = c * kChunk, count = std::min(kChunk, B - start);
         const std::uint8_t* flips =
             tr.mirror ? mirror_flags.data() + static_cast<std::size_t>(bi) * batch + static_cast<std::size_t>(start) : nullptr;
-        chunk_sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips, rank);
+        chunk_sums[static_cast<std::size_t>(c)] = forward_chunk(net, loss, data, idx + start, count, w, B * K, flips, rank, share_images);
         auto& g = grads[static_cast<std::size_t>(c)];
         g.setZero();
         net.backward(w.batch.images.data(), w.dtau.data(), w.ws, g.data());
@@ -665,7 +702,7 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       rec.validation_mse = epoch_sums.se / (static_cast<double>(n) * K);
       rec.validation_tau_mse = epoch_sums.tau_se / static_cast<double>(n);
     } else {
-      const Evaluation val = evaluate(net, loss, data, split.validation, workers, pool);
+      const Evaluation val = evaluate(net, loss, data, split.validation, workers, pool, share_images);
       rec.validation_loss = val.loss;
       rec.validation_mse = val.mse;
       rec.validation_tau_mse = val.tau_mse;

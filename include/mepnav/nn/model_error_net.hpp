@@ -77,12 +77,19 @@ class ModelErrorNet {
   struct Workspace {
     int batch = 0;                       ///< B (training) or N (planning) of the last forward
     bool training = false;               ///< last forward was forward() (gates kept for backward)
-    std::vector<Mat> conv_out;           ///< per conv layer: (C*rows*cols, B), column = one sample (CHW)
+    /// U, the image histories of the last forward (U = B unless samples shared them) and, for each of
+    /// its B samples, the column of its history in the image branch's matrices (0..U-1)
+    int image_batch = 0;
+    std::vector<int> image_of_sample;
+    bool images_identity = true;         ///< U = B and image_of_sample[b] = b
+    std::vector<int> identity_map;       ///< 0..B-1, for forward() without a map
+    /// per conv layer: (C*rows*cols, U), column = one image history (CHW)
+    std::vector<Mat> conv_out;
     Mat cols, dcols;                     ///< im2col workspaces (largest layer)
     /// per conv layer with Conv2d::direct(): its weights as pack_direct_weights() packs them, once per
     /// image_branch call (empty for the others)
     std::vector<Mat> conv_packed;
-    Mat fc1, fc2, init1, init2;          ///< (width, B)
+    Mat fc1, fc2, init1, init2;          ///< (width, U)
     /// act_in: (action_inputs(), H*B), column t*B + b (time-major): rows 0-1 the normalised u_t, then
     /// the path features (path_features()); act1, act2: (act widths, H*B), the same columns
     Mat act_in, act1, act2;
@@ -163,10 +170,22 @@ class ModelErrorNet {
   /// The head outputs themselves (e~_t for per_step) are in outputs(ws) afterwards.
   void forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws, Scalar* tau) const;
 
-  /// Backward of the last forward(ws). d_outputs: dL/d(head outputs), K = outputs_per_sample() values
+  /// The same for B samples that share U <= B image histories (train.state_group: a state's executed
+  /// sequence and its counterfactuals have one image history, so the image branch runs once for all
+  /// of them, and backward sums their gradients into it before the CNN's backward pass).
+  ///   images:          U x C x rows x cols, NCHW contiguous, as above;
+  ///   image_of_sample: B values in [0, U): sample b's history is image image_of_sample[b];
+  ///   actions, tau:    B samples, as above.
+  /// With U = B and image_of_sample[b] = b this is forward() above, bit for bit. Throws
+  /// std::invalid_argument for an index outside [0, U).
+  void forward(const Scalar* images, int U, const int* image_of_sample, const Scalar* actions, int B, Workspace& ws,
+               Scalar* tau) const;
+
+  /// Backward of the last forward(ws). images: the same pointer (U histories) the forward got.
+  /// d_outputs: dL/d(head outputs), K = outputs_per_sample() values
   /// per sample in the layout of outputs(ws) (element [b * K + k]; paper: dL/dtau~ of sample b).
   /// ADDS dL/dtheta into grad (layout().size()). With want_input_gradients, also fills ws.d_image
-  /// (image_size(), B) and ws.d_act_in (action_inputs(), H*B, time-major; rows 0-1 w.r.t. the
+  /// (image_size(), U: a shared history gets the sum over its samples) and ws.d_act_in (action_inputs(), H*B, time-major; rows 0-1 w.r.t. the
   /// NORMALISED actions, divide by v_max / omega_max for raw units; with path features these rows
   /// leave out the actions' effect through the path, which moves the sampled points).
   void backward(const Scalar* images, const Scalar* d_outputs, Workspace& ws, Scalar* grad,
@@ -191,10 +210,11 @@ class ModelErrorNet {
   void sequence_branch(int N, Workspace& ws, Scalar* tau) const;        // ws.act_in, hs/cs block 0 set
   void reserve(int B, Workspace& ws, bool training) const;
   // Path features: fills ws.act_in rows 2.. from rows 0-1 (the N sequences' actions) and the listed
-  // layers' maps in ws.conv_out: sample n reads map column n (per_sample_maps, training) or column 0
-  // (planning: one image for all sequences).
+  // layers' maps in ws.conv_out: sample n reads map column ws.image_of_sample[n] (per_sample_maps,
+  // training) or column 0 (planning: one image for all sequences).
   void path_inputs(int N, bool per_sample_maps, Workspace& ws) const;
-  // Backward of path_inputs for B samples: ws.d_act_in's path rows -> ws.d_path_map.
+  // Backward of path_inputs for B samples: ws.d_act_in's path rows -> ws.d_path_map (map, U), each
+  // sample into its history's column.
   void path_backward(int B, Workspace& ws) const;
 
   NetworkShape shape_;

@@ -56,10 +56,14 @@ struct LoadReport {
 /// One mini-batch in the network's layout. The network codes against exactly this layout.
 struct Batch {
   int size = 0;  ///< B, the number of samples
-  /// B x C x rows x cols, C = 3 * history_frames; sample-major, then channel, then row, then column
-  /// (NCHW, contiguous): images[((b * C + c) * rows + y) * cols + x]. Channel c = 3 * f + k is colour
+  /// U <= B, the image histories in `images`: B unless fill_batch shared them (share_images)
+  int image_count = 0;
+  /// U x C x rows x cols, C = 3 * history_frames; history-major, then channel, then row, then column
+  /// (NCHW, contiguous): images[((u * C + c) * rows + y) * cols + x]. Channel c = 3 * f + k is colour
   /// k (0 R, 1 G, 2 B) of history frame f (0 = current). Values x / 127.5 - 1 (nn::frames_to_input).
   std::vector<float> images;
+  /// B values: sample b's image history is history image_of_sample[b] of `images` (b without sharing)
+  std::vector<int> image_of_sample;
   /// B x H x 2 raw commands: actions[(b * H + t) * 2 + 0] = v_t (m/s), [(b * H + t) * 2 + 1] = omega_t
   /// (rad/s), unnormalised, as in labels.csv.
   std::vector<float> actions;
@@ -164,7 +168,11 @@ class Dataset {
   /// mirror (optional, count flags): where mirror[b] != 0, sample b is written mirrored left-right:
   /// every frame's columns reversed (x -> cols - 1 - x) and every omega_t negated; tau and the
   /// deviations are unchanged (train.mirror, docs/training.md "Mirror augmentation").
-  void fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror = nullptr) const;
+  /// share_images: samples with the same frames (every history frame the same image file) and the
+  /// same mirror flag share one history in out.images (U <= B, first appearance first;
+  /// ModelErrorNet's forward with image_of_sample, train.state_group); else U = B, one per sample.
+  void fill_batch(const std::size_t* indices, int count, Batch& out, const std::uint8_t* mirror = nullptr,
+                  bool share_images = false) const;
 
  private:
   std::size_t frame_bytes() const { return 3 * static_cast<std::size_t>(rows_) * static_cast<std::size_t>(cols_); }
