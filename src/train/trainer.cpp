@@ -545,7 +545,9 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
   const std::size_t n = split.train.size();
   const int batches = static_cast<int>((n + batch - 1) / batch);
   std::vector<std::size_t> order;
-  std::vector<std::size_t> grouped, group_start;  // train.state_group: the epoch's states' members and groups
+  // train.state_group: the epoch's states' members (each state's in shuffled order), where each group
+  // starts in them, and the groups' shuffled order
+  std::vector<std::size_t> grouped, group_start, group_members, group_order;
   std::vector<std::uint8_t> mirror_flags;
   // train.rank_weight > 0: the training samples grouped by current image (a state: the executed
   // sequence and its counterfactuals), groups in order of first appearance in the ascending split.
@@ -598,25 +600,20 @@ TrainResult Trainer::train(const Dataset& data, const TrainRequest& request) con
       grouped.clear();
       group_start.clear();
       for (const auto& state : states) {
-        const std::size_t first = grouped.size();
-        grouped.insert(grouped.end(), state.begin(), state.end());
-        std::vector<std::size_t> members(grouped.begin() + static_cast<std::ptrdiff_t>(first), grouped.end());
-        shuffle(members);
-        std::copy(members.begin(), members.end(), grouped.begin() + static_cast<std::ptrdiff_t>(first));
-        for (std::size_t k = first; k < grouped.size(); k += static_cast<std::size_t>(state_group)) group_start.push_back(k);
+        group_members = state;
+        shuffle(group_members);
+        for (std::size_t k = 0; k < group_members.size(); k += static_cast<std::size_t>(state_group))
+          group_start.push_back(grouped.size() + k);
+        grouped.insert(grouped.end(), group_members.begin(), group_members.end());
       }
       group_start.push_back(grouped.size());  // sentinel: group g is [group_start[g], group_start[g + 1])
-      std::vector<std::size_t> group_order(group_start.size() - 1);
+      group_order.resize(group_start.size() - 1);
       for (std::size_t k = 0; k < group_order.size(); ++k) group_order[k] = k;
       shuffle(group_order);
       order.clear();
-      for (std::size_t g : group_order) {
-        // A group ends at the next group's start or at its state's end, whichever is first.
-        const std::size_t begin = group_start[g];
-        const std::size_t end = std::min(group_start[g + 1], begin + static_cast<std::size_t>(state_group));
-        order.insert(order.end(), grouped.begin() + static_cast<std::ptrdiff_t>(begin),
-                     grouped.begin() + static_cast<std::ptrdiff_t>(end));
-      }
+      for (std::size_t g : group_order)
+        order.insert(order.end(), grouped.begin() + static_cast<std::ptrdiff_t>(group_start[g]),
+                     grouped.begin() + static_cast<std::ptrdiff_t>(group_start[g + 1]));
     } else {
       // The states in shuffled order, each state's samples together (in shuffled order), so that the
       // ranking term finds its pairs in the chunks (a state cut by a chunk boundary loses the pairs
