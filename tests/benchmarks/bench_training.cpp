@@ -1,12 +1,14 @@
 // Issue 3 section 7 (b): training throughput of the default network, batch 32, in samples/s
-// (items_per_second), with 1 thread and with all threads. BM_QuickTrainingStateGroups: the quick
-// schedule's network on data shaped like the simulator's (each state 1 executed + 12 counterfactual
-// samples), one thread, with train.state_group G = 0 (plain shuffle), 4, 8 and 16. One iteration = a Trainer run of 3 epochs over a
+// (items_per_second), with 1 thread and with all threads. One iteration = a Trainer run of 3 epochs over a
 // synthetic 96 x 128, H = 20 dataset held in memory (fill_batch, forward, backward, fixed-order
 // reduction, Adam, the per-epoch log and, with the default train.checkpoint_seconds (60 s; an epoch
 // here is about a second), the checkpoint and plot once, after the last epoch; train.val_fraction 0,
 // so there is no validation pass: the epoch's validation figures are its running ones). Target >= 500 samples/s on
-// one thread. Run: bench_training --benchmark_format=json --benchmark_repetitions=5
+// one thread.
+// BM_QuickTrainingStateGroups/G (session 29): the quick schedule's network on data shaped like the
+// simulator's (each state 1 executed + 12 counterfactual samples), two epochs, one thread, with
+// train.state_group G = 0 (the plain shuffle), 2, 4, 8 and 16 (docs/training.md, "State groups").
+// Run: bench_training --benchmark_format=json --benchmark_repetitions=5
 //   --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
@@ -126,6 +128,6 @@ void BM_QuickTrainingStateGroups(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<std::int64_t>(samples));
   state.counters["state_group"] = c.train.state_group;
 }
-BENCHMARK(BM_QuickTrainingStateGroups)->Arg(0)->Arg(4)->Arg(8)->Arg(16)->Unit(benchmark::kSecond)->UseRealTime()->MinTime(2.0);
+BENCHMARK(BM_QuickTrainingStateGroups)->Arg(0)->Arg(2)->Arg(4)->Arg(8)->Arg(16)->Unit(benchmark::kSecond)->UseRealTime()->MinTime(2.0);
 
 }  // namespace
