@@ -415,15 +415,14 @@ void ModelErrorNet<Scalar>::sequence_branch(int N, Workspace& ws, Scalar* tau) c
 template <class Scalar>
 void ModelErrorNet<Scalar>::forward(const Scalar* images, const Scalar* actions, int B, Workspace& ws,
                                     Scalar* tau) const {
-  ws.identity_map.resize(static_cast<std::size_t>(std::max(B, 0)));
-  for (int b = 0; b < B; ++b) ws.identity_map[static_cast<std::size_t>(b)] = b;
-  forward(images, B, ws.identity_map.data(), actions, B, ws, tau);
+  ws.image_of_sample.resize(static_cast<std::size_t>(std::max(B, 0)));
+  for (int b = 0; b < B; ++b) ws.image_of_sample[static_cast<std::size_t>(b)] = b;
+  forward_histories(images, B, /*identity=*/true, actions, B, ws, tau);
 }
 
 template <class Scalar>
 void ModelErrorNet<Scalar>::forward(const Scalar* images, int U, const int* image_of_sample, const Scalar* actions,
                                     int B, Workspace& ws, Scalar* tau) const {
-  const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
   if (U < 0 || U > B || (B > 0 && U == 0))
     throw std::invalid_argument("ModelErrorNet::forward: " + std::to_string(U) + " image histories for " +
                                 std::to_string(B) + " samples (need 1..B)");
@@ -437,6 +436,13 @@ void ModelErrorNet<Scalar>::forward(const Scalar* images, int U, const int* imag
     ws.image_of_sample[static_cast<std::size_t>(b)] = u;
     identity = identity && u == b;
   }
+  forward_histories(images, U, identity, actions, B, ws, tau);
+}
+
+template <class Scalar>
+void ModelErrorNet<Scalar>::forward_histories(const Scalar* images, int U, bool identity, const Scalar* actions, int B,
+                                              Workspace& ws, Scalar* tau) const {
+  const int T = shape_.horizon, Hd = shape_.network.lstm_hidden;
   reserve(B, ws, true);
   ws.image_batch = U;
   ws.images_identity = identity;

@@ -82,7 +82,6 @@ class ModelErrorNet {
     int image_batch = 0;
     std::vector<int> image_of_sample;
     bool images_identity = true;         ///< U = B and image_of_sample[b] = b
-    std::vector<int> identity_map;       ///< 0..B-1, for forward() without a map
     /// per conv layer: (C*rows*cols, U), column = one image history (CHW)
     std::vector<Mat> conv_out;
     Mat cols, dcols;                     ///< im2col workspaces (largest layer)
@@ -209,6 +208,10 @@ class ModelErrorNet {
   void image_branch(const Scalar* images, int B, Workspace& ws, bool inference = false) const;
   void sequence_branch(int N, Workspace& ws, Scalar* tau) const;        // ws.act_in, hs/cs block 0 set
   void reserve(int B, Workspace& ws, bool training) const;
+  // Both forward()s past their map: U histories, ws.image_of_sample already holds the B samples' map
+  // (identity: it is 0..B-1 with U = B).
+  void forward_histories(const Scalar* images, int U, bool identity, const Scalar* actions, int B, Workspace& ws,
+                         Scalar* tau) const;
   // Path features: fills ws.act_in rows 2.. from rows 0-1 (the N sequences' actions) and the listed
   // layers' maps in ws.conv_out: sample n reads map column ws.image_of_sample[n] (per_sample_maps,
   // training) or column 0 (planning: one image for all sequences).
