@@ -84,6 +84,7 @@ template <class V> void visit(SimOptions& o, V& v) {
   v("counterfactual_hard_tau", o.counterfactual_hard_tau);
   v("counterfactual_noise_std", o.counterfactual_noise_std);
   v("collection_noise_std", o.collection_noise_std);
+  v("oracle_view", o.oracle_view);
 }
 template <class V> void visit(CameraOptions& o, V& v) {
   v("image_width", o.image_width); v("image_height", o.image_height); v("hfov_deg", o.hfov_deg);
@@ -136,6 +137,9 @@ const std::map<std::string, TimeSource> kTimeSources{{"header", TimeSource::kHea
 const std::map<std::string, ErrorNorm>& words(ErrorNorm*) { return kErrorNorms; }
 const std::map<std::string, TimeSource>& words(TimeSource*) { return kTimeSources; }
 const std::map<std::string, RobustLoss>& words(RobustLoss*) { return kLosses; }
+const std::map<std::string, OracleView> kOracleViews{
+    {"exact", OracleView::kExact}, {"frames", OracleView::kFrames}, {"seen", OracleView::kSeen}};
+const std::map<std::string, OracleView>& words(OracleView*) { return kOracleViews; }
 const std::map<std::string, CommandInterpolation>& words(CommandInterpolation*) { return kInterpolations; }
 const std::map<std::string, TraversabilityForm>& words(TraversabilityForm*) { return kForms; }
 
@@ -465,6 +469,7 @@ std::string to_string(RobustLoss v) { return word(v); }
 std::string to_string(NetworkOutput v) { return word(v); }
 std::string to_string(Fc1Weights v) { return word(v); }
 std::string to_string(TrainLoss v) { return word(v); }
+std::string to_string(OracleView v) { return word(v); }
 std::string to_string(TimeSource v) { return word(v); }
 
 // ---- YAML reading ----

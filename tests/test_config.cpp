@@ -186,6 +186,25 @@ TEST(Config, Fc1WeightsKey) {
   EXPECT_EQ(to_yaml(parse_config(to_yaml(c))), to_yaml(c));
 }
 
+// sim.oracle_view (the view-limited oracle arm): a word, refused with its place when it is not one,
+// and a configuration recorded before the key existed reads as the exact oracle's.
+TEST(Config, OracleViewKey) {
+  EXPECT_EQ(Config{}.sim.oracle_view, OracleView::kExact);
+  EXPECT_EQ(parse_config("sim:\n  oracle_view: frames\n").sim.oracle_view, OracleView::kFrames);
+  EXPECT_EQ(parse_config("sim:\n  oracle_view: seen\n").sim.oracle_view, OracleView::kSeen);
+  EXPECT_EQ(error_of("sim:\n  oracle_view: camera\n"),
+            "mepnav.yaml:2:16: field 'sim.oracle_view': expected one of exact, frames, seen, got 'camera'");
+  Config c;
+  const std::string now = to_yaml(c);
+  const std::string line = "  oracle_view: exact\n";
+  const auto at = now.find(line);
+  ASSERT_NE(at, std::string::npos) << now;
+  EXPECT_EQ(to_yaml(parse_config(now.substr(0, at) + now.substr(at + line.size()))), now);
+  c.sim.oracle_view = OracleView::kSeen;
+  EXPECT_EQ(parse_config(to_yaml(c)).sim.oracle_view, OracleView::kSeen);
+  EXPECT_EQ(to_string(OracleView::kFrames), "frames");
+}
+
 TEST(Config, NetworkTooSmallForConvolutions) {
   NetworkOptions o;
   o.image_rows = 8;

@@ -264,6 +264,26 @@ TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
   EXPECT_EQ(j["success"], r.success);
 }
 
+// The view-limited oracle arms (sim.oracle_view) drive through run_course like the exact one: the
+// frame observer and the clock are wired for the whole attempt (open ground to the first waypoint).
+TEST(RunCourse, ViewLimitedOraclesDriveTheTinyWorld) {
+  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+  for (const auto view : {mepnav::OracleView::kFrames, mepnav::OracleView::kSeen}) {
+    mepnav::test::TempDir tmp;
+    mepnav::Config config;
+    config.camera.image_width = 32;
+    config.camera.image_height = 24;
+    config.sim.oracle_view = view;
+    mepnav::experiment::CourseRequest req;
+    req.method = mepnav::experiment::CourseMethod::kOracle;
+    req.out = tmp / "c";
+    req.options.time_limit_s = 20;
+    const auto r = mepnav::experiment::run_course(world, config, req);
+    EXPECT_GE(r.waypoints_reached, 1) << mepnav::to_string(view);
+    EXPECT_TRUE(std::filesystem::exists(tmp / "c" / "course.json"));
+  }
+}
+
 TEST(RunCourse, BadRequests) {
   mepnav::test::TempDir tmp;
   const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());

@@ -7,7 +7,9 @@
 
 #include <cmath>
 #include <string>
+#include <vector>
 
+#include "mepnav/model/angles.hpp"
 #include "mepnav/sim/world.hpp"
 
 namespace mepnav::sim {
@@ -73,6 +75,29 @@ TEST(Renderer, AnObstacleStraightAheadLandsInTheImageCentre) {
     EXPECT_NEAR(lowest, foot(1), 1.0);
     EXPECT_TRUE(mask.at<std::uint8_t>(0, 64));
   }
+}
+
+TEST(Renderer, ReportsTheObstaclesItDrewNotThoseHiddenOrOutOfView) {
+  // 0: ahead; 1: straight behind the robot; 2: directly behind 0 and narrower (occluded);
+  // 3: 60 degrees to the left (outside the 69-degree view); 4: ahead-right, in view.
+  const World w = make_world(
+      "obstacles:\n"
+      "  - {type: shrub, center: [4, 0], radius: 0.8, height: 1.5}\n"
+      "  - {type: shrub, center: [-4, 0], radius: 0.8, height: 1.5}\n"
+      "  - {type: rock, center: [8, 0], radius: 0.3, height: 0.5}\n"
+      "  - {type: shrub, center: [2.5, 4.33], radius: 0.5, height: 1}\n"
+      "  - {type: tree, center: [6, -2], radius: 0.3, height: 4}\n");
+  Renderer r(w, CameraOptions{}, 1);
+  EXPECT_TRUE(r.drawn_obstacles().empty());
+  cv::Mat out;
+  r.render({0, 0, 0}, out);
+  EXPECT_EQ(r.drawn_obstacles(), (std::vector<int>{0, 4}));
+  // Turned to face the left shrub: it is drawn, the others are not in view.
+  r.render({0, 0, kPi / 3}, out);
+  EXPECT_EQ(r.drawn_obstacles(), (std::vector<int>{3}));
+  // A pose that is not a number draws nothing.
+  r.render({std::nan(""), 0, 0}, out);
+  EXPECT_TRUE(r.drawn_obstacles().empty());
 }
 
 TEST(Renderer, LeftIsLeft) {

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <string>
 
 #include "mepnav/error.hpp"
@@ -103,6 +104,10 @@ TEST(World, BoxCollision) {
   EXPECT_EQ(w.box_hits_obstacle({3, -0.9, 0}, 0.99, 0.67), -1);
   EXPECT_EQ(w.box_hits_obstacle({3, -0.8, 0}, 0.99, 0.67), 0);
   EXPECT_EQ(w.box_hits_obstacle({1.9, 0, 0}, 0.99, 0.67, 0.2), 0);  // margin inflates
+  // Only flagged obstacles count when flags are given (the view-limited oracle).
+  const std::uint8_t unknown[] = {0}, known[] = {1};
+  EXPECT_EQ(w.box_hits_obstacle({2.1, 0, 0}, 0.99, 0.67, 0.0, unknown), -1);
+  EXPECT_EQ(w.box_hits_obstacle({2.1, 0, 0}, 0.99, 0.67, 0.0, known), 0);
   EXPECT_TRUE(w.box_inside_bounds({0, 0, 0.3}, 0.99, 0.67));
   EXPECT_FALSE(w.box_inside_bounds({9.8, 0, 0}, 0.99, 0.67));
 }

@@ -244,6 +244,13 @@ struct NavigatorOptions {
   double look_back = 0.0;  ///< s
 };
 
+/// What the oracle arm knows of the rigid obstacles (sim.oracle_view; sim/oracle.hpp): `exact` all of
+/// them (the upper bound of the approach), `frames` those drawn in at least one pixel of the image
+/// history the network would get (label.history_frames frames label.history_spacing steps apart),
+/// `seen` those drawn in any frame since the attempt began (what a robot with a perfect map of its
+/// own views would know).
+enum class OracleView { kExact, kFrames, kSeen };
+
 /// `sim:` the terrain simulator's robot, sensors and resets (docs/simulator.md). The motion itself
 /// is `model:` (gains, delay, lags) with terrain effects from the world file.
 struct SimOptions {
@@ -318,6 +325,11 @@ struct SimOptions {
   /// at 0.3, while collecting at 0.3 as well costs successes (docs/results.md, "Session 13" and
   /// "Session 14"). The counterfactual draws follow this noise when counterfactual_noise_std is unset.
   std::array<double, 2> collection_noise_std{0.0, 0.0};
+  /// The oracle arm's knowledge of the obstacles (OracleView). Why: to measure how many of the
+  /// learned planner's contacts a perfect predictor that sees only what the camera showed would make
+  /// too (docs/results.md, "Session 30"). Only the oracle arm reads it; the shadow oracle and the
+  /// counterfactual labels stay exact. Terrain (grass, mud) stays exact in every mode.
+  OracleView oracle_view = OracleView::kExact;
 };
 
 /// `camera:` pinhole camera used to render (simulator) and to project trajectories (overlays).
@@ -448,6 +460,7 @@ std::string to_string(RobustLoss v);
 std::string to_string(NetworkOutput v);
 std::string to_string(Fc1Weights v);
 std::string to_string(TrainLoss v);
+std::string to_string(OracleView v);
 std::string to_string(TimeSource v);
 
 }  // namespace mepnav

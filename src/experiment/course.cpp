@@ -338,7 +338,12 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
                        robot_radius, request.options.geometric_penalty);
   }
   Simulation sim(world, config, request.seed);
-  if (oracle) oracle->attach(&sim.robot());
+  if (oracle) {
+    oracle->attach(&sim.robot(), [&sim] { return sim.time(); });
+    // The view-limited oracle (sim.oracle_view) learns what each frame showed as it is rendered.
+    if (oracle->view() != OracleView::kExact)
+      sim.set_frame_observer([oracle](double t, const std::vector<int>& drawn) { oracle->observe_frame(t, drawn); });
+  }
   if (shadow) shadow->attach(&sim.robot(), [&sim] { return sim.time(); });
   std::ostringstream notes;
   notes << "course_method: \"" << to_string(method) << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";

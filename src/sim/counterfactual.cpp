@@ -9,8 +9,8 @@ namespace mepnav::sim {
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
                         DubinsModeld::States& realized, Eigen::VectorXd& deviations, double lateral_offset,
-                        double obstacle_margin) {
-  SimRobot probe = robot.noise_free_probe(lateral_offset, obstacle_margin);
+                        double obstacle_margin, const std::uint8_t* known_obstacles) {
+  SimRobot probe = robot.noise_free_probe(lateral_offset, obstacle_margin, known_obstacles);
   const Eigen::Vector3d x0 = probe.pose();
   const Eigen::Index h = u.rows();
   // The canonical trajectory the planner's goal reward also uses (lags from the first command's

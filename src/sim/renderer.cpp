@@ -107,6 +107,7 @@ void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
   // A pose that is not a number has no view; black, rather than casting NaN texture coordinates.
   if (!pose.allFinite()) {
     out.setTo(cv::Scalar::all(0));
+    drawn_.clear();
     return;
   }
   const Eigen::Vector3d origin = camera_.position(pose);
@@ -132,12 +133,14 @@ void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
     const float half = dist > r ? std::asin(r / dist) : kPi;
     if (std::fabs(az) - half > half_fov) continue;
     const int id = static_cast<int>(candidates_.size());
-    candidates_.push_back({dx, dy, r, static_cast<float>(o.height), o.type, static_cast<std::uint32_t>(i) * 2654435761u});
+    candidates_.push_back({dx, dy, r, static_cast<float>(o.height), o.type, static_cast<std::uint32_t>(i) * 2654435761u,
+                           static_cast<int>(i)});
     for (int c = 0; c < width_; ++c) {
       if (half >= kPi || (az + half >= col_az_min_[c] && az - half <= col_az_max_[c])) columns_[c].push_back(id);
     }
   }
 
+  candidate_drawn_.assign(candidates_.size(), 0);
   const auto& types = world_.types();
   const double tall_top_d = world_.max_patch_height();
   const float tall_top = static_cast<float>(tall_top_d);
@@ -232,6 +235,7 @@ void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
         }
         default: {  // obstacle side or top
           const Candidate& k = candidates_[static_cast<std::size_t>(hit_obstacle)];
+          candidate_drawn_[static_cast<std::size_t>(hit_obstacle)] = 1;
           const auto& base = type_color_[static_cast<std::size_t>(k.type)];
           // Surface normal (world) and the cylinder's own coordinates (arc length, height).
           float nx = 0, ny = 0, nz = 1;
@@ -269,6 +273,9 @@ void Renderer::render(const Eigen::Vector3d& pose, cv::Mat& out) {
       row[3 * c + 2] = static_cast<std::uint8_t>(std::min(255.0f, std::max(0.0f, rgb[0])));
     }
   }
+  drawn_.clear();
+  for (std::size_t k = 0; k < candidates_.size(); ++k)
+    if (candidate_drawn_[k]) drawn_.push_back(candidates_[k].index);  // candidates are in obstacle order
 }
 
 }  // namespace mepnav::sim

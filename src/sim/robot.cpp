@@ -31,7 +31,7 @@ void SimRobot::set_pose(const Eigen::Vector3d& pose) {
 }
 
 bool SimRobot::free(const Eigen::Vector3d& p) const {
-  return world_.box_hits_obstacle(p, options_.robot_length, options_.robot_width, obstacle_margin_) < 0 &&
+  return world_.box_hits_obstacle(p, options_.robot_length, options_.robot_width, obstacle_margin_, known_obstacles_) < 0 &&
          world_.box_inside_bounds(p, options_.robot_length, options_.robot_width);
 }
 
@@ -75,7 +75,7 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
     // translation is blocked, the way a skid-steer robot turns against a tree.
     ev.blocked = true;
     const bool obstacle =
-        world_.box_hits_obstacle(next, options_.robot_length, options_.robot_width, obstacle_margin_) >= 0;
+        world_.box_hits_obstacle(next, options_.robot_length, options_.robot_width, obstacle_margin_, known_obstacles_) >= 0;
     blocked_by_obstacle = blocked_by_obstacle || obstacle;
     if (!obstacle) ev.boundary = true;
     double lo = 0, hi = 1;
@@ -96,7 +96,7 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
     ++collisions_;
     ev.new_collision = true;
   } else if (in_contact_ && !blocked_by_obstacle &&
-             world_.box_hits_obstacle(pose_, options_.robot_length, options_.robot_width, 0.05) < 0) {
+             world_.box_hits_obstacle(pose_, options_.robot_length, options_.robot_width, 0.05, known_obstacles_) < 0) {
     // Hysteresis: the contact ends once the robot is 5 cm clear, so grinding along one obstacle
     // is one collision.
     in_contact_ = false;
@@ -128,22 +128,24 @@ StepEvents SimRobot::step(double v_cmd, double omega_cmd) {
   return ev;
 }
 
-SimRobot SimRobot::noise_free_probe(double lateral_offset, double obstacle_margin) const {
+SimRobot SimRobot::noise_free_probe(double lateral_offset, double obstacle_margin,
+                                    const std::uint8_t* known_obstacles) const {
   SimRobot probe(*this);
   probe.noise_free_ = true;
+  probe.known_obstacles_ = known_obstacles;
   probe.window_.clear();
   probe.pose_(0) -= std::sin(pose_(2)) * lateral_offset;
   probe.pose_(1) += std::cos(pose_(2)) * lateral_offset;
   if (obstacle_margin > 0.0) {
     const double length = options_.robot_length, width = options_.robot_width;
     double margin = obstacle_margin;
-    if (world_.box_hits_obstacle(probe.pose_, length, width, margin) >= 0) {
+    if (world_.box_hits_obstacle(probe.pose_, length, width, margin, known_obstacles) >= 0) {
       // Closer than the margin already: the largest margin still clear (lo), so that the probe is
       // held only by moving closer, not where it stands.
       double lo = 0.0, hi = margin;
       for (int it = 0; it < 10; ++it) {
         const double mid = 0.5 * (lo + hi);
-        if (world_.box_hits_obstacle(probe.pose_, length, width, mid) < 0) lo = mid; else hi = mid;
+        if (world_.box_hits_obstacle(probe.pose_, length, width, mid, known_obstacles) < 0) lo = mid; else hi = mid;
       }
       margin = lo;
     }

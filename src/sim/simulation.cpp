@@ -145,6 +145,7 @@ StepEvents Simulation::step(Driver& driver) {
     renderer_.render(p, image_);
     image_t_ = t_;
     ++frames_;
+    if (frame_observer_) frame_observer_(t_, renderer_.drawn_obstacles());
     next_image_t_ += 1.0 / so.camera_rate;
     if (next_image_t_ <= t_) next_image_t_ = t_ + 1.0 / so.camera_rate;
     if (logging_) {

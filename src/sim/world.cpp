@@ -569,11 +569,13 @@ void World::build_grid() {
   }
 }
 
-int World::box_hits_obstacle(const Eigen::Vector3d& pose, double length, double width, double margin) const {
+int World::box_hits_obstacle(const Eigen::Vector3d& pose, double length, double width, double margin,
+                             const std::uint8_t* known) const {
   const double hl = 0.5 * length, hw = 0.5 * width;
   const double reach = std::sqrt(hl * hl + hw * hw) + margin;
   const double c = std::cos(pose(2)), s = std::sin(pose(2));
   auto hits = [&](int i) {
+    if (known && !known[i]) return false;
     const Obstacle& o = obstacles_[static_cast<std::size_t>(i)];
     const double dx = o.center.x() - pose(0), dy = o.center.y() - pose(1);
     const double lx = c * dx + s * dy, ly = -s * dx + c * dy;  // obstacle centre in the box frame

@@ -34,10 +34,13 @@ namespace mepnav::sim {
 /// starts the probe and the canonical rollout from the sideways-shifted pose instead
 /// (SimRobot::noise_free_probe). obstacle_margin (m, sim.counterfactual_margin): the probe is
 /// stopped by the obstacles inflated by up to that much (SimRobot::noise_free_probe); 0 = exact.
+/// known_obstacles: null = every obstacle; else only the flagged ones stop the probe
+/// (SimRobot::noise_free_probe; the view-limited oracle).
 double probe_deviations(const SimRobot& robot, const DubinsModeld& model, const StateErrorNorm& norm,
                         const DubinsModeld::Controls& u, DubinsModeld::States& canonical,
                         DubinsModeld::States& realized, Eigen::VectorXd& deviations,
-                        double lateral_offset = 0.0, double obstacle_margin = 0.0);
+                        double lateral_offset = 0.0, double obstacle_margin = 0.0,
+                        const std::uint8_t* known_obstacles = nullptr);
 
 /// The path-smoothed label of u (sim.counterfactual_smoothing): with d = half_width and
 /// P = points, offsets o_p = -d + 2 d p / (P - 1), p = 0..P-1,

@@ -13,8 +13,22 @@
 // It ignores the images (set_image_history only checks the count), so it sees through grass and
 // around corners. Cost: N * H physics steps per control step (about 1 ms for 128 x 20 near a few
 // obstacles); not for the robot, there is no oracle outside the simulator.
+//
+// The view-limited oracle (sim.oracle_view: frames or seen; mepnav's, not the paper's): the same
+// exact tau, but the probe is stopped only by the rigid obstacles the camera has shown, so that the
+// arm measures what a perfect predictor of what the images show could do. `frames`: the obstacles
+// drawn in at least one pixel of the frames the network's history would hold (label.history_frames
+// frames, the nearest to t - k label.history_spacing model.dt within navigator.max_image_age, as
+// Navigator selects them); `seen`: drawn in any frame since the oracle was made. Obstacles not shown
+// are driven through as if absent; terrain and the bounds stay exact. It learns the frames from
+// observe_frame (Simulation::set_frame_observer hands it every rendered frame's
+// Renderer::drawn_obstacles) and the time from the clock given to attach().
 #pragma once
 
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <utility>
 #include <vector>
 
 #include "mepnav/config.hpp"
@@ -30,7 +44,19 @@ class OraclePredictor : public ErrorPredictor {
   /// (attach() may set it later, before the first predict()). Throws mepnav::Error if config fails
   /// the labeler's checks.
   OraclePredictor(const Config& config, const SimRobot* robot = nullptr);
-  void attach(const SimRobot* robot) { robot_ = robot; }
+  /// clock: the simulated time (s) at which the history is set; only the view-limited modes use it
+  /// (empty: the newest observed frame's time).
+  void attach(const SimRobot* robot, std::function<double()> clock = {}) {
+    robot_ = robot;
+    clock_ = std::move(clock);
+  }
+  OracleView view() const { return view_; }
+  /// A rendered frame at time t (s) showed these obstacles (indices into the attached robot's
+  /// World::obstacles()). Ignored in the exact mode; out-of-range indices are ignored.
+  void observe_frame(double t, const std::vector<int>& drawn_obstacles);
+  /// The flags the probes use (one per obstacle; 1 = known), as set by the last
+  /// set_image_history; empty in the exact mode. For tests and diagnostics.
+  const std::vector<std::uint8_t>& known_obstacles() const { return known_; }
 
   int horizon() const override { return horizon_; }
   int history_frames() const override { return history_frames_; }
@@ -42,6 +68,11 @@ class OraclePredictor : public ErrorPredictor {
 
  private:
   const SimRobot* robot_;
+  std::function<double()> clock_;
+  OracleView view_;
+  double frame_spacing_, frame_tolerance_;  // s: label.history_spacing model.dt, navigator.max_image_age
+  std::deque<std::pair<double, std::vector<int>>> frames_;  // frames mode: recent (t, drawn obstacles)
+  std::vector<std::uint8_t> known_;  // per obstacle: known to the probes (frames, seen)
   ModelErrorLabeler labeler_;
   DubinsModeld canonical_;
   int horizon_, history_frames_;

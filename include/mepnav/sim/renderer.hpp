@@ -41,12 +41,18 @@ class Renderer {
   void render(const Eigen::Vector3d& pose, cv::Mat& out);
 
   const PinholeCamera& camera() const { return camera_; }
+  /// Indices into World::obstacles() of the obstacles the last render() drew in at least one pixel
+  /// (the first surface along the pixel's ray: an obstacle behind another, or inside tall grass
+  /// below its top, is not drawn), ascending; empty before the first frame. What the frame shows of
+  /// the rigid obstacles, for the view-limited oracle (sim.oracle_view).
+  const std::vector<int>& drawn_obstacles() const { return drawn_; }
 
  private:
   struct Candidate {  // one visible obstacle, relative to the camera position
     float cx, cy, r, height;
     int type;
     std::uint32_t salt;
+    int index;  // into World::obstacles()
   };
   void shade_ground(float gx, float gy, float t, float* rgb) const;
 
@@ -61,6 +67,8 @@ class Renderer {
   // Per-frame scratch: candidates, and per column the indices of candidates covering it.
   std::vector<Candidate> candidates_;
   std::vector<std::vector<int>> columns_;
+  std::vector<std::uint8_t> candidate_drawn_;  // per candidate: drawn in some pixel of this frame
+  std::vector<int> drawn_;                     // drawn_obstacles()
   // Seeded looks.
   std::vector<std::array<float, 3>> type_color_;  // RGB per terrain type
   float light_[3];                                  // unit direction towards the light (world)

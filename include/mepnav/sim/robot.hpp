@@ -64,7 +64,12 @@ class SimRobot {
   /// min(obstacle_margin, c), c = the clearance the probe's box starts with (ten bisection halvings
   /// of the margin; 0 if it starts in contact), so that a probe that starts closer than the margin can
   /// still move away; the bounds are not inflated (sim.counterfactual_margin).
-  SimRobot noise_free_probe(double lateral_offset = 0.0, double obstacle_margin = 0.0) const;
+  /// known_obstacles: null (every obstacle stops the probe), or one flag per World::obstacles()
+  /// entry that the caller keeps alive as long as the probe: only flagged obstacles stop it (the
+  /// view-limited oracle, sim.oracle_view; the others are driven through as if absent).
+  SimRobot noise_free_probe(double lateral_offset = 0.0, double obstacle_margin = 0.0,
+                            const std::uint8_t* known_obstacles = nullptr) const;
+  const World& world() const { return world_; }
 
  private:
   bool free(const Eigen::Vector3d& p) const;
@@ -82,6 +87,7 @@ class SimRobot {
   bool at_boundary_ = false;
   bool noise_free_ = false;  // probe: no noise draws, no stuck resets
   double obstacle_margin_ = 0.0;  // probe: m the obstacles are inflated by (noise_free_probe)
+  const std::uint8_t* known_obstacles_ = nullptr;  // probe: only these obstacles count (noise_free_probe)
   double distance_ = 0;
   // Stuck detection: the last stuck_time of (position, |commanded v|), one entry per step.
   std::deque<Eigen::Vector3d> window_;

@@ -19,6 +19,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core/mat.hpp>
@@ -59,6 +60,10 @@ class Simulation {
   /// Counterfactual labels (sim/counterfactual.hpp): step() hands the recorder every control step's
   /// true state and command before the robot moves. Not owned; null (the default) = none.
   void set_counterfactual_recorder(CounterfactualRecorder* recorder) { counterfactuals_ = recorder; }
+  /// Called with every camera frame's time and Renderer::drawn_obstacles() right after the frame is
+  /// rendered, before the driver sees it (the view-limited oracle, sim.oracle_view). Empty = none.
+  using FrameObserver = std::function<void(double t, const std::vector<int>& drawn_obstacles)>;
+  void set_frame_observer(FrameObserver observer) { frame_observer_ = std::move(observer); }
 
   /// What the driver sees at the current time: time, odometry, the latest frame and the bumper.
   Observation observation() const;
@@ -100,6 +105,7 @@ class Simulation {
   double image_t_ = -1;
   std::size_t steps_ = 0, frames_ = 0;
   CounterfactualRecorder* counterfactuals_ = nullptr;
+  FrameObserver frame_observer_;
   // Logging.
   bool logging_ = false;
   std::filesystem::path out_dir_, tmp_dir_;

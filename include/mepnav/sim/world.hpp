@@ -135,7 +135,10 @@ class World {
 
   /// Does a box of length x width (centred on the pose, long side along the heading), inflated by
   /// margin, touch a rigid obstacle? Returns the first obstacle's index, or -1.
-  int box_hits_obstacle(const Eigen::Vector3d& pose, double length, double width, double margin = 0.0) const;
+  /// known: null (all obstacles count), or one flag per obstacles() entry: only obstacles whose flag
+  /// is non-zero count (the view-limited oracle, sim.oracle_view).
+  int box_hits_obstacle(const Eigen::Vector3d& pose, double length, double width, double margin = 0.0,
+                        const std::uint8_t* known = nullptr) const;
   /// Is the box entirely inside the bounds?
   bool box_inside_bounds(const Eigen::Vector3d& pose, double length, double width) const;
 
