@@ -168,6 +168,24 @@ TEST(CourseScorer, JsonHasEveryField) {
   EXPECT_TRUE(mepnav::experiment::course_result_from_json(old, "course.json").collision_times_s.empty());
   old["collision_times_s"] = "soon";
   EXPECT_THROW(mepnav::experiment::course_result_from_json(old, "course.json"), mepnav::Error);
+  // The touched obstacles and when they were last drawn: round trip, absent in older files, and
+  // refused when the two lists disagree or outnumber the contacts.
+  s.result().contact_obstacles = {3, -1};
+  s.result().contact_last_drawn_s = {0.4, -1.0};
+  const auto with = mepnav::experiment::course_result_from_json(to_json(s.result()), "course.json");
+  EXPECT_EQ(with.contact_obstacles, (std::vector<int>{3, -1}));
+  EXPECT_EQ(with.contact_last_drawn_s, (std::vector<double>{0.4, -1.0}));
+  auto older = to_json(s.result());
+  older.erase("contact_obstacles");
+  older.erase("contact_last_drawn_s");
+  EXPECT_TRUE(mepnav::experiment::course_result_from_json(older, "course.json").contact_obstacles.empty());
+  auto bad = to_json(s.result());
+  bad["contact_last_drawn_s"] = std::vector<double>{0.4};
+  EXPECT_THROW(mepnav::experiment::course_result_from_json(bad, "course.json"), mepnav::Error);
+  bad = to_json(s.result());
+  bad["contact_obstacles"] = std::vector<int>{1, 2, 3};
+  bad["contact_last_drawn_s"] = std::vector<double>{1, 2, 3};
+  EXPECT_THROW(mepnav::experiment::course_result_from_json(bad, "course.json"), mepnav::Error);
 }
 
 // The shadow oracle's summary (docs/experiment.md, "Shadow oracle"): medians over steps, and per
@@ -282,6 +300,31 @@ TEST(RunCourse, ViewLimitedOraclesDriveTheTinyWorld) {
     EXPECT_GE(r.waypoints_reached, 1) << mepnav::to_string(view);
     EXPECT_TRUE(std::filesystem::exists(tmp / "c" / "course.json"));
   }
+}
+
+// A contact's record names the obstacle touched and when a frame last drew it: goal-only drives
+// straight into a shrub on the line to the waypoint, which the camera shows all the way.
+TEST(RunCourse, AContactRecordsTheObstacleAndWhenTheCameraLastDrewIt) {
+  mepnav::test::TempDir tmp;
+  const auto world = mepnav::sim::World::parse(
+      "bounds: [-10, -10, 10, 10]\nstart: [0, 0, 0]\n"
+      "obstacles:\n  - {type: rock, center: [-5, 5], radius: 0.3}\n  - {type: shrub, center: [3, 0], radius: 0.6, height: 1.0}\n"
+      "waypoints: [[6, 0]]\n",
+      "line.yaml");
+  mepnav::Config config;
+  config.camera.image_width = 32;
+  config.camera.image_height = 24;
+  mepnav::experiment::CourseRequest req;
+  req.method = mepnav::experiment::CourseMethod::kGoalOnly;
+  req.out = tmp / "c";
+  req.options.time_limit_s = 15;
+  req.options.picture_every_s = 0;
+  const auto r = mepnav::experiment::run_course(world, config, req);
+  ASSERT_GE(r.collisions, 1);
+  ASSERT_EQ(r.contact_obstacles.size(), r.collision_times_s.size());
+  EXPECT_EQ(r.contact_obstacles[0], 1);
+  EXPECT_GE(r.contact_last_drawn_s[0], 0.0);
+  EXPECT_LE(r.contact_last_drawn_s[0], 0.2);  // the camera (10 Hz) draws the shrub up to the contact
 }
 
 TEST(RunCourse, BadRequests) {

@@ -433,6 +433,52 @@ TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
   EXPECT_TRUE(j["arms"][1]["shadow"]["rank_correlation_median"].is_null());
 }
 
+// What the camera showed of the touched obstacles (CourseResult::contact_obstacles and
+// contact_last_drawn_s) pooled over an arm's attempts, by hand: within the history's 1.5 s (the
+// boundary included), only earlier, never, no obstacle found; an arm without records has no row.
+TEST(Summarise, CountsWhatTheCameraShowedOfTheTouchedObstacles) {
+  std::vector<ex::AttemptRecord> attempts(2);
+  for (auto& a : attempts) {
+    a.arm = "oracle";
+    a.method = "oracle";
+    a.result.waypoints_total = 5;
+  }
+  attempts[0].result.collisions = 3;
+  attempts[0].result.collision_times_s = {10, 20, 30};
+  attempts[0].result.contact_obstacles = {4, 4, -1};
+  attempts[0].result.contact_last_drawn_s = {0.0, 1.5, -1};
+  attempts[1].result.collisions = 2;
+  attempts[1].result.collision_times_s = {5, 6};
+  attempts[1].result.contact_obstacles = {7, 2};
+  attempts[1].result.contact_last_drawn_s = {1.6, -1};
+  ex::AttemptRecord base;
+  base.arm = "goal-only";
+  base.method = "goal-only";
+  base.result.collisions = 5;  // a result written before the records: counted as a collision only
+  attempts.push_back(base);
+  const std::vector<ex::Arm> arms{ex::standard_arm("oracle"), ex::standard_arm("goal-only")};
+  const auto sums = ex::summarise(arms, attempts, "oracle", 100, 0);
+  EXPECT_EQ(sums[0].contacts_recorded, 5);
+  EXPECT_EQ(sums[0].contacts_shown_recently, 2);
+  EXPECT_EQ(sums[0].contacts_shown_earlier, 1);
+  EXPECT_EQ(sums[0].contacts_never_shown, 1);
+  EXPECT_EQ(sums[0].contacts_unidentified, 1);
+  EXPECT_EQ(sums[1].contacts_recorded, 0);
+  ex::EvaluationResult result;
+  result.reference = "oracle";
+  result.attempts = attempts;
+  result.arms = sums;
+  ex::EvaluationRequest request;
+  request.arms = arms;
+  const std::string md = result.to_markdown(request);
+  EXPECT_CONTAINS(md, "## What the camera showed of the touched obstacles");
+  EXPECT_CONTAINS(md, "| oracle | 5 | 2 | 1 | 1 | 1 |");
+  EXPECT_EQ(md.find("| goal-only | 0 |"), std::string::npos);
+  const auto j = nlohmann::json::parse(result.to_json(request));
+  EXPECT_EQ(j["arms"][0]["contacts_shown"]["recently"], 2);
+  EXPECT_EQ(j["arms"][1]["contacts_shown"]["recorded"], 0);
+}
+
 TEST(EvaluationParsing, Seeds) {
   EXPECT_EQ(ex::parse_seed_list("0-3", "--seeds"), (std::vector<std::uint64_t>{0, 1, 2, 3}));
   EXPECT_EQ(ex::parse_seed_list("0,1,2", "--seeds"), (std::vector<std::uint64_t>{0, 1, 2}));

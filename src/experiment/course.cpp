@@ -94,7 +94,8 @@ nlohmann::json to_json(const CourseResult& c) {
                       {"waypoints_reached", c.waypoints_reached}, {"waypoints_total", c.waypoints_total},
                       {"collisions", c.collisions}, {"resets", c.resets}, {"time_s", c.time_s},
                       {"path_length_m", c.path_length_m}, {"end_reason", c.end_reason}, {"seed", c.seed},
-                      {"collision_times_s", c.collision_times_s}};
+                      {"collision_times_s", c.collision_times_s}, {"contact_obstacles", c.contact_obstacles},
+                      {"contact_last_drawn_s", c.contact_last_drawn_s}};
   if (std::isfinite(c.oracle_rank_correlation)) j["oracle_rank_correlation"] = c.oracle_rank_correlation;
   if (std::isfinite(c.oracle_rank_correlation_end)) j["oracle_rank_correlation_end"] = c.oracle_rank_correlation_end;
   if (std::isfinite(c.oracle_regret_end)) j["oracle_regret_end"] = c.oracle_regret_end;
@@ -131,6 +132,12 @@ CourseResult course_result_from_json(const nlohmann::json& j, const std::string&
   get("seed", c.seed);
   // Written since session 16; older course results have none (the count above still holds).
   if (j.contains("collision_times_s")) get("collision_times_s", c.collision_times_s);
+  // Written since session 30.
+  if (j.contains("contact_obstacles")) get("contact_obstacles", c.contact_obstacles);
+  if (j.contains("contact_last_drawn_s")) get("contact_last_drawn_s", c.contact_last_drawn_s);
+  if (c.contact_obstacles.size() != c.contact_last_drawn_s.size() || c.contact_obstacles.size() > c.collision_times_s.size())
+    throw Error({source, 0, 0, "contact_obstacles"},
+                "must have as many entries as contact_last_drawn_s, and no more than collision_times_s");
   // The oracle fields are written only when finite (to_json); absent means NaN.
   if (j.contains("oracle_rank_correlation")) get("oracle_rank_correlation", c.oracle_rank_correlation);
   if (j.contains("oracle_rank_correlation_end")) get("oracle_rank_correlation_end", c.oracle_rank_correlation_end);
@@ -338,18 +345,23 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
                        robot_radius, request.options.geometric_penalty);
   }
   Simulation sim(world, config, request.seed);
-  if (oracle) {
-    oracle->attach(&sim.robot(), [&sim] { return sim.time(); });
-    // The view-limited oracle (sim.oracle_view) learns what each frame showed as it is rendered.
-    if (oracle->view() != OracleView::kExact)
-      sim.set_frame_observer([oracle](double t, const std::vector<int>& drawn) { oracle->observe_frame(t, drawn); });
-  }
+  if (oracle) oracle->attach(&sim.robot(), [&sim] { return sim.time(); });
+  // When each obstacle was last drawn (for contact_last_drawn_s); the view-limited oracle
+  // (sim.oracle_view) learns what each frame showed as it is rendered.
+  std::vector<double> last_drawn(world.obstacles().size(), -1.0);
+  const bool oracle_watches = oracle && oracle->view() != OracleView::kExact;
+  sim.set_frame_observer([&last_drawn, oracle, oracle_watches](double t, const std::vector<int>& drawn) {
+    for (const int i : drawn) last_drawn[static_cast<std::size_t>(i)] = t;
+    if (oracle_watches) oracle->observe_frame(t, drawn);
+  });
   if (shadow) shadow->attach(&sim.robot(), [&sim] { return sim.time(); });
   std::ostringstream notes;
   notes << "course_method: \"" << to_string(method) << "\"\nweights: \"" << (request.weights.empty() ? "none" : request.weights) << "\"\n";
   sim.start_log(request.out / "run", notes.str());
 
   std::vector<Eigen::Vector2d> path{sim.pose().head<2>()};
+  std::vector<int> contact_obstacles;
+  std::vector<double> contact_last_drawn;
   double next_picture = 0, next_progress = 10.0;
   int pictures = 0;
   std::size_t steps = 0;
@@ -358,7 +370,16 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
     const double t_plan = sim.time();
     const StepEvents ev = sim.step(driver);
     ++steps;
+    const std::size_t contacts_before = scorer.result().collision_times_s.size();
     scorer.update(sim.time(), sim.pose().head<2>(), ev.reset, ev.new_collision, sim.robot().distance_travelled() - d0);
+    if (scorer.result().collision_times_s.size() > contacts_before) {
+      // The contact the scorer counted: which obstacle, and when a frame last drew it (the robot
+      // stops just clear of it, so the box is inflated by the contact's 5 cm hysteresis).
+      const int hit = world.box_hits_obstacle(sim.pose(), config.sim.robot_length, config.sim.robot_width, 0.05);
+      const double drawn = hit >= 0 ? last_drawn[static_cast<std::size_t>(hit)] : -1.0;
+      contact_obstacles.push_back(hit);
+      contact_last_drawn.push_back(drawn >= 0 ? t_plan - drawn : -1.0);
+    }
     path.push_back(sim.pose().head<2>());
     if (request.options.picture_every_s > 0 && t_plan >= next_picture && driver.planned()) {
       const cv::Mat pic = draw_plan_picture(sim.last_image(), sim.renderer().camera(), driver.navigator().planner(),
@@ -388,6 +409,8 @@ CourseResult run_course(const World& world, const Config& config, const CourseRe
 
   CourseResult result = scorer.result();
   result.path = path;
+  result.contact_obstacles = contact_obstacles;
+  result.contact_last_drawn_s = contact_last_drawn;
   if (shadow) write_agreement(shadow->records(), result, request.out / "oracle_agreement.csv");
   const cv::Mat map = draw_course_map(world, {path}, {cv::Scalar(200, 40, 0)});
   io::write_image_atomically(request.out / "course.png", map);

@@ -305,6 +305,14 @@ std::vector<ArmSummary> summarise(const std::vector<Arm>& arms, const std::vecto
       contact_tau.insert(contact_tau.end(), c.contact_favourite_tau.begin(), c.contact_favourite_tau.end());
       contact_oracle_tau.insert(contact_oracle_tau.end(), c.contact_favourite_oracle_tau.begin(),
                                 c.contact_favourite_oracle_tau.end());
+      for (std::size_t i = 0; i < c.contact_obstacles.size(); ++i) {
+        ++s.contacts_recorded;
+        const double ago = c.contact_last_drawn_s[i];
+        if (c.contact_obstacles[i] < 0) ++s.contacts_unidentified;
+        else if (ago < 0) ++s.contacts_never_shown;
+        else if (ago <= CourseResult::kShownRecentlyS + 1e-9) ++s.contacts_shown_recently;
+        else ++s.contacts_shown_earlier;
+      }
       if (std::isfinite(c.oracle_rank_correlation)) rank.push_back(c.oracle_rank_correlation);
       if (std::isfinite(c.oracle_favourite_tau)) favourite.push_back(c.oracle_favourite_tau);
       ++s.attempts;
@@ -403,6 +411,9 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
                                      {"contact_favourite_oracle_tau_median", finite(s.contact_favourite_oracle_tau_median)},
                                      {"rank_correlation_median", finite(s.rank_correlation_median)},
                                      {"favourite_tau_median", finite(s.favourite_tau_median)}}},
+                         {"contacts_shown", {{"recorded", s.contacts_recorded}, {"recently", s.contacts_shown_recently},
+                                             {"earlier", s.contacts_shown_earlier}, {"never", s.contacts_never_shown},
+                                             {"unidentified", s.contacts_unidentified}}},
                          {"paired", {{"reference", reference}, {"pairs", s.pairs}, {"both", s.paired.both},
                                      {"only_this", s.paired.only_a}, {"only_reference", s.paired.only_b},
                                      {"neither", s.paired.neither}, {"mcnemar_p", finite(s.mcnemar_p)}}}});
@@ -519,6 +530,21 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
       m << "| " << s.arm << " | " << contacts << " (" << s.shadow_contacts << ") | " << fmt(s.contact_favourite_tau_median, 2)
         << " | " << fmt(s.contact_favourite_oracle_tau_median, 2) << " | " << fmt(s.rank_correlation_median, 2) << " | "
         << fmt(s.favourite_tau_median, 3) << " |\n";
+    }
+  }
+  // Could the camera show what was touched? For the arms with contact records.
+  if (std::any_of(arms.begin(), arms.end(), [](const ArmSummary& s) { return s.contacts_recorded > 0; })) {
+    m << "\n## What the camera showed of the touched obstacles\n\nFor each contact, the obstacle touched (within "
+         "5 cm of the robot's box) and the last camera frame before the contact that drew it in at least one pixel: "
+         "within "
+      << fmt(CourseResult::kShownRecentlyS, 1)
+      << " s (in the image history the network is given), only earlier, or never in the attempt.\n\n"
+         "| arm | contacts | drawn within the history's span | drawn only earlier | never drawn | no obstacle found |\n"
+         "| --- | --- | --- | --- | --- | --- |\n";
+    for (const auto& s : arms) {
+      if (s.contacts_recorded == 0) continue;
+      m << "| " << s.arm << " | " << s.contacts_recorded << " | " << s.contacts_shown_recently << " | "
+        << s.contacts_shown_earlier << " | " << s.contacts_never_shown << " | " << s.contacts_unidentified << " |\n";
     }
   }
   // One row per (training seed, course seed): waypoints reached, collisions, how it ended.

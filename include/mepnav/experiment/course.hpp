@@ -87,6 +87,16 @@ struct CourseResult {
   /// into it. The question they answer: was the planner told about the shrub it touched?
   std::vector<double> contact_favourite_tau, contact_favourite_oracle_tau;
   static constexpr double kContactWindowS = 2.0;
+  /// Per entry of collision_times_s (every method; empty in files written before session 30): the
+  /// touched obstacle (index into World::obstacles(), the one within 5 cm of the robot's box after
+  /// the step that began the contact; -1 if none is) and how long before that step's plan a camera
+  /// frame last drew it (s, Renderer::drawn_obstacles; -1 = no frame of the attempt drew it). The
+  /// question they answer: could the camera have shown what the robot touched?
+  std::vector<int> contact_obstacles;
+  std::vector<double> contact_last_drawn_s;
+  /// A contact whose obstacle was drawn at most this long before it counts as "in the image
+  /// history" (the history's span, 1 s, plus navigator.max_image_age, 0.5 s).
+  static constexpr double kShownRecentlyS = 1.5;
   /// The realized (true) position after every control step, the start first (world frame). Not
   /// serialised; run_course also writes it as DIR/trajectory.csv.
   std::vector<Eigen::Vector2d> path;

@@ -152,6 +152,12 @@ struct ArmSummary {
   int shadow_contacts = 0;
   double contact_favourite_tau_median = 0, contact_favourite_oracle_tau_median = 0;
   double rank_correlation_median = 0, favourite_tau_median = 0;
+  /// Could the camera show what was touched (CourseResult::contact_obstacles, contact_last_drawn_s,
+  /// pooled over the arm's attempts; every method): contacts with that record, and of them the
+  /// obstacle drawn by a frame at most CourseResult::kShownRecentlyS before (in the image history),
+  /// drawn only earlier, never drawn in the attempt, and not identified (no obstacle within 5 cm).
+  int contacts_recorded = 0, contacts_shown_recently = 0, contacts_shown_earlier = 0, contacts_never_shown = 0,
+      contacts_unidentified = 0;
 };
 
 struct TrainingRecord {
