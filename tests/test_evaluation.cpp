@@ -219,6 +219,56 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   for (std::size_t i = 0; i < result.attempts.size(); ++i)
     EXPECT_EQ(ex::to_json(continued.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
 
+  // --drop-training-data: the same trainings and attempts, the runs and datasets gone after each
+  // training; --resume then takes the dropped trainings as finished, and experiment --resume refuses them.
+  {
+    mepnav::test::TempDir tmp_drop;
+    ex::EvaluationRequest dropping = r;
+    dropping.drop_training_data = true;
+    std::ostringstream drop_progress;
+    dropping.progress = &drop_progress;
+    const auto dropped = ex::evaluate(world, dropping, tmp_drop.path());
+    EXPECT_NE(drop_progress.str().find("training seed 1: dropped its runs and datasets"), std::string::npos)
+        << drop_progress.str();
+    for (const auto& t : dropped.trainings) {
+      const auto dir = tmp_drop / t.dir;
+      EXPECT_TRUE(std::filesystem::exists(dir / ex::kTrainingDataDropped));
+      EXPECT_TRUE(std::filesystem::exists(dir / "results.json"));
+      EXPECT_TRUE(std::filesystem::exists(tmp_drop / t.weights));
+      for (const char* gone : {"grassland/explore/run", "grassland/explore/dataset", "grassland/iter_1/run",
+                               "grassland/iter_1/dataset"})
+        EXPECT_FALSE(std::filesystem::exists(dir / gone)) << gone;
+      EXPECT_TRUE(std::filesystem::exists(dir / "grassland/explore/weights.safetensors"));
+      EXPECT_TRUE(std::filesystem::exists(dir / "grassland/iter_1/train_log.csv"));
+    }
+    ASSERT_EQ(dropped.attempts.size(), result.attempts.size());
+    for (std::size_t i = 0; i < result.attempts.size(); ++i)
+      EXPECT_EQ(ex::to_json(dropped.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
+    std::ostringstream again_progress;
+    dropping.resume = true;
+    dropping.progress = &again_progress;
+    const auto again = ex::evaluate(world, dropping, tmp_drop.path());
+    EXPECT_NE(again_progress.str().find("training seed 0 kept (finished, its data dropped)"), std::string::npos)
+        << again_progress.str();
+    EXPECT_EQ(again_progress.str().find("experiment:"), std::string::npos) << again_progress.str();
+    for (std::size_t i = 0; i < result.attempts.size(); ++i)
+      EXPECT_EQ(ex::to_json(again.attempts[i].result), ex::to_json(result.attempts[i].result)) << i;
+    ex::ExperimentOptions resumed_schedule = r.schedule;
+    resumed_schedule.resume = true;
+    resumed_schedule.seed = 0;
+    resumed_schedule.course_seeds = {};
+    mepnav::Config seeded = r.config;
+    seeded.train.seed = 0;
+    try {
+      ex::run_experiment(seeded, resumed_schedule, tmp_drop / "train_seed_0", nullptr);
+      ADD_FAILURE() << "experiment --resume continued a dropped experiment";
+    } catch (const mepnav::Error& e) {
+      EXPECT_CONTAINS(std::string(e.what()), "training_data_dropped.txt");
+      EXPECT_CONTAINS(std::string(e.what()), "runs and datasets were dropped");
+    }
+    EXPECT_THROW(ex::drop_training_data(tmp_drop / "attempts"), mepnav::Error);  // not an experiment
+  }
+
   // --trained: an experiment of the same schedule with its course step (course seed, time limit and
   // retraining of its own) stands in for training seed 1. Its grassland weights are the ones evaluate
   // trains, bit for bit, so its attempts come out the same, and only training seed 0 is trained.

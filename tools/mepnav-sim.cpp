@@ -5,7 +5,7 @@
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR] [--resume]   (docs/experiment.md)
-//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick] [--trained DIR]] [--arms ...]
+//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick] [--trained DIR] [--drop-training-data]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 //   mepnav-sim compare DIR[,DIR...] DIR[,DIR...] [--arm NAME | --arm-a NAME --arm-b NAME] [--out FILE.md]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
@@ -263,6 +263,7 @@ struct EvaluateArgs {
   std::string worlds;
   std::string reference;
   bool resume = false;
+  bool drop_training_data = false;
   std::vector<std::string> trained;
 };
 
@@ -293,6 +294,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   else if (weights_needed && req.weights.empty()) req.train_seeds = {0, 1, 2};
   req.ensemble = a.ensemble;
   req.resume = a.resume;
+  req.drop_training_data = a.drop_training_data;
   for (const auto& dir : a.trained) req.trained.emplace_back(dir);
   req.course = req.schedule.course;
   req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
@@ -392,6 +394,9 @@ int main(int argc, char** argv) {
   evaluate_sub->add_flag("--resume", evaluate.resume,
                          "continue the trainings of an interrupted evaluation in --out (experiment --resume for each "
                          "train_seed_T with a results.json); the attempts run again");
+  evaluate_sub->add_flag("--drop-training-data", evaluate.drop_training_data,
+                         "after each training, delete its simulated runs, datasets and checkpoints (about 330 MB of a "
+                         "quick training's 340 MB), keeping its weights, logs and results.json");
   evaluate_sub->add_option("--trained", evaluate.trained,
                            "a finished experiment directory (e.g. experiment --quick's --out) whose training stands in "
                            "for its training seed's: its configuration and schedule must be this evaluation's (the same "

@@ -747,6 +747,15 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
       return;
     }
     auto [config, schedule] = training_for(rec.train_seed);
+    if (request.resume && fs::exists(out / rec.dir / kTrainingDataDropped)) {
+      // Finished and dropped by an earlier run: its weights, checked as --trained checks them.
+      const fs::path weights = finished_training_weights(out / rec.dir, config, schedule);
+      rec.weights = fs::relative(weights, out).generic_string();
+      rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
+      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " kept (finished, its data dropped): " +
+               rec.weights);
+      return;
+    }
     schedule.resume = request.resume && fs::exists(out / rec.dir / "results.json");
     PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
     std::ostream stream(&buffer);
@@ -758,6 +767,11 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
     log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " done in " + duration(rec.wall_s) + ": " +
              rec.weights);
+    if (request.drop_training_data) {
+      const std::uintmax_t bytes = drop_training_data(out / rec.dir);
+      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + ": dropped its runs and datasets (" +
+               std::to_string(bytes / 1000000) + " MB)");
+    }
   };
 
   auto run_attempt = [&](const AttemptJob& job) {

@@ -231,6 +231,10 @@ ExperimentResult read_resume_state(const fs::path& out, const Config& config, co
   const std::string source = path.string();
   const std::string text =
       read_text(path, "--resume: nothing to resume (an experiment writes results.json after its first step)");
+  if (fs::exists(out / kTrainingDataDropped))
+    throw Error({(out / kTrainingDataDropped).string()},
+                "--resume: this experiment's runs and datasets were dropped (evaluate --drop-training-data); its "
+                "weights still serve evaluate --trained, or start again with a new --out");
   ExperimentResult prior = experiment_result_from_json(text, source);
   check_recorded_setup(text, prior, config, o, source, "--resume", "give the experiment's --config, or a new --out", {});
   if (prior.pretrain.size() > static_cast<std::size_t>(o.pretrain_iterations) ||
@@ -307,6 +311,39 @@ fs::path finished_training_weights(const fs::path& dir, const Config& config, co
   if (weights.empty()) throw Error({source, 0, 0, "grassland"}, "--trained: the experiment trained no weights");
   if (!fs::exists(weights)) throw Error({source, 0, 0, "grassland"}, "--trained: " + weights.string() + " is missing");
   return weights;
+}
+
+std::uintmax_t drop_training_data(const fs::path& dir) {
+  if (!fs::exists(dir / "results.json"))
+    throw Error({(dir / "results.json").string()}, "drop_training_data: not an experiment's directory (no results.json)");
+  std::uintmax_t bytes = 0;
+  std::error_code ec;
+  const auto remove = [&](const fs::path& p) {
+    if (fs::is_directory(p)) {
+      for (const auto& e : fs::recursive_directory_iterator(p))
+        if (e.is_regular_file()) bytes += e.file_size();
+    } else {
+      bytes += fs::file_size(p);
+    }
+    fs::remove_all(p, ec);
+    if (ec) throw Error({p.string()}, "drop_training_data: cannot remove: " + ec.message());
+  };
+  for (const char* stage : {"pretrain", "grassland"}) {
+    if (!fs::is_directory(dir / stage)) continue;
+    for (const auto& step : fs::directory_iterator(dir / stage)) {
+      if (!step.is_directory()) continue;
+      for (const char* data : {"run", "dataset"})
+        if (fs::exists(step.path() / data)) remove(step.path() / data);
+      for (const auto& f : fs::directory_iterator(step.path()))
+        if (f.is_regular_file() && f.path().extension() == ".checkpoint") remove(f.path());
+    }
+  }
+  io::write_file_atomically(dir / kTrainingDataDropped,
+                            "The simulated runs, datasets and training checkpoints of this experiment's steps were "
+                            "removed (evaluate --drop-training-data): " +
+                                std::to_string(bytes) + " bytes. The weights are kept; experiment --resume cannot "
+                                "continue it.\n");
+  return bytes;
 }
 
 ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions& o, const fs::path& out,

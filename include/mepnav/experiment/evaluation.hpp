@@ -92,6 +92,11 @@ struct EvaluationRequest {
   /// schedule must be this evaluation's for that seed (finished_training_weights; the same weights,
   /// bit for bit), and its seed one of train_seeds. Its weights are copied to OUT/train_seed_T/.
   std::vector<std::filesystem::path> trained;
+  /// evaluate --drop-training-data: after each training finishes, drop_training_data on its
+  /// directory (its runs, datasets and checkpoints, about 330 MB of a quick training's 340 MB; the
+  /// weights, logs and results.json stay). With resume, a training dropped so is taken as finished
+  /// (finished_training_weights) instead of being continued.
+  bool drop_training_data = false;
   CourseOptions course;        ///< scoring and time limit of every attempt
   std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
   int threads = 0;                  ///< worker threads; 0 = std::thread::hardware_concurrency()

@@ -97,6 +97,18 @@ std::filesystem::path finished_training_weights(const std::filesystem::path& dir
 /// field if it is missing or unreadable.
 std::uint64_t recorded_training_seed(const std::filesystem::path& dir);
 
+/// The file drop_training_data leaves in an experiment's directory (what it removed, in bytes).
+inline constexpr const char* kTrainingDataDropped = "training_data_dropped.txt";
+/// Deletes what an experiment in `dir` recorded to train on: every pretraining and grassland step's
+/// simulated run (`run/`: images, logs, counterfactuals.csv), its labeled `dataset/` and its training
+/// checkpoint, and writes DIR/training_data_dropped.txt. Kept: every step's weights, train_log.csv and
+/// loss curve, results.json and report.md. About 330 MB of a quick training's 340 MB (docs/experiment.md);
+/// what evaluate --drop-training-data does after each training. Afterwards the experiment's weights
+/// still serve evaluate --trained and evaluate --resume, but experiment --resume refuses it (its
+/// steps' data are gone). Returns the bytes removed; throws mepnav::Error if DIR/results.json is missing
+/// (not an experiment) or a file cannot be removed.
+std::uintmax_t drop_training_data(const std::filesystem::path& dir);
+
 /// Runs the schedule into out (created if missing). Each step's directory (pretrain/iter_K,
 /// grassland/..., course/...) is deleted and rebuilt (with options.resume: each step results.json
 /// does not list yet); nothing else in out is touched.
