@@ -437,6 +437,42 @@ void paper_head_golden(const Config& cfg, int B, int N, const std::vector<double
   for (int i = 0; i < N; ++i) EXPECT_NEAR(out[i], want_plan[i], tolerance * std::abs(want_plan[i])) << i;
 }
 
+// "Valid" convolutions with floor division read only part of the image (docs/network.md, "What the
+// convolutions read"): the quick network's kernels 5-3-3 and strides 2-2-2 on 64 x 48 read columns
+// 0-56 and rows 0-40, so a change in the right or bottom seven never reaches tau~; at 65 x 49 every
+// pixel does.
+TEST(ModelErrorNet, ValidConvolutionsReadOnlyTheColumnsAndRowsTheirStridesReach) {
+  const auto tau_after_change = [](int rows, int cols, int row, int col) {
+    Config cfg;
+    cfg.network.image_rows = rows;
+    cfg.network.image_cols = cols;
+    cfg.network.conv_channels = {8, 16, 16};
+    cfg.network.conv_kernels = {5, 3, 3};
+    cfg.network.conv_strides = {2, 2, 2};
+    cfg.network.image_fc = 16;
+    cfg.network.image_embedding = 8;
+    ModelErrorNet<double> net(NetworkShape::from_config(cfg));
+    net.initialize(5);
+    std::mt19937_64 rng(3);
+    std::vector<double> images(net.image_size()), actions(std::size_t(net.horizon()) * 2, 0.4);
+    for (auto& x : images) x = 2 * u01(rng) - 1;
+    ModelErrorNet<double>::Workspace ws;
+    double before = 0, after = 0;
+    net.forward(images.data(), actions.data(), 1, ws, &before);
+    for (int c = 0; c < net.input_channels(); ++c) images[(std::size_t(c) * rows + row) * cols + col] += 1.5;
+    net.forward(images.data(), actions.data(), 1, ws, &after);
+    return after - before;
+  };
+  EXPECT_EQ(tau_after_change(48, 64, 10, 57), 0.0);
+  EXPECT_EQ(tau_after_change(48, 64, 10, 63), 0.0);
+  EXPECT_EQ(tau_after_change(48, 64, 41, 20), 0.0);
+  EXPECT_EQ(tau_after_change(48, 64, 47, 20), 0.0);
+  EXPECT_NE(tau_after_change(48, 64, 10, 56), 0.0);
+  EXPECT_NE(tau_after_change(48, 64, 40, 20), 0.0);
+  EXPECT_NE(tau_after_change(49, 65, 10, 64), 0.0);
+  EXPECT_NE(tau_after_change(49, 65, 48, 20), 0.0);
+}
+
 TEST(ModelErrorNet, PaperHeadOutputsUnchanged) {
   paper_head_golden<double>(test::tiny_network_config(), 3, 5,
                             {0x1.7d1f7a146a31cp-2, 0x1.cc12f38dbccfcp-3, 0x1.8d849a617f519p-2},
