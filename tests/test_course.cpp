@@ -4,6 +4,7 @@
 
 #include <array>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -257,18 +258,28 @@ TEST(GeometricObstacles, RigidObstaclesAndTallGrassOnly) {
   EXPECT_EQ(mepnav::experiment::geometric_obstacles(world, 1.0, 0.5).size(), world.obstacles().size());
 }
 
-TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
-  mepnav::test::TempDir tmp;
-  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+// A short attempt's request and a configuration with a 32 x 24 camera (cheap frames).
+mepnav::Config small_camera_config() {
   mepnav::Config config;
   config.camera.image_width = 32;
   config.camera.image_height = 24;
+  return config;
+}
+mepnav::experiment::CourseRequest short_request(mepnav::experiment::CourseMethod method, const std::filesystem::path& out,
+                                                double time_limit_s, double picture_every_s) {
   mepnav::experiment::CourseRequest req;
-  req.method = mepnav::experiment::CourseMethod::kGoalOnly;
-  req.out = tmp / "c";
-  req.options.time_limit_s = 40;
-  req.options.picture_every_s = 5;
-  const auto r = mepnav::experiment::run_course(world, config, req);
+  req.method = method;
+  req.out = out;
+  req.options.time_limit_s = time_limit_s;
+  req.options.picture_every_s = picture_every_s;
+  return req;
+}
+
+TEST(RunCourse, GoalOnlyOnTheTinyWorldWritesEverything) {
+  mepnav::test::TempDir tmp;
+  const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
+  const auto req = short_request(mepnav::experiment::CourseMethod::kGoalOnly, tmp / "c", 40, 5);
+  const auto r = mepnav::experiment::run_course(world, small_camera_config(), req);
   EXPECT_EQ(r.waypoints_total, 2);
   EXPECT_LE(r.time_s, 40.0 + 1e-6);
   EXPECT_GT(r.path_length_m, 0.5);
@@ -288,14 +299,9 @@ TEST(RunCourse, ViewLimitedOraclesDriveTheTinyWorld) {
   const auto world = mepnav::sim::World::load((mepnav::test::source_dir() / "worlds/tiny.yaml").string());
   for (const auto view : {mepnav::OracleView::kFrames, mepnav::OracleView::kSeen}) {
     mepnav::test::TempDir tmp;
-    mepnav::Config config;
-    config.camera.image_width = 32;
-    config.camera.image_height = 24;
+    mepnav::Config config = small_camera_config();
     config.sim.oracle_view = view;
-    mepnav::experiment::CourseRequest req;
-    req.method = mepnav::experiment::CourseMethod::kOracle;
-    req.out = tmp / "c";
-    req.options.time_limit_s = 20;
+    const auto req = short_request(mepnav::experiment::CourseMethod::kOracle, tmp / "c", 20, 0);
     const auto r = mepnav::experiment::run_course(world, config, req);
     EXPECT_GE(r.waypoints_reached, 1) << mepnav::to_string(view);
     EXPECT_TRUE(std::filesystem::exists(tmp / "c" / "course.json"));
@@ -311,15 +317,8 @@ TEST(RunCourse, AContactRecordsTheObstacleAndWhenTheCameraLastDrewIt) {
       "obstacles:\n  - {type: rock, center: [-5, 5], radius: 0.3}\n  - {type: shrub, center: [3, 0], radius: 0.6, height: 1.0}\n"
       "waypoints: [[6, 0]]\n",
       "line.yaml");
-  mepnav::Config config;
-  config.camera.image_width = 32;
-  config.camera.image_height = 24;
-  mepnav::experiment::CourseRequest req;
-  req.method = mepnav::experiment::CourseMethod::kGoalOnly;
-  req.out = tmp / "c";
-  req.options.time_limit_s = 15;
-  req.options.picture_every_s = 0;
-  const auto r = mepnav::experiment::run_course(world, config, req);
+  const auto req = short_request(mepnav::experiment::CourseMethod::kGoalOnly, tmp / "c", 15, 0);
+  const auto r = mepnav::experiment::run_course(world, small_camera_config(), req);
   ASSERT_GE(r.collisions, 1);
   ASSERT_EQ(r.contact_obstacles.size(), r.collision_times_s.size());
   EXPECT_EQ(r.contact_obstacles[0], 1);

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <utility>
 
 #include "mepnav/error.hpp"
 #include "mepnav/experiment/evaluation.hpp"
@@ -432,6 +433,19 @@ TEST(Summarise, PairsLearnedTrainingSeedsWithTheBaselineOfTheSameCourseSeed) {
   EXPECT_DOUBLE_EQ(base.collisions_interval.upper, 1.0);
 }
 
+// evaluation.md and evaluation.json of summarised attempts, as evaluate writes them.
+std::pair<std::string, nlohmann::json> written(const std::vector<ex::AttemptRecord>& attempts,
+                                               const std::vector<ex::ArmSummary>& sums, const std::vector<ex::Arm>& arms,
+                                               const std::string& reference) {
+  ex::EvaluationResult result;
+  result.reference = reference;
+  result.attempts = attempts;
+  result.arms = sums;
+  ex::EvaluationRequest request;
+  request.arms = arms;
+  return {result.to_markdown(request), nlohmann::json::parse(result.to_json(request))};
+}
+
 // The shadow oracle pooled over an arm's attempts: contacts pooled, the other two medians over attempts;
 // an arm without a shadow log (a baseline) has none and no row in evaluation.md.
 TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
@@ -468,17 +482,10 @@ TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
   EXPECT_EQ(sums[1].shadow_contacts, 0);
   EXPECT_TRUE(std::isnan(sums[1].rank_correlation_median));
   EXPECT_TRUE(std::isnan(sums[1].contact_favourite_tau_median));
-  ex::EvaluationResult result;
-  result.reference = "learned";
-  result.attempts = attempts;
-  result.arms = sums;
-  ex::EvaluationRequest request;
-  request.arms = arms;
-  const std::string md = result.to_markdown(request);
+  const auto [md, j] = written(attempts, sums, arms, "learned");
   EXPECT_CONTAINS(md, "## Shadow oracle");
   EXPECT_CONTAINS(md, "| learned | 4 (3) | 0.20 | 1.00 | 0.60 | 0.150 |");
   EXPECT_EQ(md.find("| goal-only | 5"), std::string::npos);
-  const auto j = nlohmann::json::parse(result.to_json(request));
   EXPECT_EQ(j["arms"][0]["shadow"]["contacts"], 3);
   EXPECT_TRUE(j["arms"][1]["shadow"]["rank_correlation_median"].is_null());
 }
@@ -514,17 +521,10 @@ TEST(Summarise, CountsWhatTheCameraShowedOfTheTouchedObstacles) {
   EXPECT_EQ(sums[0].contacts_never_shown, 1);
   EXPECT_EQ(sums[0].contacts_unidentified, 1);
   EXPECT_EQ(sums[1].contacts_recorded, 0);
-  ex::EvaluationResult result;
-  result.reference = "oracle";
-  result.attempts = attempts;
-  result.arms = sums;
-  ex::EvaluationRequest request;
-  request.arms = arms;
-  const std::string md = result.to_markdown(request);
+  const auto [md, j] = written(attempts, sums, arms, "oracle");
   EXPECT_CONTAINS(md, "## What the camera showed of the touched obstacles");
   EXPECT_CONTAINS(md, "| oracle | 5 | 2 | 1 | 1 | 1 |");
   EXPECT_EQ(md.find("| goal-only | 0 |"), std::string::npos);
-  const auto j = nlohmann::json::parse(result.to_json(request));
   EXPECT_EQ(j["arms"][0]["contacts_shown"]["recently"], 2);
   EXPECT_EQ(j["arms"][1]["contacts_shown"]["recorded"], 0);
 }
