@@ -395,8 +395,8 @@ int main(int argc, char** argv) {
                          "continue the trainings of an interrupted evaluation in --out (experiment --resume for each "
                          "train_seed_T with a results.json); the attempts run again");
   evaluate_sub->add_flag("--drop-training-data", evaluate.drop_training_data,
-                         "after each training, delete its simulated runs, datasets and checkpoints (about 330 MB of a "
-                         "quick training's 340 MB), keeping its weights, logs and results.json");
+                         "after each training, delete its simulated runs, datasets and checkpoints (about 260 of a "
+                         "quick training's 265 MB), keeping its weights, logs and results.json");
   evaluate_sub->add_option("--trained", evaluate.trained,
                            "a finished experiment directory (e.g. experiment --quick's --out) whose training stands in "
                            "for its training seed's: its configuration and schedule must be this evaluation's (the same "

@@ -93,7 +93,7 @@ struct EvaluationRequest {
   /// bit for bit), and its seed one of train_seeds. Its weights are copied to OUT/train_seed_T/.
   std::vector<std::filesystem::path> trained;
   /// evaluate --drop-training-data: after each training finishes, drop_training_data on its
-  /// directory (its runs, datasets and checkpoints, about 330 MB of a quick training's 340 MB; the
+  /// directory (its runs, datasets and checkpoints, about 260 of a quick training's 265 MB; the
   /// weights, logs and results.json stay). With resume, a training dropped so is taken as finished
   /// (finished_training_weights) instead of being continued.
   bool drop_training_data = false;

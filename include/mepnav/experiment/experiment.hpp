@@ -102,7 +102,7 @@ inline constexpr const char* kTrainingDataDropped = "training_data_dropped.txt";
 /// Deletes what an experiment in `dir` recorded to train on: every pretraining and grassland step's
 /// simulated run (`run/`: images, logs, counterfactuals.csv), its labeled `dataset/` and its training
 /// checkpoint, and writes DIR/training_data_dropped.txt. Kept: every step's weights, train_log.csv and
-/// loss curve, results.json and report.md. About 330 MB of a quick training's 340 MB (docs/experiment.md);
+/// loss curve, results.json and report.md. About 260 of a quick training's 265 MB (docs/experiment.md);
 /// what evaluate --drop-training-data does after each training. Afterwards the experiment's weights
 /// still serve evaluate --trained and evaluate --resume, but experiment --resume refuses it (its
 /// steps' data are gone). Returns the bytes removed; throws mepnav::Error if DIR/results.json is missing
