@@ -11,6 +11,16 @@ std::string error_of(const std::string& yaml) {
   return test::error_of([&] { parse_config(yaml, "mepnav.yaml"); });
 }
 
+// A configuration recorded before a key existed (to_yaml of the defaults without that key's line,
+// as an older results.json holds it) reads back as today's defaults.
+void expect_recorded_without_reads_the_same(const std::string& line) {
+  const std::string now = to_yaml(Config{});
+  const auto at = now.find(line);
+  ASSERT_NE(at, std::string::npos) << now;
+  const std::string recorded_before_the_key = now.substr(0, at) + now.substr(at + line.size());
+  EXPECT_EQ(to_yaml(parse_config(recorded_before_the_key)), now);
+}
+
 TEST(Config, DefaultsAreThePapers) {
   const Config c;
   EXPECT_DOUBLE_EQ(c.model.dt, 0.1);
@@ -174,13 +184,9 @@ TEST(Config, Fc1WeightsKey) {
   EXPECT_EQ(to_json(bf16), to_json(NetworkOptions{}));
   EXPECT_EQ(to_json(bf16).find("fc1"), std::string::npos) << to_json(bf16);
 
+  expect_recorded_without_reads_the_same("  fc1_weights: float\n");
   Config c;
   const std::string now = to_yaml(c);
-  const std::string line = "  fc1_weights: float\n";
-  const auto at = now.find(line);
-  ASSERT_NE(at, std::string::npos) << now;
-  const std::string recorded_before_the_key = now.substr(0, at) + now.substr(at + line.size());
-  EXPECT_EQ(to_yaml(parse_config(recorded_before_the_key)), now);
   c.network.fc1_weights = Fc1Weights::kBf16;
   EXPECT_NE(to_yaml(c), now);  // bf16 changes predictions: a recorded float run is another configuration
   EXPECT_EQ(to_yaml(parse_config(to_yaml(c))), to_yaml(c));
@@ -194,12 +200,8 @@ TEST(Config, OracleViewKey) {
   EXPECT_EQ(parse_config("sim:\n  oracle_view: seen\n").sim.oracle_view, OracleView::kSeen);
   EXPECT_EQ(error_of("sim:\n  oracle_view: camera\n"),
             "mepnav.yaml:2:16: field 'sim.oracle_view': expected one of exact, frames, seen, got 'camera'");
+  expect_recorded_without_reads_the_same("  oracle_view: exact\n");
   Config c;
-  const std::string now = to_yaml(c);
-  const std::string line = "  oracle_view: exact\n";
-  const auto at = now.find(line);
-  ASSERT_NE(at, std::string::npos) << now;
-  EXPECT_EQ(to_yaml(parse_config(now.substr(0, at) + now.substr(at + line.size()))), now);
   c.sim.oracle_view = OracleView::kSeen;
   EXPECT_EQ(parse_config(to_yaml(c)).sim.oracle_view, OracleView::kSeen);
   EXPECT_EQ(to_string(OracleView::kFrames), "frames");

@@ -446,15 +446,21 @@ std::pair<std::string, nlohmann::json> written(const std::vector<ex::AttemptReco
   return {result.to_markdown(request), nlohmann::json::parse(result.to_json(request))};
 }
 
+// n attempts of a standard arm (arm = method) on a five-waypoint course, everything else default.
+std::vector<ex::AttemptRecord> blank_attempts(const std::string& arm, int n) {
+  std::vector<ex::AttemptRecord> attempts(static_cast<std::size_t>(n));
+  for (auto& a : attempts) {
+    a.arm = arm;
+    a.method = arm;
+    a.result.waypoints_total = 5;
+  }
+  return attempts;
+}
+
 // The shadow oracle pooled over an arm's attempts: contacts pooled, the other two medians over attempts;
 // an arm without a shadow log (a baseline) has none and no row in evaluation.md.
 TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
-  std::vector<ex::AttemptRecord> attempts(3);
-  for (auto& a : attempts) {
-    a.arm = "learned";
-    a.method = "learned";
-    a.result.waypoints_total = 5;
-  }
+  std::vector<ex::AttemptRecord> attempts = blank_attempts("learned", 3);
   attempts[0].result.collisions = 2;
   attempts[0].result.contact_favourite_tau = {0.1, 0.3};
   attempts[0].result.contact_favourite_oracle_tau = {1.0, 2.0};
@@ -494,12 +500,7 @@ TEST(Summarise, PoolsTheShadowOracleOverAnArmsAttempts) {
 // contact_last_drawn_s) pooled over an arm's attempts, by hand: within the history's 1.5 s (the
 // boundary included), only earlier, never, no obstacle found; an arm without records has no row.
 TEST(Summarise, CountsWhatTheCameraShowedOfTheTouchedObstacles) {
-  std::vector<ex::AttemptRecord> attempts(2);
-  for (auto& a : attempts) {
-    a.arm = "oracle";
-    a.method = "oracle";
-    a.result.waypoints_total = 5;
-  }
+  std::vector<ex::AttemptRecord> attempts = blank_attempts("oracle", 2);
   attempts[0].result.collisions = 3;
   attempts[0].result.collision_times_s = {10, 20, 30};
   attempts[0].result.contact_obstacles = {4, 4, -1};

@@ -151,10 +151,7 @@ bool Navigator::nearest_frames(double t, std::vector<cv::Mat>& frames, std::vect
   times.resize(count);
   for (int k = 0; k < count; ++k) {
     const double target = t - k * spacing;
-    // Nearest buffered time to target (the buffer is sorted).
-    auto it = std::lower_bound(images_.begin(), images_.end(), target,
-                               [](const auto& item, double value) { return item.first < value; });
-    if (it == images_.end() || (it != images_.begin() && target - std::prev(it)->first < it->first - target)) --it;
+    const auto it = nearest_in_time(images_.begin(), images_.end(), target);  // images_ is not empty
     if (std::fabs(it->first - target) > tolerance) {
       message = "no image near t - " + std::to_string(k) + " x " + seconds(spacing) + " (nearest is " +
                 seconds(std::fabs(it->first - target)) + " away, navigator.max_image_age " + seconds(tolerance) + ")";

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "mepnav/error.hpp"
+#include "mepnav/plan/navigator.hpp"
 #include "mepnav/sim/counterfactual.hpp"
 
 namespace mepnav::sim {
@@ -19,15 +20,26 @@ OraclePredictor::OraclePredictor(const Config& config, const SimRobot* robot)
       labeler_(config.model, config.label),
       canonical_(config.model),
       horizon_(config.label.horizon),
-      history_frames_(config.label.history_frames) {}
+      history_frames_(config.label.history_frames) {
+  attach(robot);
+}
+
+void OraclePredictor::attach(const SimRobot* robot, std::function<double()> clock) {
+  robot_ = robot;
+  clock_ = std::move(clock);
+  frames_.clear();
+  known_.assign(view_ != OracleView::kExact && robot_ ? robot_->world().obstacles().size() : 0, 0);
+}
+
+void OraclePredictor::mark_known(const std::vector<int>& obstacles) {
+  for (const int i : obstacles)
+    if (i >= 0 && static_cast<std::size_t>(i) < known_.size()) known_[static_cast<std::size_t>(i)] = 1;
+}
 
 void OraclePredictor::observe_frame(double t, const std::vector<int>& drawn_obstacles) {
   if (view_ == OracleView::kExact || !robot_) return;
-  const std::size_t count = robot_->world().obstacles().size();
-  if (known_.size() != count) known_.assign(count, 0);
   if (view_ == OracleView::kSeen) {
-    for (int i : drawn_obstacles)
-      if (i >= 0 && static_cast<std::size_t>(i) < count) known_[static_cast<std::size_t>(i)] = 1;
+    mark_known(drawn_obstacles);
     return;
   }
   frames_.emplace_back(t, drawn_obstacles);
@@ -41,19 +53,14 @@ void OraclePredictor::set_image_history(const std::vector<cv::Mat>& frames) {
     throw Error("the oracle expects " + std::to_string(history_frames_) + " images per history, got " +
                 std::to_string(frames.size()));
   if (view_ != OracleView::kFrames || !robot_) return;
-  const std::size_t count = robot_->world().obstacles().size();
-  known_.assign(count, 0);
+  std::fill(known_.begin(), known_.end(), std::uint8_t{0});
   if (frames_.empty()) return;
   const double now = clock_ ? clock_() : frames_.back().first;
-  // The frame nearest t - k spacing for k = 0..m, within the tolerance (Navigator::nearest_frames).
+  // The frame nearest t - k spacing for k = 0..m, within the tolerance, by Navigator's rule.
   for (int k = 0; k < history_frames_; ++k) {
     const double target = now - k * frame_spacing_;
-    const std::pair<double, std::vector<int>>* nearest = nullptr;
-    for (const auto& f : frames_)
-      if (!nearest || std::fabs(f.first - target) < std::fabs(nearest->first - target)) nearest = &f;
-    if (std::fabs(nearest->first - target) > frame_tolerance_) continue;
-    for (int i : nearest->second)
-      if (i >= 0 && static_cast<std::size_t>(i) < count) known_[static_cast<std::size_t>(i)] = 1;
+    const auto nearest = nearest_in_time(frames_.begin(), frames_.end(), target);
+    if (std::fabs(nearest->first - target) <= frame_tolerance_) mark_known(nearest->second);
   }
 }
 
@@ -66,8 +73,6 @@ void OraclePredictor::predict(const Eigen::ArrayXXf& v, const Eigen::ArrayXXf& o
   }
   controls_.resize(h, 2);
   // Exact: every obstacle. View-limited: only the known ones (none known yet: none stop the probe).
-  const std::size_t count = robot_->world().obstacles().size();
-  if (view_ != OracleView::kExact && known_.size() != count) known_.assign(count, 0);
   const std::uint8_t* known = view_ == OracleView::kExact ? nullptr : known_.data();
   for (Eigen::Index i = 0; i < n; ++i) {
     for (Eigen::Index t = 0; t < h; ++t) controls_.row(t) << double(v(i, t)), double(omega(i, t));

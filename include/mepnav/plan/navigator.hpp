@@ -4,7 +4,9 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cstddef>
+#include <iterator>
 #include <deque>
 #include <memory>
 #include <string>
@@ -20,6 +22,17 @@
 #include "mepnav/plan/rewards.hpp"
 
 namespace mepnav {
+
+/// The entry nearest `target` among [first, last), sorted by ascending time `->first` (a pair's
+/// first: seconds); a tie goes to the later entry; last if the range is empty. The one rule by which
+/// Navigator picks its history frames and the view-limited oracle (sim/oracle.hpp) the same frames.
+template <class It>
+It nearest_in_time(It first, It last, double target) {
+  auto it = std::lower_bound(first, last, target, [](const auto& item, double value) { return item.first < value; });
+  if (it == first) return it;
+  if (it == last || target - std::prev(it)->first < it->first - target) --it;
+  return it;
+}
 
 enum class NavStatus {
   kOk,                 ///< a planned command

@@ -46,10 +46,7 @@ class OraclePredictor : public ErrorPredictor {
   OraclePredictor(const Config& config, const SimRobot* robot = nullptr);
   /// clock: the simulated time (s) at which the history is set; only the view-limited modes use it
   /// (empty: the newest observed frame's time).
-  void attach(const SimRobot* robot, std::function<double()> clock = {}) {
-    robot_ = robot;
-    clock_ = std::move(clock);
-  }
+  void attach(const SimRobot* robot, std::function<double()> clock = {});
   OracleView view() const { return view_; }
   /// A rendered frame at time t (s) showed these obstacles (indices into the attached robot's
   /// World::obstacles()). Ignored in the exact mode; out-of-range indices are ignored.
@@ -72,7 +69,10 @@ class OraclePredictor : public ErrorPredictor {
   OracleView view_;
   double frame_spacing_, frame_tolerance_;  // s: label.history_spacing model.dt, navigator.max_image_age
   std::deque<std::pair<double, std::vector<int>>> frames_;  // frames mode: recent (t, drawn obstacles)
-  std::vector<std::uint8_t> known_;  // per obstacle: known to the probes (frames, seen)
+  // Per obstacle of the attached robot's world: known to the probes (frames, seen; sized by attach,
+  // empty in the exact mode or without a robot).
+  std::vector<std::uint8_t> known_;
+  void mark_known(const std::vector<int>& obstacles);  // sets known_ for the in-range indices
   ModelErrorLabeler labeler_;
   DubinsModeld canonical_;
   int horizon_, history_frames_;
