@@ -147,17 +147,6 @@ TEST(WorldLimits, ScanlineRasterEqualsTheExactTest) {  // the polygon fill that 
 
 // ---------------------------------------------------------------- 3, 7, 8: safetensors
 
-std::string raw_file(const std::string& header, const std::string& data) {
-  std::string out(8, '\0');
-  const std::uint64_t n = header.size();
-  for (int i = 0; i < 8; ++i) out[i] = static_cast<char>((n >> (8 * i)) & 0xff);
-  return out + header + data;
-}
-std::string floats(std::initializer_list<float> values) {
-  std::string s;
-  for (float f : values) s.append(reinterpret_cast<const char*>(&f), 4);
-  return s;
-}
 std::string safetensors_error(const std::string& bytes) {
   return error_of([&] { nn::parse_safetensors(bytes, "w.safetensors"); });
 }
@@ -166,17 +155,17 @@ TEST(SafetensorsLimits, DeepNestingIsRejectedWithoutStackOverflow) {  // defect 
   const int depth = 100000;
   const std::string shape = std::string(depth, '[') + std::string(depth, ']');
   const std::string e =
-      safetensors_error(raw_file("{\"a\": {\"dtype\": \"F32\", \"shape\": " + shape + ", \"data_offsets\": [0, 0]}}", ""));
+      safetensors_error(test::safetensors_file_bytes("{\"a\": {\"dtype\": \"F32\", \"shape\": " + shape + ", \"data_offsets\": [0, 0]}}", ""));
   EXPECT_CONTAINS(e, "w.safetensors: ");
   EXPECT_CONTAINS(e, "nests deeper than the limit of 64");
   // Brackets inside strings do not count.
   const std::string name(200, '[');
   EXPECT_NO_THROW(nn::parse_safetensors(
-      raw_file("{\"" + name + "\": {\"dtype\": \"F32\", \"shape\": [1], \"data_offsets\": [0, 4]}}", floats({1})), "ok"));
+      test::safetensors_file_bytes("{\"" + name + "\": {\"dtype\": \"F32\", \"shape\": [1], \"data_offsets\": [0, 4]}}", test::float_bytes({1})), "ok"));
 }
 
 TEST(SafetensorsLimits, HeaderLengthIsBounded) {
-  std::string bytes = raw_file("{}", "");
+  std::string bytes = test::safetensors_file_bytes("{}", "");
   const std::uint64_t n = nn::kSafetensorsMaxHeaderBytes + 1;
   for (int i = 0; i < 8; ++i) bytes[i] = static_cast<char>((n >> (8 * i)) & 0xff);
   EXPECT_CONTAINS(safetensors_error(bytes), "exceeds the limit of 100000000 bytes");
@@ -185,21 +174,21 @@ TEST(SafetensorsLimits, HeaderLengthIsBounded) {
 TEST(SafetensorsLimits, NonFiniteWeightsAreRejectedNamingTheTensor) {  // defect 7
   const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
   const std::string header = "{\"fc.weight\": {\"dtype\": \"F32\", \"shape\": [3], \"data_offsets\": [0, 12]}}";
-  std::string e = safetensors_error(raw_file(header, floats({1, nan, 2})));
+  std::string e = safetensors_error(test::safetensors_file_bytes(header, test::float_bytes({1, nan, 2})));
   EXPECT_CONTAINS(e, "field 'fc.weight': element 1 is NaN");
-  e = safetensors_error(raw_file(header, floats({1, 2, -inf})));
+  e = safetensors_error(test::safetensors_file_bytes(header, test::float_bytes({1, 2, -inf})));
   EXPECT_CONTAINS(e, "field 'fc.weight': element 2 is infinite");
 }
 
 TEST(SafetensorsLimits, ShapeProductOverflowIsRejected) {  // defect 8: 2^32 x 2^32 wrapped to 0
   const std::string e = safetensors_error(
-      raw_file("{\"a\": {\"dtype\": \"F32\", \"shape\": [4294967296, 4294967296], \"data_offsets\": [0, 0]}}", ""));
+      test::safetensors_file_bytes("{\"a\": {\"dtype\": \"F32\", \"shape\": [4294967296, 4294967296], \"data_offsets\": [0, 0]}}", ""));
   EXPECT_CONTAINS(e, "field 'a': shape [4294967296,4294967296] has more than the limit of 2^40 elements");
 }
 
 TEST(SafetensorsLimits, DimensionBeyondInt64IsRejected) {  // defect 8: stored negative
   const std::string e = safetensors_error(
-      raw_file("{\"a\": {\"dtype\": \"F32\", \"shape\": [9223372036854775808, 0], \"data_offsets\": [0, 0]}}", ""));
+      test::safetensors_file_bytes("{\"a\": {\"dtype\": \"F32\", \"shape\": [9223372036854775808, 0], \"data_offsets\": [0, 0]}}", ""));
   EXPECT_CONTAINS(e, "field 'a': shape");
   EXPECT_CONTAINS(e, "limit of 2^40");
 }
@@ -209,13 +198,13 @@ TEST(SafetensorsLimits, OverlapAroundAnEmptyTensorIsFound) {  // defect 8
       "{\"a\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 8]},"
       " \"e\": {\"dtype\": \"F32\", \"shape\": [0], \"data_offsets\": [4, 4]},"
       " \"b\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [4, 12]}}";
-  EXPECT_CONTAINS(safetensors_error(raw_file(header, floats({1, 2, 3}))), "field 'b': data overlaps tensor 'a'");
+  EXPECT_CONTAINS(safetensors_error(test::safetensors_file_bytes(header, test::float_bytes({1, 2, 3}))), "field 'b': data overlaps tensor 'a'");
   // An empty tensor inside another one's bytes overlaps nothing.
   const std::string fine =
       "{\"a\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 8]},"
       " \"e\": {\"dtype\": \"F32\", \"shape\": [0], \"data_offsets\": [4, 4]},"
       " \"b\": {\"dtype\": \"F32\", \"shape\": [1], \"data_offsets\": [8, 12]}}";
-  EXPECT_NO_THROW(nn::parse_safetensors(raw_file(fine, floats({1, 2, 3})), "fine"));
+  EXPECT_NO_THROW(nn::parse_safetensors(test::safetensors_file_bytes(fine, test::float_bytes({1, 2, 3})), "fine"));
 }
 
 TEST(SafetensorsLimits, LongShapeInAMessageIsShortened) {
@@ -223,7 +212,7 @@ TEST(SafetensorsLimits, LongShapeInAMessageIsShortened) {
   for (int i = 0; i < 100000; ++i) shape += (i ? ",1" : "1");
   shape += ",-1]";
   const std::string e =
-      safetensors_error(raw_file("{\"a\": {\"dtype\": \"F32\", \"shape\": " + shape + ", \"data_offsets\": [0, 0]}}", ""));
+      safetensors_error(test::safetensors_file_bytes("{\"a\": {\"dtype\": \"F32\", \"shape\": " + shape + ", \"data_offsets\": [0, 0]}}", ""));
   EXPECT_LT(e.size(), 400u) << e.substr(0, 400);
 }
 

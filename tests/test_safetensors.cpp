@@ -16,19 +16,6 @@ namespace {
 using namespace mepnav;
 using namespace mepnav::nn;
 
-std::string raw_file(const std::string& header, const std::string& data) {
-  std::string out(8, '\0');
-  const std::uint64_t n = header.size();
-  for (int i = 0; i < 8; ++i) out[i] = static_cast<char>((n >> (8 * i)) & 0xff);
-  return out + header + data;
-}
-
-std::string floats(std::initializer_list<float> values) {
-  std::string s;
-  for (float f : values) s.append(reinterpret_cast<const char*>(&f), 4);
-  return s;
-}
-
 void expect_parse_error(const std::string& bytes, const std::string& needle, const std::string& field = "") {
   try {
     parse_safetensors(bytes, "bad.safetensors");
@@ -70,53 +57,53 @@ TEST(Safetensors, RoundTrip) {
 TEST(Safetensors, TooShort) { expect_parse_error("abc", "fewer than the 8-byte header length"); }
 
 TEST(Safetensors, HeaderLengthBeyondFile) {
-  std::string bytes = raw_file("{}", "");
+  std::string bytes = test::safetensors_file_bytes("{}", "");
   bytes[0] = 100;
   expect_parse_error(bytes, "header length 100 exceeds the 2 bytes");
 }
 
-TEST(Safetensors, HeaderNotJson) { expect_parse_error(raw_file("{\"a\": ", ""), "header is not valid JSON"); }
+TEST(Safetensors, HeaderNotJson) { expect_parse_error(test::safetensors_file_bytes("{\"a\": ", ""), "header is not valid JSON"); }
 
-TEST(Safetensors, HeaderNotObject) { expect_parse_error(raw_file("[1, 2]", ""), "not a JSON object"); }
+TEST(Safetensors, HeaderNotObject) { expect_parse_error(test::safetensors_file_bytes("[1, 2]", ""), "not a JSON object"); }
 
 TEST(Safetensors, UnsupportedDtype) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F16", "shape": [2], "data_offsets": [0, 4]}})", "abcd"),
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F16", "shape": [2], "data_offsets": [0, 4]}})", "abcd"),
                      "dtype 'F16' is not supported", "w");
 }
 
 TEST(Safetensors, MissingKey) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F32", "shape": [1]}})", "abcd"), "has no 'data_offsets'", "w");
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F32", "shape": [1]}})", "abcd"), "has no 'data_offsets'", "w");
 }
 
 TEST(Safetensors, BadShape) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F32", "shape": [-1], "data_offsets": [0, 4]}})", "abcd"),
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F32", "shape": [-1], "data_offsets": [0, 4]}})", "abcd"),
                      "shape must be an array of non-negative integers", "w");
 }
 
 TEST(Safetensors, OffsetsOutOfRange) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}})", floats({1})),
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]}})", test::float_bytes({1})),
                      "run past the end of the data (4 bytes", "w");
 }
 
 TEST(Safetensors, OffsetsReversed) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F32", "shape": [0], "data_offsets": [4, 0]}})", floats({1})),
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F32", "shape": [0], "data_offsets": [4, 0]}})", test::float_bytes({1})),
                      "begin > end", "w");
 }
 
 TEST(Safetensors, SizeDisagreesWithShape) {
-  expect_parse_error(raw_file(R"({"w": {"dtype": "F32", "shape": [3], "data_offsets": [0, 8]}})", floats({1, 2})),
+  expect_parse_error(test::safetensors_file_bytes(R"({"w": {"dtype": "F32", "shape": [3], "data_offsets": [0, 8]}})", test::float_bytes({1, 2})),
                      "span 8 bytes but shape [3] of F32 needs 12", "w");
 }
 
 TEST(Safetensors, OverlappingTensors) {
-  expect_parse_error(raw_file(R"({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]},
+  expect_parse_error(test::safetensors_file_bytes(R"({"a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]},
                                  "b": {"dtype": "F32", "shape": [2], "data_offsets": [4, 12]}})",
-                              floats({1, 2, 3})),
+                              test::float_bytes({1, 2, 3})),
                      "data overlaps tensor 'a'", "b");
 }
 
 TEST(Safetensors, MetadataValueNotString) {
-  expect_parse_error(raw_file(R"({"__metadata__": {"epochs": 3}})", ""), "value must be a string", "__metadata__.epochs");
+  expect_parse_error(test::safetensors_file_bytes(R"({"__metadata__": {"epochs": 3}})", ""), "value must be a string", "__metadata__.epochs");
 }
 
 TEST(Safetensors, MissingFile) {
@@ -145,10 +132,10 @@ std::string pytorch_style_file(const ModelErrorNet<float>& net, const std::strin
   }
   if (!add.empty()) {
     const std::size_t begin = data.size();
-    data += floats({1});
+    data += test::float_bytes({1});
     header[add] = {{"dtype", "F32"}, {"shape", {1}}, {"data_offsets", {begin, data.size()}}};
   }
-  return raw_file(header.dump(), data);
+  return test::safetensors_file_bytes(header.dump(), data);
 }
 
 void write(const std::filesystem::path& p, const std::string& bytes) {

@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cstdint>
 #include <filesystem>
+#include <initializer_list>
 #include <random>
 #include <string>
 #include <unistd.h>
@@ -25,6 +27,22 @@ template <class F> std::string error_of(F&& f) {
   }
   ADD_FAILURE() << "expected a mepnav::Error";
   return "";
+}
+
+/// The bytes of a safetensors file: the 8-byte little-endian header length, the JSON header, the data
+/// (for tests that write broken files by hand).
+inline std::string safetensors_file_bytes(const std::string& header, const std::string& data) {
+  std::string out(8, '\0');
+  const std::uint64_t n = header.size();
+  for (int i = 0; i < 8; ++i) out[i] = static_cast<char>((n >> (8 * i)) & 0xff);
+  return out + header + data;
+}
+
+/// The native (little-endian on every supported host) bytes of float32 values, a tensor's data.
+inline std::string float_bytes(std::initializer_list<float> values) {
+  std::string s;
+  for (float f : values) s.append(reinterpret_cast<const char*>(&f), 4);
+  return s;
 }
 
 /// The repo's root and ../shared/data (real recorded data; tests that need it GTEST_SKIP when absent).

@@ -73,9 +73,8 @@ BENCHMARK(BM_PlanningEvaluation)->Arg(128)->Unit(benchmark::kMillisecond);
 void BM_ImageBranch(benchmark::State& state) { image_branch(state, mepnav::Config{}); }
 BENCHMARK(BM_ImageBranch)->Unit(benchmark::kMillisecond);
 
-void BM_SequenceBranch(benchmark::State& state) {
-  const int N = static_cast<int>(state.range(0));
-  Setup s(N);
+/// Times the planning path's step 2 alone: one encoded image, then N sequences per iteration.
+void time_sequence_branch(benchmark::State& state, Setup& s, int N) {
   ModelErrorNet<float>::Workspace ws;
   std::vector<float> tau(N);
   s.net.encode_image(s.image.data(), ws);
@@ -85,6 +84,12 @@ void BM_SequenceBranch(benchmark::State& state) {
     benchmark::DoNotOptimize(tau.data());
   }
   state.SetItemsProcessed(state.iterations() * N);
+}
+
+void BM_SequenceBranch(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  Setup s(N);
+  time_sequence_branch(state, s, N);
 }
 BENCHMARK(BM_SequenceBranch)->Arg(128)->Unit(benchmark::kMillisecond);
 
@@ -152,15 +157,7 @@ BENCHMARK(BM_Fc1Product)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 void BM_SequenceBranchByOutput(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
   Setup s(N, form_config(static_cast<int>(state.range(1)), state.range(2) != 0));
-  ModelErrorNet<float>::Workspace ws;
-  std::vector<float> tau(N);
-  s.net.encode_image(s.image.data(), ws);
-  s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-  for (auto _ : state) {
-    s.net.predict_sequences(s.v, s.omega, ws, tau.data());
-    benchmark::DoNotOptimize(tau.data());
-  }
-  state.SetItemsProcessed(state.iterations() * N);
+  time_sequence_branch(state, s, N);
 }
 BENCHMARK(BM_SequenceBranchByOutput)
     ->Args({128, 20, 0})->Args({128, 20, 1})->Args({128, 40, 0})->Args({128, 40, 1})

@@ -153,11 +153,9 @@ void BM_ProtocolLookBackPlanningEvaluation(benchmark::State& state) {
 BENCHMARK(BM_ProtocolLookBackPlanningEvaluation)->Arg(1)->Arg(9)->Unit(benchmark::kMicrosecond)
     ->ComputeStatistics("min", min_of);
 
-// The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
-void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
-  Config c;
-  c.planner.samples = 2000;
-  c.label.horizon = 56;
+/// One MPPI step per iteration with the goal reward alone (no network, no Navigator), from the
+/// origin toward (10, 3).
+void time_goal_only_planner(benchmark::State& state, const Config& c) {
   MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false),
                                                      DubinsModelf(c.model), make_paper_reward(c, nullptr));
   const Eigen::Vector3d x(0, 0, 0);
@@ -167,19 +165,19 @@ void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
     benchmark::DoNotOptimize(u.data());
   }
 }
+
+// The planner alone: canonical model + goal reward, N = 2000, H = 56 (Nav2 MPPI's benchmark size).
+void BM_PlannerGoalOnlyN2000H56(benchmark::State& state) {
+  Config c;
+  c.planner.samples = 2000;
+  c.label.horizon = 56;
+  time_goal_only_planner(state, c);
+}
 BENCHMARK(BM_PlannerGoalOnlyN2000H56)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
 // Same planner at the paper's size, goal reward only (no Navigator).
 void BM_PlannerGoalOnlyN128H20(benchmark::State& state) {
-  const Config c;
-  MppiPlanner<DubinsModelf, CompositeReward> planner(c.planner, c.label.horizon, ControlLimits::from(c.model, false),
-                                                     DubinsModelf(c.model), make_paper_reward(c, nullptr));
-  const Eigen::Vector3d x(0, 0, 0);
-  const Eigen::Vector2d goal(10, 3);
-  for (auto _ : state) {
-    Eigen::Vector2f u = planner.plan(x, goal);
-    benchmark::DoNotOptimize(u.data());
-  }
+  time_goal_only_planner(state, Config{});
 }
 BENCHMARK(BM_PlannerGoalOnlyN128H20)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", min_of);
 
