@@ -161,10 +161,12 @@ TEST(Evaluate, SameResultsWithOneAndTwoThreadsAndFiguresInTheReports) {
 
 // Training seeds: the schedule runs once per seed without its course step, its final weights drive
 // the learned arm; the arm without weights runs once per course seed and pairs with both.
-TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
-  const std::string tiny = (mepnav::test::source_dir() / "worlds/tiny.yaml").string();
-  const auto world = mepnav::sim::World::load(tiny);
-  mepnav::test::TempDir tmp;
+std::string tiny_world_path() { return (mepnav::test::source_dir() / "worlds/tiny.yaml").string(); }
+
+// Training seeds 0 and 1 on worlds/tiny.yaml with a tiny network: no pretraining world, so a
+// training is the grassland explore (step 0) and one on-policy iteration (step 1); learned and
+// goal-only on course seed 0.
+ex::EvaluationRequest tiny_training_request() {
   ex::EvaluationRequest r;
   r.config = mepnav::test::tiny_network_config();
   r.config.camera.image_width = 16;
@@ -174,7 +176,7 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   r.arms = {ex::standard_arm("learned"), ex::standard_arm("goal-only")};
   r.course_seeds = {0};
   r.train_seeds = {0, 1};
-  r.schedule.world = tiny;  // no pretraining world: explore + one on-policy iteration
+  r.schedule.world = tiny_world_path();
   r.schedule.explore_minutes = 0.25;
   r.schedule.iterations = 1;
   r.schedule.iteration_minutes = 0.25;
@@ -182,6 +184,13 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   r.course.picture_every_s = 0;
   r.threads = 2;
   r.bootstrap_resamples = 200;
+  return r;
+}
+
+TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
+  const auto world = mepnav::sim::World::load(tiny_world_path());
+  mepnav::test::TempDir tmp;
+  ex::EvaluationRequest r = tiny_training_request();
   std::ostringstream progress;
   r.progress = &progress;
   const auto result = ex::evaluate(world, r, tmp.path());
@@ -382,6 +391,87 @@ TEST(Evaluate, TrainsPerTrainingSeedThenEvaluatesTheWeights) {
   mepnav::test::TempDir tmp3;
   EXPECT_THROW(ex::evaluate(world, given, tmp3.path()), mepnav::Error);
   EXPECT_FALSE(std::filesystem::exists(tmp3 / "attempts/learned/given_seed0"));
+}
+
+// --ensemble-collection: each member's navigate step drives with the ensemble of both members'
+// weights of the step before; the explore step is the same as without it, the on-policy step is not.
+TEST(Evaluate, EnsembleCollectionDrivesEveryMembersCollectionWithTheEnsemble) {
+  const auto world = mepnav::sim::World::load(tiny_world_path());
+  ex::EvaluationRequest r = tiny_training_request();
+  r.arms = {ex::standard_arm("learned")};
+  r.ensemble = 2;
+  mepnav::test::TempDir own_dir, joint_dir;
+  const auto own = ex::evaluate(world, r, own_dir.path());
+  ex::EvaluationRequest joint = r;
+  joint.ensemble_collection = true;
+  std::ostringstream progress;
+  joint.progress = &progress;
+  const auto together = ex::evaluate(world, joint, joint_dir.path());
+  ASSERT_EQ(together.trainings.size(), 2u);
+  ASSERT_EQ(together.attempts.size(), 1u);
+  EXPECT_EQ(together.attempts[0].weights_from, "train seeds 0,1");
+  EXPECT_CONTAINS(progress.str(), "ensemble collection: step 2 of 2 done for every training");
+  const std::string ensemble_of_explores[2] = {
+      "grassland/explore/weights.safetensors,../train_seed_1/grassland/explore/weights.safetensors",
+      "../train_seed_0/grassland/explore/weights.safetensors,grassland/explore/weights.safetensors"};
+  for (int m = 0; m < 2; ++m) {
+    const std::string dir = "train_seed_" + std::to_string(m);
+    const auto recorded = nlohmann::json::parse(read(joint_dir / dir / "results.json"));
+    EXPECT_EQ(recorded["options"]["driving_ensemble"], nlohmann::json::array({0, 1}));
+    ASSERT_EQ(recorded["grassland"].size(), 2u);
+    EXPECT_EQ(recorded["grassland"][0]["weights_used"], "none");
+    EXPECT_EQ(recorded["grassland"][1]["weights_used"], ensemble_of_explores[m]);
+    EXPECT_FALSE(nlohmann::json::parse(read(own_dir / dir / "results.json"))["options"].contains("driving_ensemble"));
+    // Step 0 explores, the same either way; step 1 drove with the ensemble instead of one network.
+    EXPECT_EQ(read(joint_dir / dir / "grassland/explore/weights.safetensors"),
+              read(own_dir / dir / "grassland/explore/weights.safetensors"));
+    EXPECT_NE(read(joint_dir / dir / "grassland/iter_1/dataset/labels.csv"),
+              read(own_dir / dir / "grassland/iter_1/dataset/labels.csv"));
+    EXPECT_EQ(joint_dir / together.trainings[static_cast<std::size_t>(m)].weights,
+              joint_dir / dir / "grassland/iter_1/weights.safetensors");
+  }
+  EXPECT_NE(ex::to_json(together.attempts[0].result), ex::to_json(own.attempts[0].result));
+
+  // --resume keeps every step (no training runs) and gives the same attempt.
+  ex::EvaluationRequest resumed = joint;
+  resumed.resume = true;
+  std::ostringstream resumed_progress;
+  resumed.progress = &resumed_progress;
+  const auto again = ex::evaluate(world, resumed, joint_dir.path());
+  EXPECT_EQ(resumed_progress.str().find("training on"), std::string::npos) << resumed_progress.str();
+  EXPECT_EQ(ex::to_json(again.attempts[0].result), ex::to_json(together.attempts[0].result));
+
+  // A member cannot be continued as an experiment of its own, nor stand in for a training without
+  // the option (its data are not what its own weights would have collected).
+  ex::ExperimentOptions alone = r.schedule;
+  alone.resume = true;
+  alone.seed = 0;
+  mepnav::Config seeded = r.config;
+  seeded.train.seed = 0;
+  seeded.train.threads = 1;
+  const std::string refused =
+      mepnav::test::error_of([&] { ex::run_experiment(seeded, alone, joint_dir / "train_seed_0", nullptr); });
+  EXPECT_CONTAINS(refused, "options.driving_ensemble");
+  EXPECT_CONTAINS(refused, "drove with the ensemble of training seeds [0,1], now its own weights");
+  ex::EvaluationRequest stand_in = r;
+  stand_in.trained = {joint_dir / "train_seed_0"};
+  mepnav::test::TempDir unused;
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, stand_in, unused.path()); }),
+                  "--trained with another schedule");
+  // Bad requests, before anything runs.
+  ex::EvaluationRequest bad = joint;
+  bad.progress = nullptr;
+  bad.ensemble = 1;
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, unused.path()); }), "needs --ensemble K >= 2");
+  bad = joint;
+  bad.progress = nullptr;
+  bad.trained = {own_dir / "train_seed_1"};
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, unused.path()); }), "not with --trained");
+  bad = joint;
+  bad.progress = nullptr;
+  bad.train_seeds = {0, 0};
+  EXPECT_CONTAINS(mepnav::test::error_of([&] { ex::evaluate(world, bad, unused.path()); }), "a training seed twice");
+  EXPECT_FALSE(std::filesystem::exists(unused / "train_seed_0"));
 }
 
 // Pairing with training seeds: a learned arm's attempt (t, s) meets the baseline's attempt of seed s.

@@ -5,7 +5,7 @@
 //   mepnav-sim map    --world W --out MAP.png [--scale PX_PER_M]
 //   mepnav-sim course --world W --weights W|none --method learned|goal-only|geometric|oracle --out DIR [--seed S]
 //   mepnav-sim experiment [--quick] --out DIR [--seed S] [--worlds DIR] [--resume]   (docs/experiment.md)
-//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick] [--trained DIR] [--drop-training-data]] [--arms ...]
+//   mepnav-sim evaluate --world W --out DIR [--weights W | --train-seeds 0,1,2 [--ensemble K] [--quick] [--trained DIR] [--drop-training-data] [--ensemble-collection]] [--arms ...]
 //                       [--arm NAME=METHOD:CONFIG] [--seeds 0-19] [--time-limit S] [--threads T]
 //   mepnav-sim compare DIR[,DIR...] DIR[,DIR...] [--arm NAME | --arm-a NAME --arm-b NAME] [--out FILE.md]
 // Each subcommand is one small function below, registered in main(); add new ones the same way.
@@ -264,6 +264,7 @@ struct EvaluateArgs {
   std::string reference;
   bool resume = false;
   bool drop_training_data = false;
+  bool ensemble_collection = false;
   std::vector<std::string> trained;
 };
 
@@ -295,6 +296,7 @@ void evaluate_cmd(const EvaluateArgs& a) {
   req.ensemble = a.ensemble;
   req.resume = a.resume;
   req.drop_training_data = a.drop_training_data;
+  req.ensemble_collection = a.ensemble_collection;
   for (const auto& dir : a.trained) req.trained.emplace_back(dir);
   req.course = req.schedule.course;
   req.course.picture_every_s = 0;  // plan pictures cost render time; course.png and run/ are kept
@@ -397,6 +399,9 @@ int main(int argc, char** argv) {
   evaluate_sub->add_flag("--drop-training-data", evaluate.drop_training_data,
                          "after each training, delete its simulated runs, datasets and checkpoints (about 260 of a "
                          "quick training's 265 MB), keeping its weights, logs and results.json");
+  evaluate_sub->add_flag("--ensemble-collection", evaluate.ensemble_collection,
+                         "with --ensemble K: each training's navigate collections drive with its ensemble's current "
+                         "weights instead of its own (the trainings run step by step together; docs/experiment.md)");
   evaluate_sub->add_option("--trained", evaluate.trained,
                            "a finished experiment directory (e.g. experiment --quick's --out) whose training stands in "
                            "for its training seed's: its configuration and schedule must be this evaluation's (the same "

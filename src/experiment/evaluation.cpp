@@ -611,6 +611,14 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   if (request.train_seeds.size() % static_cast<std::size_t>(request.ensemble) != 0)
     throw Error({"", 0, 0, "--ensemble"}, std::to_string(request.train_seeds.size()) + " training seeds do not split into groups of " +
                                               std::to_string(request.ensemble));
+  if (request.ensemble_collection && request.ensemble < 2)
+    throw Error({"", 0, 0, "--ensemble-collection"}, "needs --ensemble K >= 2 (the members drive each other's collections)");
+  if (request.ensemble_collection &&
+      std::set<std::uint64_t>(request.train_seeds.begin(), request.train_seeds.end()).size() != request.train_seeds.size())
+    throw Error({"", 0, 0, "--train-seeds"}, "a training seed twice (--ensemble-collection names each member by its seed)");
+  if (request.ensemble_collection && !request.trained.empty())
+    throw Error({"", 0, 0, "--ensemble-collection"},
+                "not with --trained (each member's collections need the others' weights of every step)");
   validate(request.config);
   for (const auto& a : request.arms)
     if (a.config) validate(*a.config);
@@ -655,6 +663,13 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     t.second.seed = seed;
     t.second.course_seeds.clear();
     t.second.baselines.clear();
+    if (request.ensemble_collection) {  // the seeds of the group `seed` is in
+      const auto at = static_cast<std::size_t>(
+          std::find(request.train_seeds.begin(), request.train_seeds.end(), seed) - request.train_seeds.begin());
+      const std::size_t first = at / static_cast<std::size_t>(request.ensemble) * static_cast<std::size_t>(request.ensemble);
+      t.second.driving_ensemble.assign(request.train_seeds.begin() + static_cast<std::ptrdiff_t>(first),
+                                       request.train_seeds.begin() + static_cast<std::ptrdiff_t>(first) + request.ensemble);
+    }
     return t;
   };
   // --trained: each directory's training seed, checked against the training this evaluation would run
@@ -774,6 +789,88 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     }
   };
 
+  // --ensemble-collection: the trainings in rounds, round s running step s of every training
+  // (ExperimentOptions::last_step) with `threads` workers, so that a navigate step drives with its
+  // ensemble's weights of step s - 1, in the group's order; each round resumes the experiments of the
+  // one before. Deterministic: every member's step s depends only on the group's steps before it.
+  auto run_training_rounds = [&] {
+    const int n_steps = (request.schedule.pretrain_world.empty() ? 0 : request.schedule.pretrain_iterations) + 1 +
+                        request.schedule.iterations;
+    std::vector<std::string> current(n_train);  // each training's weights after the last round (absolute)
+    std::vector<double> wall(n_train, 0.0);
+    std::vector<bool> finished(n_train, false);
+    for (std::size_t g = 0; g < n_groups; ++g) {  // --resume: a group whose data were dropped is finished
+      std::size_t dropped = 0;
+      for (std::size_t m = g * K; m < (g + 1) * K; ++m)
+        dropped += request.resume && fs::exists(out / result.trainings[m].dir / kTrainingDataDropped);
+      if (dropped != 0 && dropped != K)
+        throw Error({(out / result.trainings[g * K].dir).string()},
+                    "--resume: only " + std::to_string(dropped) + " of the ensemble's " + std::to_string(K) +
+                        " members had their data dropped; the others need them to continue (start again with a new --out)");
+      for (std::size_t m = g * K; m < (g + 1) * K && dropped == K; ++m) {
+        TrainingRecord& rec = result.trainings[m];
+        const auto [config, schedule] = training_for(rec.train_seed);
+        rec.weights = fs::relative(finished_training_weights(out / rec.dir, config, schedule), out).generic_string();
+        finished[m] = true;
+        log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " kept (finished, its data dropped): " +
+                 rec.weights);
+      }
+    }
+    for (int step = 0; step < n_steps; ++step) {
+      std::atomic<std::size_t> next_training{0};
+      std::vector<std::exception_ptr> round_errors(n_train);
+      auto round_worker = [&] {
+        for (std::size_t t; (t = next_training++) < n_train;) {
+          if (finished[t]) continue;
+          try {
+            TrainingRecord& rec = result.trainings[t];
+            const auto start = Clock::now();
+            auto [config, schedule] = training_for(rec.train_seed);
+            schedule.last_step = step;
+            schedule.resume = step > 0 || (request.resume && fs::exists(out / rec.dir / "results.json"));
+            const std::size_t first = t / K * K;
+            if (step > 0)
+              for (std::size_t m = first; m < first + K; ++m)
+                schedule.driving_weights += (m > first ? "," : "") + current[m];
+            PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
+            std::ostream stream(&buffer);
+            const ExperimentResult r = run_experiment(config, schedule, out / rec.dir, log.enabled() ? &stream : nullptr);
+            wall[t] += std::chrono::duration<double>(Clock::now() - start).count();
+            // Read only after the round (every worker has finished with `current` by then).
+            rec.weights = r.final_weights.empty() ? "" : rec.dir + "/" + r.final_weights;
+          } catch (...) {
+            round_errors[t] = std::current_exception();
+          }
+        }
+      };
+      std::vector<std::thread> round_pool;
+      for (int w = 1; w < std::min<int>(threads, static_cast<int>(n_train)); ++w) round_pool.emplace_back(round_worker);
+      round_worker();
+      for (auto& th : round_pool) th.join();
+      for (const auto& e : round_errors)
+        if (e) std::rethrow_exception(e);
+      for (std::size_t t = 0; t < n_train; ++t)
+        if (!finished[t]) current[t] = result.trainings[t].weights.empty() ? "" : (out / result.trainings[t].weights).string();
+      log.line("evaluate: ensemble collection: step " + std::to_string(step + 1) + " of " + std::to_string(n_steps) +
+               " done for every training");
+    }
+    for (std::size_t t = 0; t < n_train; ++t) {
+      if (finished[t]) continue;
+      TrainingRecord& rec = result.trainings[t];
+      if (rec.weights.empty())
+        throw Error({(out / rec.dir).string()}, "the schedule trained no weights (no labeled samples?)");
+      rec.wall_s = wall[t];
+      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " done in " + duration(rec.wall_s) + ": " +
+               rec.weights);
+      if (request.drop_training_data) {
+        const std::uintmax_t bytes = drop_training_data(out / rec.dir);
+        log.line("evaluate: training seed " + std::to_string(rec.train_seed) + ": dropped its runs and datasets (" +
+                 std::to_string(bytes / 1000000) + " MB)");
+      }
+    }
+  };
+  if (request.ensemble_collection && n_train > 0) run_training_rounds();
+
   auto run_attempt = [&](const AttemptJob& job) {
     AttemptRecord& rec = result.attempts[job.record];
     std::string weights;
@@ -833,7 +930,7 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
       try {
         if (j < n_train) {
           try {
-            run_training(j);
+            if (!request.ensemble_collection) run_training(j);  // else trained in rounds above
           } catch (...) {
             std::lock_guard<std::mutex> lock(mutex);
             training_state[j] = -1;

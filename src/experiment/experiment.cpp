@@ -206,7 +206,18 @@ void check_recorded_setup(const std::string& text, const ExperimentResult& prior
   if (was.value("quick", false) != now["quick"].get<bool>())
     throw Error({source, 0, 0, "quick"}, what + " with another schedule: the experiment ran " +
                                              std::string(now["quick"].get<bool>() ? "without" : "with") + " --quick");
+  // A key written only when set: the experiment's value against this run's, none as none.
+  const nlohmann::json none = nlohmann::json::array();
+  const nlohmann::json driving_was = was.contains("options") ? was["options"].value("driving_ensemble", none) : none;
+  const nlohmann::json driving_now = now["options"].value("driving_ensemble", none);
+  if (!ignored.count("driving_ensemble") && driving_was != driving_now)
+    throw Error({source, 0, 0, "options.driving_ensemble"},
+                what + " with another schedule: the experiment's navigate steps drove with " +
+                    (driving_was.empty() ? std::string("its own weights") : "the ensemble of training seeds " + driving_was.dump()) +
+                    ", now " + (driving_now.empty() ? std::string("its own weights") : "the ensemble of training seeds " + driving_now.dump()) +
+                    " (evaluate --ensemble-collection)");
   for (const auto& [key, value] : now["options"].items()) {
+    if (key == "driving_ensemble") continue;
     if (ignored.count(key)) continue;
     if (!was.contains("options") || !was["options"].contains(key) || was["options"][key] != value)
       throw Error({source, 0, 0, "options." + key},
@@ -378,6 +389,8 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
   std::uint64_t stream = 100;  // every iteration's simulation seed is mix_seed(o.seed, stream++)
   std::string weights;         // current weights (absolute path), empty before the first training
   bool continue_training = o.resume;  // only the first step that runs (the interrupted one)
+  int step_index = 0;                 // of the next iteration() call (ExperimentOptions::last_step)
+  bool ran_a_step = false;
 
   auto write_outputs = [&] {
     result.wall_s = prior.wall_s + progress.elapsed();  // a resumed experiment's wall time adds up its runs
@@ -389,6 +402,11 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
   auto iteration = [&](OnPolicyStage& stage, std::vector<IterationRow>& rows, const std::vector<IterationRow>& kept,
                        int k, bool explore, double minutes, const fs::path& dir) {
     const std::uint64_t seed = mix_seed(o.seed, stream++);
+    const int this_step = step_index++;
+    // One round of evaluate --ensemble-collection stops at last_step even where later steps are kept
+    // (results.json keeps them; the next rounds keep them), so that the weights returned are those
+    // after last_step.
+    if (o.last_step >= 0 && this_step > o.last_step) return;
     if (rows.size() < kept.size()) {
       const IterationRow& row = kept[rows.size()];
       if (row.samples > 0) {
@@ -397,11 +415,19 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
       }
       if (!stage.datasets.empty()) weights = fs::absolute(dir / "weights.safetensors").string();
       rows.push_back(row);
-      progress.note(rel(dir, out) + ": kept (results.json)");
+      if (o.last_step < 0 || this_step == o.last_step) progress.note(rel(dir, out) + ": kept (results.json)");
       return;
     }
-    rows.push_back(run_iteration(stage, k, explore, minutes, dir, out, seed, config, weights, progress, continue_training));
+    // Ensemble collection: a navigate step drives with the members' weights (evaluate passes them).
+    const bool navigates = !explore && !weights.empty();
+    if (navigates && !o.driving_ensemble.empty() && o.driving_weights.empty())
+      throw Error({(out / "results.json").string(), 0, 0, "options.driving_ensemble"},
+                  "the experiment is a member of an ensemble whose members drive its collections (evaluate "
+                  "--ensemble-collection); " + rel(dir, out) + " needs their weights, which only evaluate gives");
+    rows.push_back(run_iteration(stage, k, explore, minutes, dir, out, seed, config, weights, progress, continue_training,
+                                 o.driving_ensemble.empty() ? std::string() : o.driving_weights));
     continue_training = false;
+    ran_a_step = true;
     write_outputs();
   };
 
@@ -418,6 +444,13 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
   for (int k = 1; k <= o.iterations; ++k)
     iteration(grassland, result.grassland, prior.grassland, k, false, o.iteration_minutes,
               step_dir(out, "grassland", static_cast<std::size_t>(k)));
+  if (o.last_step >= 0) {  // one round of evaluate --ensemble-collection: no course step
+    // Written only when a step ran: a round that kept every step leaves results.json as it was
+    // (with any later kept steps), and the result is the steps up to last_step.
+    if (ran_a_step) write_outputs();
+    result.final_weights = weights.empty() ? "" : rel(weights, out);
+    return result;
+  }
 
   // Steps 3-4: the course, per seed: learned, optional retraining + second attempt, baselines.
   auto attempt = [&](const std::string& name, CourseMethod method, const std::string& w, std::uint64_t index) {

@@ -134,13 +134,19 @@ train::TrainResult train_on(const std::vector<fs::path>& datasets, const std::st
 
 IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, double minutes, const fs::path& dir,
                            const fs::path& out, std::uint64_t seed, const Config& config, std::string& weights,
-                           Progress& progress, bool continue_training) {
+                           Progress& progress, bool continue_training, const std::string& driving_weights) {
   const double t0 = now_s();
   IterationRow row;
   row.stage = stage.name;
   row.iteration = iteration;
   row.driver = explore ? "explore" : "navigate";
-  row.weights_used = explore || weights.empty() ? "none" : rel(weights, out);
+  const std::string& drive = driving_weights.empty() ? weights : driving_weights;
+  row.weights_used = "none";
+  if (!explore && !weights.empty()) {
+    row.weights_used.clear();
+    for (const std::string& w : split_weights_list(drive))
+      row.weights_used += (row.weights_used.empty() ? "" : ",") + rel(w, out);
+  }
   // The run plans with the collection noise (sim.collection_noise_std); labels and training use config.
   const Config collecting = sim::collection_config(config);
   std::unique_ptr<sim::Driver> driver;
@@ -149,7 +155,7 @@ IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, do
     row.driver = "explore";
   } else {
     driver = std::make_unique<sim::NavigateDriver>(*stage.world, stage.region, collecting,
-                                                   load_error_predictor(weights, collecting), seed);
+                                                   load_error_predictor(drive, collecting), seed);
   }
   const std::string step = stage.name + (iteration == 0 ? std::string(" explore") : " iter " + std::to_string(iteration)) +
                            " " + row.driver;

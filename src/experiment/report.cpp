@@ -102,6 +102,7 @@ std::string to_json(const ExperimentResult& r_, const ExperimentOptions& o) {
                   {"baselines", baseline_names(o.baselines)}, {"course_seeds", o.course_seeds},
                   {"course_time_limit_s", o.course.time_limit_s}, {"reach_radius", o.course.reach_radius},
                   {"seed", o.seed}};
+  if (!o.driving_ensemble.empty()) j["options"]["driving_ensemble"] = o.driving_ensemble;
   return j.dump(2) + "\n";
 }
 

@@ -97,6 +97,13 @@ struct EvaluationRequest {
   /// weights, logs and results.json stay). With resume, a training dropped so is taken as finished
   /// (finished_training_weights) instead of being continued.
   bool drop_training_data = false;
+  /// evaluate --ensemble-collection (mepnav's, not the paper's; docs/experiment.md, "Ensemble
+  /// collection"; needs ensemble >= 2, not with `trained`): each training's navigate collections
+  /// drive with its ensemble's current weights (ExperimentOptions::driving_ensemble) instead of its
+  /// own, so the data are what the deployed ensemble does. The trainings then run one step at a
+  /// time, every training's step s before any step s + 1 (the members' weights of step s drive step
+  /// s + 1); each member still trains only on its own data, from its own weights.
+  bool ensemble_collection = false;
   CourseOptions course;        ///< scoring and time limit of every attempt
   std::uint64_t seed = 0;           ///< base of the simulator seeds (file comment)
   int threads = 0;                  ///< worker threads; 0 = std::thread::hardware_concurrency()

@@ -53,6 +53,21 @@ struct ExperimentOptions {
   /// configuration and these options must be the ones results.json records (else mepnav::Error
   /// naming the first difference). wall_s then adds up the runs.
   bool resume = false;
+  /// evaluate --ensemble-collection (mepnav's, not the paper's; docs/experiment.md, "Ensemble
+  /// collection"): the training seeds of the ensemble this experiment is a member of, whose members'
+  /// current weights, not this experiment's own, drive its navigate collections (the planner an
+  /// ensemble deploys, so its own favourites and mistakes are labelled). Recorded in results.json and
+  /// compared by --resume and --trained (a file without the key reads as empty); empty = the paper's
+  /// loop, each experiment driving with its own weights.
+  std::vector<std::uint64_t> driving_ensemble;
+  /// With driving_ensemble: the comma-separated weights files (the members' current weights, in the
+  /// order of driving_ensemble) the navigate step run by this call drives with. Not recorded; a
+  /// navigate step to run without it is an error.
+  std::string driving_weights;
+  /// Run the steps up to this index and stop before the course step (0-based over the pretraining
+  /// iterations, the grassland explore and the grassland iterations; with resume the kept steps count);
+  /// -1 = all. Not recorded: evaluate --ensemble-collection runs the members one step at a time.
+  int last_step = -1;
 };
 
 /// The configuration the simulator commands (mepnav-sim experiment, evaluate, course) start from;

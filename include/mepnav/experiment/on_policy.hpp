@@ -23,7 +23,7 @@ struct IterationRow {
   std::string stage;          ///< "pretrain" or "grassland"
   int iteration = 0;          ///< 1-based within the stage; 0 = grassland explore
   std::string driver;         ///< explore | navigate
-  std::string weights_used;   ///< weights driving this iteration ("none" for explore)
+  std::string weights_used;   ///< weights driving this iteration ("none" for explore; comma-separated for an ensemble)
   int goals_reached = 0, goals_given = 0, goals_timed_out = 0;
   int collisions = 0, resets = 0;
   double minutes = 0;         ///< simulated minutes of this iteration's data
@@ -86,9 +86,12 @@ struct OnPolicyStage {
 /// continue_training (experiment --resume, for the step that was interrupted): the training's
 /// checkpoint in dir survives the rebuild and the training continues from it when it matches the
 /// re-collected data (collection and labeling are deterministic, so it does unless the code changed).
+/// driving_weights (ExperimentOptions::driving_weights): when not empty, a navigate collection
+/// plans with these (comma-separated: an ensemble) instead of `weights`, which the training still
+/// starts from; the row's weights_used lists them.
 IterationRow run_iteration(OnPolicyStage& stage, int iteration, bool explore, double minutes,
                            const std::filesystem::path& dir, const std::filesystem::path& out,
                            std::uint64_t seed, const Config& config, std::string& weights, Progress& progress,
-                           bool continue_training = false);
+                           bool continue_training = false, const std::string& driving_weights = "");
 
 }  // namespace mepnav::experiment
