@@ -745,6 +745,20 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
   std::atomic<int> attempts_done{0};
   const int attempts_total = static_cast<int>(attempt_jobs.size());
 
+  // A run training's end (rec.weights set, "" if it trained none): logged with its wall time, its
+  // runs and datasets dropped when asked.
+  auto finish_training = [&](const TrainingRecord& rec) {
+    if (rec.weights.empty())
+      throw Error({(out / rec.dir).string()}, "the schedule trained no weights (no labeled samples?)");
+    log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " done in " + duration(rec.wall_s) + ": " +
+             rec.weights);
+    if (request.drop_training_data) {
+      const std::uintmax_t bytes = drop_training_data(out / rec.dir);
+      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + ": dropped its runs and datasets (" +
+               std::to_string(bytes / 1000000) + " MB)");
+    }
+  };
+
   auto run_training = [&](std::size_t t) {
     TrainingRecord& rec = result.trainings[t];
     const auto start = Clock::now();
@@ -776,17 +790,9 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     std::ostream stream(&buffer);
     const ExperimentResult r =
         run_experiment(config, schedule, out / rec.dir, log.enabled() ? &stream : nullptr);
-    if (r.final_weights.empty())
-      throw Error({(out / rec.dir).string()}, "the schedule trained no weights (no labeled samples?)");
-    rec.weights = rec.dir + "/" + r.final_weights;
+    rec.weights = r.final_weights.empty() ? "" : rec.dir + "/" + r.final_weights;
     rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
-    log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " done in " + duration(rec.wall_s) + ": " +
-             rec.weights);
-    if (request.drop_training_data) {
-      const std::uintmax_t bytes = drop_training_data(out / rec.dir);
-      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + ": dropped its runs and datasets (" +
-               std::to_string(bytes / 1000000) + " MB)");
-    }
+    finish_training(rec);
   };
 
   // --ensemble-collection: the trainings in rounds, round s running step s of every training
@@ -856,17 +862,8 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     }
     for (std::size_t t = 0; t < n_train; ++t) {
       if (finished[t]) continue;
-      TrainingRecord& rec = result.trainings[t];
-      if (rec.weights.empty())
-        throw Error({(out / rec.dir).string()}, "the schedule trained no weights (no labeled samples?)");
-      rec.wall_s = wall[t];
-      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " done in " + duration(rec.wall_s) + ": " +
-               rec.weights);
-      if (request.drop_training_data) {
-        const std::uintmax_t bytes = drop_training_data(out / rec.dir);
-        log.line("evaluate: training seed " + std::to_string(rec.train_seed) + ": dropped its runs and datasets (" +
-                 std::to_string(bytes / 1000000) + " MB)");
-      }
+      result.trainings[t].wall_s = wall[t];
+      finish_training(result.trainings[t]);
     }
   };
   if (request.ensemble_collection && n_train > 0) run_training_rounds();
