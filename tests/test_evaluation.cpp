@@ -411,6 +411,9 @@ TEST(Evaluate, EnsembleCollectionDrivesEveryMembersCollectionWithTheEnsemble) {
   ASSERT_EQ(together.attempts.size(), 1u);
   EXPECT_EQ(together.attempts[0].weights_from, "train seeds 0,1");
   EXPECT_CONTAINS(progress.str(), "ensemble collection: step 2 of 2 done for every training");
+  EXPECT_EQ(nlohmann::json::parse(read(joint_dir / "evaluation.json"))["options"]["ensemble_collection"], true);
+  EXPECT_EQ(nlohmann::json::parse(read(own_dir / "evaluation.json"))["options"]["ensemble_collection"], false);
+  EXPECT_CONTAINS(read(joint_dir / "evaluation.md"), "each member's on-policy data collected by its ensemble");
   const std::string ensemble_of_explores[2] = {
       "grassland/explore/weights.safetensors,../train_seed_1/grassland/explore/weights.safetensors",
       "../train_seed_0/grassland/explore/weights.safetensors,grassland/explore/weights.safetensors"};

@@ -386,7 +386,8 @@ std::string EvaluationResult::to_json(const EvaluationRequest& r) const {
   j["options"] = {{"course_seeds", r.course_seeds}, {"train_seeds", r.train_seeds}, {"ensemble", r.ensemble}, {"weights", r.weights},
                   {"seed", r.seed}, {"time_limit_s", r.course.time_limit_s}, {"reach_radius", r.course.reach_radius},
                   {"quick", r.schedule.quick}, {"arms", arms_in}, {"bootstrap_resamples", r.bootstrap_resamples},
-                  {"bootstrap_seed", r.bootstrap_seed}, {"config_yaml", to_yaml(r.config)}};
+                  {"bootstrap_seed", r.bootstrap_seed}, {"config_yaml", to_yaml(r.config)},
+                  {"ensemble_collection", r.ensemble_collection}};
   for (const auto& a : r.arms)
     if (a.config) j["options"]["arm_config_yaml"][a.name] = to_yaml(*a.config);
   j["trainings"] = nlohmann::json::array();
@@ -448,7 +449,9 @@ std::string EvaluationResult::to_markdown(const EvaluationRequest& r) const {
     if (r.ensemble > 1)
       m << ", the learned arms as " << trainings.size() / static_cast<std::size_t>(r.ensemble) << " ensemble(s) of "
         << r.ensemble << " consecutive training seeds (kappa " << fmt(r.config.reward.ensemble_kappa, 2)
-        << "; per-training-seed rows are per ensemble, named by its first seed)";
+        << "; per-training-seed rows are per ensemble, named by its first seed"
+        << (r.ensemble_collection ? "; each member's on-policy data collected by its ensemble, --ensemble-collection" : "")
+        << ")";
   } else if (!r.weights.empty()) {
     m << ", weights `" << r.weights << "`";
   }
