@@ -762,6 +762,25 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     }
   };
 
+  // evaluate --resume: a training finished and dropped by an earlier run (--drop-training-data)
+  // stands as it is; take_dropped gives it its weights, checked as --trained checks them.
+  auto was_dropped = [&](const TrainingRecord& rec) {
+    return request.resume && fs::exists(out / rec.dir / kTrainingDataDropped);
+  };
+  auto take_dropped = [&](TrainingRecord& rec, const Config& config, const ExperimentOptions& schedule) {
+    rec.weights = fs::relative(finished_training_weights(out / rec.dir, config, schedule), out).generic_string();
+    log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " kept (finished, its data dropped): " +
+             rec.weights);
+  };
+  // The training's schedule run (or continued) in OUT/train_seed_T, its progress lines prefixed;
+  // rec.weights becomes its final weights ("" if it trained none).
+  auto run_schedule = [&](TrainingRecord& rec, const Config& config, const ExperimentOptions& schedule) {
+    PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
+    std::ostream stream(&buffer);
+    const ExperimentResult r = run_experiment(config, schedule, out / rec.dir, log.enabled() ? &stream : nullptr);
+    rec.weights = r.final_weights.empty() ? "" : rec.dir + "/" + r.final_weights;
+  };
+
   auto run_training = [&](std::size_t t) {
     TrainingRecord& rec = result.trainings[t];
     const auto start = Clock::now();
@@ -779,21 +798,13 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
       return;
     }
     auto [config, schedule] = training_for(rec.train_seed);
-    if (request.resume && fs::exists(out / rec.dir / kTrainingDataDropped)) {
-      // Finished and dropped by an earlier run: its weights, checked as --trained checks them.
-      const fs::path weights = finished_training_weights(out / rec.dir, config, schedule);
-      rec.weights = fs::relative(weights, out).generic_string();
+    if (was_dropped(rec)) {
+      take_dropped(rec, config, schedule);
       rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
-      log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " kept (finished, its data dropped): " +
-               rec.weights);
       return;
     }
     schedule.resume = request.resume && fs::exists(out / rec.dir / "results.json");
-    PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
-    std::ostream stream(&buffer);
-    const ExperimentResult r =
-        run_experiment(config, schedule, out / rec.dir, log.enabled() ? &stream : nullptr);
-    rec.weights = r.final_weights.empty() ? "" : rec.dir + "/" + r.final_weights;
+    run_schedule(rec, config, schedule);
     rec.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
     finish_training(rec);
   };
@@ -810,8 +821,7 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
     std::vector<bool> finished(n_train, false);
     for (std::size_t g = 0; g < n_groups; ++g) {  // --resume: a group whose data were dropped is finished
       std::size_t dropped = 0;
-      for (std::size_t m = g * K; m < (g + 1) * K; ++m)
-        dropped += request.resume && fs::exists(out / result.trainings[m].dir / kTrainingDataDropped);
+      for (std::size_t m = g * K; m < (g + 1) * K; ++m) dropped += was_dropped(result.trainings[m]);
       if (dropped != 0 && dropped != K)
         throw Error({(out / result.trainings[g * K].dir).string()},
                     "--resume: only " + std::to_string(dropped) + " of the ensemble's " + std::to_string(K) +
@@ -819,10 +829,8 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
       for (std::size_t m = g * K; m < (g + 1) * K && dropped == K; ++m) {
         TrainingRecord& rec = result.trainings[m];
         const auto [config, schedule] = training_for(rec.train_seed);
-        rec.weights = fs::relative(finished_training_weights(out / rec.dir, config, schedule), out).generic_string();
+        take_dropped(rec, config, schedule);
         finished[m] = true;
-        log.line("evaluate: training seed " + std::to_string(rec.train_seed) + " kept (finished, its data dropped): " +
-                 rec.weights);
       }
     }
     for (int step = 0; step < n_steps; ++step) {
@@ -841,12 +849,9 @@ EvaluationResult evaluate(const sim::World& world, const EvaluationRequest& requ
             if (step > 0)
               for (std::size_t m = first; m < first + K; ++m)
                 schedule.driving_weights += (m > first ? "," : "") + current[m];
-            PrefixBuffer buffer(log, "evaluate: [train seed " + std::to_string(rec.train_seed) + "] ");
-            std::ostream stream(&buffer);
-            const ExperimentResult r = run_experiment(config, schedule, out / rec.dir, log.enabled() ? &stream : nullptr);
+            // rec.weights is read into `current` only after the round, when no worker reads `current`.
+            run_schedule(rec, config, schedule);
             wall[t] += std::chrono::duration<double>(Clock::now() - start).count();
-            // Read only after the round (every worker has finished with `current` by then).
-            rec.weights = r.final_weights.empty() ? "" : rec.dir + "/" + r.final_weights;
           } catch (...) {
             round_errors[t] = std::current_exception();
           }

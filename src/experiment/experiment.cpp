@@ -390,7 +390,6 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
   std::string weights;         // current weights (absolute path), empty before the first training
   bool continue_training = o.resume;  // only the first step that runs (the interrupted one)
   int step_index = 0;                 // of the next iteration() call (ExperimentOptions::last_step)
-  bool ran_a_step = false;
 
   auto write_outputs = [&] {
     result.wall_s = prior.wall_s + progress.elapsed();  // a resumed experiment's wall time adds up its runs
@@ -427,7 +426,6 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
     rows.push_back(run_iteration(stage, k, explore, minutes, dir, out, seed, config, weights, progress, continue_training,
                                  o.driving_ensemble.empty() ? std::string() : o.driving_weights));
     continue_training = false;
-    ran_a_step = true;
     write_outputs();
   };
 
@@ -445,9 +443,8 @@ ExperimentResult run_experiment(const Config& config_in, const ExperimentOptions
     iteration(grassland, result.grassland, prior.grassland, k, false, o.iteration_minutes,
               step_dir(out, "grassland", static_cast<std::size_t>(k)));
   if (o.last_step >= 0) {  // one round of evaluate --ensemble-collection: no course step
-    // Written only when a step ran: a round that kept every step leaves results.json as it was
-    // (with any later kept steps), and the result is the steps up to last_step.
-    if (ran_a_step) write_outputs();
+    // results.json was written after the step that ran (a round that kept every step leaves it as
+    // it was, with any later kept steps); the result is the steps up to last_step.
     result.final_weights = weights.empty() ? "" : rel(weights, out);
     return result;
   }
